@@ -1,0 +1,1 @@
+"""Hydra configs shipped with retarget_framework (importable so `pkg://retarget_conf` resolves)."""

@@ -1,0 +1,1 @@
+"""Built-in plugins of retarget_framework."""

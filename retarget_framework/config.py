@@ -1,0 +1,55 @@
+"""Run-level structured config schema (the stage options come from plugins).
+
+Schemas are plain (unfrozen) dataclasses: Hydra makes frozen nodes read-only, which
+would break command-line overrides and sweeps.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass
+class OutputConfig:
+    """Where and what a run writes.
+
+    Attributes:
+        dir: output directory; ``None`` means Hydra's run directory.
+        video: also write ``side_by_side.mp4`` (MuJoCo offscreen render).
+        rerun: also write ``recording.rrd``.
+    """
+
+    dir: str | None = None
+    video: bool = False
+    rerun: bool = False
+
+
+@dataclass
+class RunConfig:
+    """The primary config. Stage groups are selected in ``conf/config.yaml``'s defaults;
+    ``robot`` and ``solver`` are appended by the user (``+robot=... +solver=...``)."""
+
+    seed: int = 0
+    progress: bool = True
+    output: OutputConfig = field(default_factory=OutputConfig)
+    observer: Any = None
+    reconstruction: Any = None
+    repair: Any = None
+    targets: Any = None
+    solver: Any = None
+    robot: Any = None
+    hands: Any = None
+    filter: Any = None
+    resample: Any = None
+    validator: Any = None
+    human: Any = None
+    experiment: Any = None
+
+
+@functools.cache
+def register_schemas() -> None:
+    from hydra.core.config_store import ConfigStore
+
+    ConfigStore.instance().store(name="run_schema", node=RunConfig, provider="retarget_framework")

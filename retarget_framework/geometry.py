@@ -1,0 +1,136 @@
+"""Geometric attributes of the paper's section V, vectorised over frames and sides.
+
+All functions take camera- or robot-frame arrays with frames first and return arrays of
+the same leading shape. They are shared by the target extractors (to build targets) and
+by the metrics (to measure what a trajectory achieved), so both use one definition.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from retarget_framework.types import (
+    HAND_INDEX,
+    HAND_LITTLE,
+    HAND_MIDDLE,
+    HAND_WRIST,
+    LEFT,
+    R_CAMERA_TO_ROBOT,
+    RIGHT,
+    FloatArray,
+)
+
+EPS_LENGTH = 1e-9  # below this a vector has no direction [m]
+
+
+def unit(v: FloatArray, axis: int = -1) -> FloatArray:
+    """Normalise along ``axis``; zero vectors stay zero."""
+    n = np.linalg.norm(v, axis=axis, keepdims=True)
+    return np.divide(v, n, out=np.zeros_like(v), where=n > EPS_LENGTH)
+
+
+def camera_to_robot(v_camera: FloatArray) -> FloatArray:
+    """Apply the fixed camera->robot axis map (x, y, z) -> (-z, x, -y) to (..., 3) vectors."""
+    return np.asarray(v_camera) @ R_CAMERA_TO_ROBOT.T
+
+
+def rotation_camera_to_robot(R_camera: FloatArray) -> FloatArray:
+    """Express (..., 3, 3) frames (columns = axes in camera coordinates) in robot axes."""
+    return R_CAMERA_TO_ROBOT @ R_camera
+
+
+class ArmGeometry(NamedTuple):
+    """Eq. (5)-(6) quantities; every array (..., H, ...) in robot-aligned axes."""
+
+    upper_arm: FloatArray  # (..., 3) unit u
+    forearm: FloatArray  # (..., 3) unit f
+    flexion_rad: FloatArray  # (...,) theta = arccos(u.f)
+    bend_dir: FloatArray  # (..., 3) unit b (zero where undefined)
+    bend_weight: FloatArray  # (...,) observability of b in [0, 1]
+
+
+def bend_observability(flexion_rad: FloatArray, full_weight_deg: float) -> FloatArray:
+    """Weight of the bending direction: sin(theta)/sin(theta_full), clipped to [0, 1].
+
+    |f - (u.f)u| = sin(theta), so the direction's sensitivity to landmark noise grows as
+    1/sin(theta); the weight falls to zero smoothly as the arm straightens.
+    """
+    s_full = np.sin(np.deg2rad(full_weight_deg))
+    return np.clip(np.sin(flexion_rad) / s_full, 0.0, 1.0)
+
+
+def arm_geometry(
+    shoulder: FloatArray, elbow: FloatArray, wrist: FloatArray, *, full_weight_deg: float = 30.0
+) -> ArmGeometry:
+    """Segment directions, flexion and bending direction from (..., 3) joint positions.
+
+    Positions must already be in the axes the result should be in (robot-aligned for
+    targets; the robot base for robot features).
+    """
+    u = unit(elbow - shoulder)
+    f = unit(wrist - elbow)
+    c = np.clip(np.sum(u * f, axis=-1), -1.0, 1.0)
+    theta = np.arccos(c)
+    b = unit(f - c[..., None] * u)
+    return ArmGeometry(u, f, theta, b, bend_observability(theta, full_weight_deg))
+
+
+def palm_frames(hands: FloatArray) -> FloatArray:
+    """Palm frames (..., 3, 3) from (..., 21, 3) landmarks; columns are the axes.
+
+    x: wrist -> middle MCP (forward); y: index MCP -> little MCP, orthogonalised
+    against x (lateral); z = x × y (normal). The frame is in the landmarks' axes.
+    """
+    wrist = hands[..., HAND_WRIST, :]
+    x = unit(hands[..., HAND_MIDDLE[0], :] - wrist)
+    lateral = hands[..., HAND_LITTLE[0], :] - hands[..., HAND_INDEX[0], :]
+    y = unit(lateral - np.sum(lateral * x, axis=-1, keepdims=True) * x)
+    z = np.cross(x, y)
+    return np.stack([x, y, z], axis=-1)
+
+
+class BilateralRelation(NamedTuple):
+    relation: FloatArray  # (T, 2) [r_x, r_y]: |Δlateral|/d and Δheight/d, Δ = right - left
+    lateral_sign: FloatArray  # (T,) sign of (right - left) lateral offset (robot y)
+
+
+def bilateral_relation(
+    shoulder_robot: FloatArray, wrist_robot: FloatArray, *, height_bound: float | None = None
+) -> BilateralRelation:
+    """Eq. (7) in the frontal plane of robot axes (y lateral, z up) from (T, H, 3) positions.
+
+    The paper's image-space r_y (y down) becomes Δheight with "up" positive here; robot and
+    human use this same convention. ``height_bound`` clips r_y (the paper bounds it so 2-D
+    scale variation cannot dominate the 3-D arm configuration).
+    """
+    d = np.linalg.norm(shoulder_robot[:, LEFT, 1:] - shoulder_robot[:, RIGHT, 1:], axis=-1)
+    d = np.maximum(d, EPS_LENGTH)
+    delta = wrist_robot[:, RIGHT] - wrist_robot[:, LEFT]
+    rx = np.abs(delta[:, 1]) / d
+    ry = delta[:, 2] / d
+    if height_bound is not None:
+        ry = np.clip(ry, -height_bound, height_bound)
+    return BilateralRelation(np.stack([rx, ry], axis=-1), np.sign(delta[:, 1]))
+
+
+def rotation_log(R: FloatArray) -> FloatArray:
+    """so(3) logarithm (..., 3) of rotation matrices (..., 3, 3)."""
+    from scipy.spatial.transform import Rotation
+
+    flat = np.asarray(R).reshape(-1, 3, 3)
+    return Rotation.from_matrix(flat).as_rotvec().reshape(*np.shape(R)[:-2], 3)
+
+
+def rotation_angle_deg(Ra: FloatArray, Rb: FloatArray) -> FloatArray:
+    """Geodesic angle between rotations (..., 3, 3) [deg]."""
+    rel = np.swapaxes(Ra, -1, -2) @ Rb
+    c = (np.trace(rel, axis1=-2, axis2=-1) - 1.0) / 2.0
+    return np.rad2deg(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+def angle_between_deg(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Angle between (..., 3) vectors [deg]."""
+    c = np.sum(unit(a) * unit(b), axis=-1)
+    return np.rad2deg(np.arccos(np.clip(c, -1.0, 1.0)))

@@ -1,0 +1,20 @@
+"""Plugin system: hook specs, the config entry type and the plugin manager."""
+
+from retarget_framework.plugins.entry import GROUPS, ConfigEntry
+from retarget_framework.plugins.hookspecs import hookimpl
+from retarget_framework.plugins.manager import (
+    options,
+    plugin_manager,
+    register_configs,
+    registered_entries,
+)
+
+__all__ = [
+    "GROUPS",
+    "ConfigEntry",
+    "hookimpl",
+    "options",
+    "plugin_manager",
+    "register_configs",
+    "registered_entries",
+]

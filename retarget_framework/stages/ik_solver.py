@@ -1,0 +1,19 @@
+"""IK solvers: geometric targets -> arm joint angles, frame by frame."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+from retarget_framework.robot import RobotKinematics
+from retarget_framework.types import GeometricTargets, IKResult
+
+
+class IKSolver(ABC):
+    """Solves every frame from the robot's reference configuration (frame-independent)."""
+
+    @abstractmethod
+    def solve(self, targets: GeometricTargets, robot: RobotKinematics) -> IKResult:
+        """Arm joint angles (T, A) within limits, with per-frame residuals."""
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"

@@ -1,0 +1,52 @@
+"""Sinks: write a sequence's results somewhere."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from retarget_framework.robot import RobotKinematics
+from retarget_framework.types import (
+    GeometricTargets,
+    HandCommands,
+    HumanMotion,
+    IKResult,
+    Observations,
+    RobotTrajectory,
+)
+
+
+@dataclass(frozen=True)
+class RunContext:
+    """Where and what a run is: the sequence directory and a description of every stage."""
+
+    sequence_dir: Path
+    stages: dict[str, str]  # stage -> repr of the configured plugin
+    settings: dict[str, Any]  # the resolved run configuration
+
+
+@dataclass(frozen=True)
+class SequenceResult:
+    """Everything one sequence produced, handed to every sink."""
+
+    observations: Observations
+    motion: HumanMotion
+    targets: GeometricTargets
+    ik: IKResult
+    hands: HandCommands
+    trajectory_before_filter: RobotTrajectory
+    trajectory: RobotTrajectory
+    robot: RobotKinematics
+    metrics: dict[str, float | int | str]
+    warnings: list[str] = field(default_factory=list)
+
+
+class Sink(ABC):
+    @abstractmethod
+    def write(self, result: SequenceResult, context: RunContext) -> list[Path]:
+        """Write this sink's files into ``context.sequence_dir`` atomically; return them."""
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}()"
