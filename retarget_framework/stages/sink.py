@@ -41,6 +41,7 @@ class SequenceResult:
     robot: RobotKinematics
     metrics: dict[str, float | int | str]
     warnings: list[str] = field(default_factory=list)
+    nan_reasons: dict[str, str] = field(default_factory=dict)  # NaN metric key -> why undefined
 
 
 class Sink(ABC):

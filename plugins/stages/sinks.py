@@ -1,0 +1,267 @@
+"""The always-on sinks: trajectory files, ``metrics.json`` and ``report.md``.
+
+They are not a config group: every run writes these files (DESIGN, "Outputs"), so the
+engine takes them from :func:`default_sinks`. Every file is written atomically through
+:mod:`retarget_framework.io`.
+
+``metrics.json`` keeps Python's ``NaN`` literal for undefined metrics: the design asks
+for "a number (NaN only where undefined)", ``json.load`` and pandas read it back as a
+float NaN, and ``null`` would turn the column into objects for every reader that does.
+Strict JSON parsers (``JSON.parse``, ``jq``) reject the literal; the reason each NaN is
+undefined is in ``report.md``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from retarget_framework.io import OutputError, atomic_save_npz, atomic_write_text
+from retarget_framework.stages.sink import RunContext, SequenceResult, Sink
+from retarget_framework.types import RobotTrajectory
+
+TRAJECTORY_NPZ = "trajectory.npz"
+TRAJECTORY_CSV = "trajectory.csv"
+METRICS_JSON = "metrics.json"
+REPORT_MD = "report.md"
+CSV_FORMAT = "%.9g"  # 9 significant digits: 1e-9 relative, far below any joint's precision
+
+# Report sections, in this order; other prefixes follow alphabetically, undotted keys last.
+METRIC_GROUPS: dict[str, str] = {
+    "reconstruction": "Reconstruction",
+    "retarget": "Retargeting fidelity",
+    "temporal": "Temporal regularity",
+    "validation": "Validation",
+    "timing": "Timing",
+    "hands": "Hands",
+    "truth": "Against ground truth",
+}
+SEQUENCE_GROUP = "Sequence"
+
+
+def _sequence_dir(context: RunContext) -> Path:
+    try:
+        context.sequence_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(
+            f"cannot create the sequence directory {context.sequence_dir}: {exc}"
+        ) from exc
+    return context.sequence_dir
+
+
+class TrajectorySink(Sink):
+    """``trajectory.npz`` and ``trajectory.csv`` of the final trajectory.
+
+    npz keys: ``q`` (T, C) float64 [rad], ``names`` (C,) unicode, ``fps`` () [frames/s],
+    ``t`` (T,) [s], ``residual`` (T,) [cost], and ``hand_states`` (2, T) unicode when the
+    hand adapter produced states. No object arrays: ``np.load(allow_pickle=False)`` works.
+    The CSV has a header ``t,<name>,...`` and one row per frame.
+    """
+
+    def write(self, result: SequenceResult, context: RunContext) -> list[Path]:
+        directory = _sequence_dir(context)
+        trajectory = result.trajectory
+        return [
+            self.write_npz(trajectory, directory / TRAJECTORY_NPZ),
+            self.write_csv(trajectory, directory / TRAJECTORY_CSV),
+        ]
+
+    @staticmethod
+    def write_npz(trajectory: RobotTrajectory, path: Path) -> Path:
+        arrays: dict[str, Any] = {
+            "q": np.asarray(trajectory.q, dtype=np.float64),
+            "names": np.array(trajectory.names, dtype=np.str_).reshape(len(trajectory.names)),
+            "fps": np.float64(trajectory.fps),
+            "t": np.asarray(trajectory.t, dtype=np.float64),
+            "residual": np.asarray(trajectory.residual, dtype=np.float64),
+        }
+        if trajectory.hand_states is not None:
+            arrays["hand_states"] = np.array(
+                [list(side) for side in trajectory.hand_states], dtype=np.str_
+            ).reshape(2, -1)
+        return atomic_save_npz(path, **arrays)
+
+    @staticmethod
+    def write_csv(trajectory: RobotTrajectory, path: Path) -> Path:
+        text = io.StringIO()
+        csv.writer(text, lineterminator="\n").writerow(["t", *trajectory.names])
+        table = np.column_stack([trajectory.t, trajectory.q]) if trajectory.frames else None
+        if table is not None:
+            np.savetxt(text, table, fmt=CSV_FORMAT, delimiter=",")
+        return atomic_write_text(path, text.getvalue())
+
+
+def _json_value(key: str, value: Any) -> float | int | str | bool:
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, bool | int | float | str):
+        return value
+    raise OutputError(
+        f"metric {key!r} is a {type(value).__name__} ({value!r}); metrics must be numbers "
+        "or strings"
+    )
+
+
+class MetricsSink(Sink):
+    """``metrics.json``: ``result.metrics`` as a flat object (NaN literal where undefined)."""
+
+    def write(self, result: SequenceResult, context: RunContext) -> list[Path]:
+        path = _sequence_dir(context) / METRICS_JSON
+        metrics = {key: _json_value(key, value) for key, value in result.metrics.items()}
+        return [atomic_write_text(path, json.dumps(metrics, indent=2, allow_nan=True) + "\n")]
+
+
+def _cell(value: Any) -> str:
+    """Markdown table cell: numbers to 6 significant digits, pipes escaped."""
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, bool | int):
+        text = str(value)
+    elif isinstance(value, float):
+        text = "NaN" if math.isnan(value) else f"{value:.6g}"
+    else:
+        text = str(value)
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def _table(header: Iterable[str], rows: Iterable[Iterable[Any]]) -> list[str]:
+    header = list(header)
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in rows]
+    return [*lines, ""]
+
+
+def _flatten(settings: Mapping[str, Any], prefix: str = "") -> Iterable[tuple[str, Any]]:
+    for key, value in settings.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            yield from _flatten(value, f"{name}.")
+        elif str(key) != "_target_":  # the stage table already names each class
+            yield name, value
+
+
+def _is_nan(value: Any) -> bool:
+    return isinstance(value, float | np.floating) and math.isnan(float(value))
+
+
+def _group_metrics(metrics: Mapping[str, Any]) -> dict[str, list[str]]:
+    groups: dict[str, list[str]] = {}
+    for key in metrics:
+        prefix = key.split(".", 1)[0] if "." in key else ""
+        groups.setdefault(prefix, []).append(key)
+    known = [p for p in METRIC_GROUPS if p in groups]
+    others = sorted(p for p in groups if p not in METRIC_GROUPS and p)
+    ordered = {p: groups[p] for p in [*known, *others]}
+    if "" in groups:
+        ordered[""] = groups[""]
+    return ordered
+
+
+class ReportSink(Sink):
+    """``report.md``: what ran, the metrics as tables, every warning.
+
+    A NaN metric carries the reason it is undefined from ``result.nan_reasons``; one
+    without a recorded reason is listed under the warnings, so the omission is visible.
+    """
+
+    def write(self, result: SequenceResult, context: RunContext) -> list[Path]:
+        path = _sequence_dir(context) / REPORT_MD
+        return [atomic_write_text(path, self.render(result, context))]
+
+    def render(self, result: SequenceResult, context: RunContext) -> str:
+        return "\n".join(
+            [
+                *self._header(result),
+                *self._what_ran(result, context),
+                *self._metrics(result),
+                *self._warnings(result),
+            ]
+        )
+
+    @staticmethod
+    def _header(result: SequenceResult) -> list[str]:
+        before, after = result.trajectory_before_filter, result.trajectory
+        obs = result.observations
+        sources = ", ".join(obs.sources) if obs.sources else "(not recorded)"
+        return [
+            f"# Retargeting report: {result.trajectory.sequence}",
+            "",
+            f"- input: {obs.frames} frames at {obs.fps:g} frames/s from {sources}",
+            f"- robot: {result.robot.description.name} ({len(after.names)} commands)",
+            f"- trajectory: {before.frames} frames at {before.fps:g} frames/s before the "
+            f"filters, {after.frames} frames at {after.fps:g} frames/s after",
+            "",
+        ]
+
+    @staticmethod
+    def _what_ran(result: SequenceResult, context: RunContext) -> list[str]:
+        lines = ["## What ran", ""]
+        lines += _table(["stage", "plugin"], context.stages.items())
+        settings = list(_flatten(context.settings))
+        if settings:
+            lines += ["### Settings", ""]
+            lines += _table(["setting", "value"], settings)
+        return lines
+
+    @staticmethod
+    def _metrics(result: SequenceResult) -> list[str]:
+        metrics = result.metrics
+        lines = ["## Metrics", ""]
+        if not metrics:
+            return [*lines, "No metrics were computed.", ""]
+        for prefix, keys in _group_metrics(metrics).items():
+            title = METRIC_GROUPS.get(prefix, prefix.capitalize() or SEQUENCE_GROUP)
+            rows = []
+            for key in keys:
+                value = metrics[key]
+                why = ""
+                if _is_nan(value):
+                    why = "undefined: " + result.nan_reasons.get(key, "no reason recorded")
+                rows.append((key, value, why))
+            lines += [f"### {title}", ""]
+            lines += _table(["metric", "value", "note"], rows)
+        return lines
+
+    @staticmethod
+    def _warnings(result: SequenceResult) -> list[str]:
+        items: list[tuple[str, str]] = [("run", w) for w in result.warnings]
+        for source, notes in (
+            ("observations", result.observations.notes),
+            ("reconstruction", result.motion.notes),
+            ("targets", result.targets.notes),
+            ("hands", result.hands.notes),
+        ):
+            items += [(source, n) for n in notes]
+        converged = np.asarray(result.ik.converged, dtype=bool)
+        if converged.size and not converged.all():
+            frames = np.flatnonzero(~converged)
+            shown = ", ".join(str(int(f)) for f in frames[:20])
+            more = f" and {frames.size - 20} more" if frames.size > 20 else ""
+            items.append(
+                (
+                    "ik",
+                    f"the solver did not converge on {frames.size} of {converged.size} "
+                    f"frames: {shown}{more}",
+                )
+            )
+        missing = [
+            k for k, v in result.metrics.items() if _is_nan(v) and k not in result.nan_reasons
+        ]
+        if missing:
+            items.append(("report", "NaN metrics without a recorded reason: " + ", ".join(missing)))
+        lines = ["## Warnings", ""]
+        if not items:
+            return [*lines, "None.", ""]
+        return [*lines, *(f"- **{source}**: {text}" for source, text in items), ""]
+
+
+def default_sinks() -> list[Sink]:
+    """The sinks every run writes, in order: trajectory files, metrics, report."""
+    return [TrajectorySink(), MetricsSink(), ReportSink()]

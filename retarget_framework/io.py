@@ -1,0 +1,175 @@
+"""Atomic output: a file either keeps its old content or holds the complete new one.
+
+Every writer goes through :func:`atomic_path`: the data goes to a temporary file in the
+destination's directory (same filesystem, so the rename is atomic), is flushed to disk
+with ``fsync``, and is renamed over the destination with :func:`os.replace`. On any
+exception — ``KeyboardInterrupt`` included — the temporary file is removed and the
+destination is left untouched, so a run never leaves a half-written file behind.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import functools
+import io
+import os
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from retarget_framework.errors import RetargetError
+
+TEMP_SUFFIX = ".tmp"  # temporary files are ``.<name>.<random>.tmp`` beside the destination
+MAX_RUN_DIR_SUFFIX = 100_000  # unique_run_dir gives up after base-1 ... base-N
+
+
+class OutputError(RetargetError):
+    """An output file or directory could not be written; the message names the path."""
+
+
+@functools.cache
+def _file_mode() -> int:
+    """Permission bits a plain ``open(path, "w")`` would give (``mkstemp`` uses 0600).
+
+    The umask can only be read by setting it; doing it once per process keeps the window
+    in which another thread could create a file with a changed umask negligible.
+    """
+    umask = os.umask(0o022)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+def _fsync_directory(directory: Path) -> None:
+    """Make a rename in ``directory`` durable (POSIX); filesystems that cannot are skipped."""
+    if not hasattr(os, "O_DIRECTORY"):
+        return
+    fd = os.open(directory, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(fd)
+    except OSError as exc:
+        if exc.errno not in (errno.EINVAL, errno.ENOTSUP, errno.EOPNOTSUPP):
+            raise
+    finally:
+        os.close(fd)
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it to ``path`` when the block succeeds.
+
+    The block writes the temporary file by any means (numpy, a renderer, ...). On normal
+    exit the file is fsynced and atomically replaces ``path``; on any exception, including
+    ``KeyboardInterrupt``, it is removed and the exception propagates unchanged.
+
+    Raises:
+        OutputError: the directory does not exist or is not writable, the block did not
+            create the file, or the rename failed.
+    """
+    target = Path(path)
+    directory = target.parent
+    try:
+        fd, tmp_name = tempfile.mkstemp(
+            dir=directory, prefix=f".{target.name}.", suffix=TEMP_SUFFIX
+        )
+    except OSError as exc:
+        raise OutputError(
+            f"cannot create a temporary file for {target} in {directory}: {exc}"
+        ) from exc
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        yield tmp
+        try:
+            os.chmod(tmp, _file_mode())
+            fd = os.open(tmp, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+            os.replace(tmp, target)
+        except FileNotFoundError as exc:
+            raise OutputError(
+                f"writing {target}: the temporary file {tmp} was removed before the rename"
+            ) from exc
+        except OSError as exc:
+            raise OutputError(f"cannot move the new {target} into place: {exc}") from exc
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        raise
+    try:
+        _fsync_directory(directory)
+    except OSError as exc:
+        raise OutputError(f"wrote {target} but cannot sync its directory: {exc}") from exc
+
+
+def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically; return the path."""
+    target = Path(path)
+    with atomic_path(target) as tmp:
+        try:
+            with open(tmp, "wb") as f:
+                f.write(data)
+        except OSError as exc:
+            raise OutputError(f"cannot write {target}: {exc}") from exc
+    return target
+
+
+def atomic_write_text(path: str | os.PathLike[str], text: str, encoding: str = "utf-8") -> Path:
+    """Write ``text`` to ``path`` atomically (no newline translation); return the path."""
+    return atomic_write_bytes(path, text.encode(encoding))
+
+
+def atomic_save_npz(path: str | os.PathLike[str], **arrays: ArrayLike) -> Path:
+    """Save ``arrays`` as an uncompressed ``.npz`` at ``path`` atomically; return the path.
+
+    Object arrays are refused so the file loads with ``np.load(allow_pickle=False)``.
+    """
+    target = Path(path)
+    converted = {name: np.asarray(value) for name, value in arrays.items()}
+    objects = [name for name, value in converted.items() if value.dtype.hasobject]
+    if objects:
+        raise OutputError(
+            f"cannot save {target}: arrays {objects} have object dtype, which needs pickle "
+            "to load; convert strings to a unicode array (dtype=str)"
+        )
+    buffer = io.BytesIO()
+    np.savez(buffer, allow_pickle=False, **converted)
+    return atomic_write_bytes(target, buffer.getvalue())
+
+
+def unique_run_dir(base: str | os.PathLike[str]) -> Path:
+    """Create and return an output directory that holds no earlier results.
+
+    ``base`` itself when it does not exist or is an empty directory; otherwise the first
+    of ``base-1``, ``base-2``, ... that is. A directory is claimed with an exclusive
+    ``mkdir``, so two concurrent runs that race for the same new name get different ones.
+
+    Raises:
+        OutputError: the parent cannot be created, or every candidate is taken.
+    """
+    base = Path(base)
+    try:
+        base.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(
+            f"cannot create the output directory's parent {base.parent}: {exc}"
+        ) from exc
+    for i in range(MAX_RUN_DIR_SUFFIX + 1):
+        candidate = base if i == 0 else base.with_name(f"{base.name}-{i}")
+        try:
+            candidate.mkdir()
+            return candidate
+        except FileExistsError:
+            if candidate.is_dir() and not any(candidate.iterdir()):
+                return candidate
+        except OSError as exc:
+            raise OutputError(f"cannot create the output directory {candidate}: {exc}") from exc
+    raise OutputError(
+        f"no free output directory: {base} and {base.name}-1 ... {base.name}-"
+        f"{MAX_RUN_DIR_SUFFIX} all exist and are not empty"
+    )

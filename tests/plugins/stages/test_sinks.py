@@ -1,0 +1,231 @@
+"""Trajectory, metrics and report sinks: files the user and tests rely on."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import pytest
+from retarget_plugins.stages.sinks import (
+    MetricsSink,
+    ReportSink,
+    TrajectorySink,
+    default_sinks,
+)
+
+from retarget_framework.stages.sink import RunContext, SequenceResult
+from retarget_framework.types import (
+    GeometricTargets,
+    HandCommands,
+    HumanMotion,
+    IKResult,
+    Observations,
+    RobotTrajectory,
+)
+
+NAMES = ("l_shoulder_pitch", "r_shoulder_pitch", "l_thumb", "r_thumb")
+T = 6
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(0)
+
+
+def _trajectory(q: np.ndarray, hand_states: Any = None) -> RobotTrajectory:
+    return RobotTrajectory(
+        sequence="hello",
+        q=q,
+        names=NAMES,
+        fps=30.0,
+        t=np.arange(q.shape[0]) / 30.0,
+        residual=np.linspace(0, 1e-3, q.shape[0]),
+        hand_states=hand_states,
+    )
+
+
+def _result(
+    q: np.ndarray,
+    *,
+    metrics: dict[str, Any] | None = None,
+    hand_states: Any = None,
+    nan_reasons: dict[str, str] | None = None,
+    converged: np.ndarray | None = None,
+) -> SequenceResult:
+    frames = q.shape[0]
+    obs = Observations(
+        sequence="hello",
+        fps=30.0,
+        image_size=(64, 48),
+        intrinsics=np.eye(3),
+        valid=np.ones(frames, dtype=bool),
+        sources=("demo",),
+        notes=("hand 2D missing on frame 3",),
+    )
+    zeros = np.zeros((frames, 2, 3))
+    motion = HumanMotion(
+        sequence="hello",
+        fps=30.0,
+        shoulders=zeros,
+        elbows=zeros,
+        wrists=zeros,
+        hands=np.zeros((frames, 2, 21, 3)),
+        valid=np.ones(frames, dtype=bool),
+        hand_valid=np.ones((frames, 2), dtype=bool),
+        notes=("bridged 2 frames",),
+    )
+    targets = GeometricTargets(
+        sequence="hello",
+        fps=30.0,
+        active=np.ones((frames, 2), dtype=bool),
+        palm_rotation_robot=np.tile(np.eye(3), (frames, 2, 1, 1)),
+        notes=("left elbow direction unobservable on 1 frame",),
+    )
+    ik = IKResult(
+        q_arms=q[:, :2],
+        residual=np.zeros(frames),
+        converged=np.ones(frames, dtype=bool) if converged is None else converged,
+    )
+    hands = HandCommands(channels=np.zeros((frames, 2, 1)), notes=("'four' -> 'open'",))
+    traj = _trajectory(q, hand_states)
+    robot = SimpleNamespace(
+        command_names=NAMES,
+        lower=-np.ones(4),
+        upper=np.ones(4),
+        description=SimpleNamespace(name="toybot"),
+    )
+    return SequenceResult(
+        observations=obs,
+        motion=motion,
+        targets=targets,
+        ik=ik,
+        hands=hands,
+        trajectory_before_filter=traj,
+        trajectory=traj,
+        robot=robot,  # type: ignore[arg-type]
+        metrics=metrics if metrics is not None else {"frames": frames, "sequence": "hello"},
+        warnings=["something the engine noticed"],
+        nan_reasons=nan_reasons or {},
+    )
+
+
+def _context(tmp_path: Path) -> RunContext:
+    return RunContext(
+        sequence_dir=tmp_path / "hello",
+        stages={"filter": "GaussianFilter(sigma_frames=1.25, truncate=3.0, mode='nearest')"},
+        settings={
+            "filter": {"_target_": "x.GaussianFilter", "sigma_frames": 1.25},
+            "seed": 0,
+        },
+    )
+
+
+def test_npz_keys_dtypes_and_no_pickle(tmp_path: Path, rng: np.random.Generator) -> None:
+    q = rng.uniform(-1, 1, size=(T, 4))
+    states = (("open",) * T, ("fist",) * (T - 1) + ("grasp",))
+    paths = TrajectorySink().write(_result(q, hand_states=states), _context(tmp_path))
+    assert [p.name for p in paths] == ["trajectory.npz", "trajectory.csv"]
+    with np.load(paths[0], allow_pickle=False) as data:
+        assert set(data.files) == {"q", "names", "fps", "t", "residual", "hand_states"}
+        assert all(not data[k].dtype.hasobject for k in data.files)
+        assert data["q"].dtype == np.float64
+        np.testing.assert_array_equal(data["q"], q)
+        assert data["names"].dtype.kind == "U" and tuple(data["names"]) == NAMES
+        assert float(data["fps"]) == 30.0
+        np.testing.assert_allclose(data["t"], np.arange(T) / 30.0)
+        assert data["hand_states"].dtype.kind == "U" and data["hand_states"].shape == (2, T)
+        assert data["hand_states"][1, -1] == "grasp"
+
+
+def test_npz_without_hand_states(tmp_path: Path) -> None:
+    paths = TrajectorySink().write(_result(np.zeros((T, 4))), _context(tmp_path))
+    with np.load(paths[0], allow_pickle=False) as data:
+        assert "hand_states" not in data.files
+
+
+def test_csv_round_trips_the_numbers(tmp_path: Path, rng: np.random.Generator) -> None:
+    q = rng.uniform(-3, 3, size=(T, 4)) * np.array([1, 1e-6, 1e3, 1])
+    path = TrajectorySink().write(_result(q), _context(tmp_path))[1]
+    with open(path, newline="") as f:
+        header = next(csv.reader(f))
+    assert header == ["t", *NAMES]
+    table = np.loadtxt(path, delimiter=",", skiprows=1)
+    assert table.shape == (T, 5)
+    np.testing.assert_allclose(table[:, 0], np.arange(T) / 30.0, rtol=1e-8, atol=1e-12)
+    np.testing.assert_allclose(table[:, 1:], q, rtol=1e-8)
+
+
+def test_metrics_json_keeps_nan_and_numbers(tmp_path: Path) -> None:
+    metrics = {
+        "frames": T,
+        "sequence": "hello",
+        "temporal.max_joint_step_deg": np.float64(1.5),
+        "validation.joint_limit_violations": np.int64(0),
+        "hands.grasp_onset_frame": float("nan"),
+    }
+    path = MetricsSink().write(_result(np.zeros((T, 4)), metrics=metrics), _context(tmp_path))[0]
+    loaded = json.loads(path.read_text())
+    assert list(loaded) == list(metrics)
+    assert loaded["frames"] == T and loaded["temporal.max_joint_step_deg"] == 1.5
+    assert loaded["validation.joint_limit_violations"] == 0
+    assert math.isnan(loaded["hands.grasp_onset_frame"])
+
+
+def test_report_lists_stages_metrics_reasons_and_warnings(tmp_path: Path) -> None:
+    metrics = {
+        "frames": T,
+        "sequence": "hello",
+        "temporal.max_joint_step_deg": 2.0,
+        "hands.grasp_onset_frame": float("nan"),
+        "truth.wrist_mm_mean": float("nan"),
+        "timing.ik_s": 0.25,
+    }
+    converged = np.array([True, False, True, True, True, True])
+    result = _result(
+        np.zeros((T, 4)),
+        metrics=metrics,
+        nan_reasons={"hands.grasp_onset_frame": "a signing sequence has no grasp"},
+        converged=converged,
+    )
+    path = ReportSink().write(result, _context(tmp_path))[0]
+    text = path.read_text()
+    assert "GaussianFilter(sigma_frames=1.25" in text
+    assert "filter.sigma_frames" in text and "_target_" not in text
+    assert "toybot" in text
+    for heading in ("### Temporal regularity", "### Hands", "### Timing", "### Sequence"):
+        assert heading in text
+    assert text.index("### Temporal regularity") < text.index("### Timing")
+    assert "| temporal.max_joint_step_deg | 2 |" in text
+    assert "undefined: a signing sequence has no grasp" in text
+    # every NaN metric says why, or is flagged as missing its reason
+    assert "truth.wrist_mm_mean | NaN | undefined: no reason recorded" in text
+    assert "NaN metrics without a recorded reason: truth.wrist_mm_mean" in text
+    for note in (
+        "something the engine noticed",
+        "hand 2D missing on frame 3",
+        "bridged 2 frames",
+        "left elbow direction unobservable",
+        "'four' -> 'open'",
+        "did not converge on 1 of 6 frames: 1",
+    ):
+        assert note in text
+
+
+def test_default_sinks_write_every_output_atomically(tmp_path: Path) -> None:
+    context = _context(tmp_path)
+    written = [
+        p for sink in default_sinks() for p in sink.write(_result(np.zeros((T, 4))), context)
+    ]
+    names = sorted(p.name for p in written)
+    assert names == ["metrics.json", "report.md", "trajectory.csv", "trajectory.npz"]
+    assert sorted(p.name for p in context.sequence_dir.iterdir()) == names  # no temp files
+
+
+def test_empty_trajectory_writes_header_only(tmp_path: Path) -> None:
+    path = TrajectorySink().write(_result(np.zeros((0, 4))), _context(tmp_path))[1]
+    assert path.read_text() == "t," + ",".join(NAMES) + "\n"

@@ -1,0 +1,146 @@
+"""Atomic output: old content survives a failed write, no temporary file is left behind."""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from retarget_framework.errors import RetargetError
+from retarget_framework.io import (
+    TEMP_SUFFIX,
+    OutputError,
+    atomic_path,
+    atomic_save_npz,
+    atomic_write_bytes,
+    atomic_write_text,
+    unique_run_dir,
+)
+
+
+def _leftovers(directory: Path) -> list[Path]:
+    return [p for p in directory.iterdir() if p.name.endswith(TEMP_SUFFIX)]
+
+
+def test_write_text_and_bytes_replace_content(tmp_path: Path) -> None:
+    path = tmp_path / "a.txt"
+    atomic_write_text(path, "first\n")
+    atomic_write_text(path, "second\r\n")
+    assert path.read_bytes() == b"second\r\n"  # no newline translation
+    atomic_write_bytes(path, b"\x00\x01")
+    assert path.read_bytes() == b"\x00\x01"
+    assert _leftovers(tmp_path) == []
+
+
+def test_written_file_has_umask_permissions_not_mkstemp_0600(tmp_path: Path) -> None:
+    reference = tmp_path / "plain.txt"
+    reference.write_text("x")
+    path = atomic_write_text(tmp_path / "atomic.txt", "x")
+    assert (path.stat().st_mode & 0o777) == (reference.stat().st_mode & 0o777)
+
+
+@pytest.mark.parametrize("error", [RuntimeError("boom"), KeyboardInterrupt()])
+def test_failed_writer_leaves_old_file_and_no_temp(tmp_path: Path, error: BaseException) -> None:
+    path = tmp_path / "metrics.json"
+    path.write_text('{"old": 1}')
+    with pytest.raises(type(error)), atomic_path(path) as tmp:
+        with open(tmp, "w") as f:
+            f.write('{"new": ')  # half-written
+            f.flush()
+        raise error
+    assert json.loads(path.read_text()) == {"old": 1}
+    assert _leftovers(tmp_path) == []
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["metrics.json"]
+
+
+def test_interrupt_inside_numpy_writer_keeps_old_npz(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = tmp_path / "trajectory.npz"
+    atomic_save_npz(path, q=np.zeros((2, 2)))
+
+    def interrupted(*args: object, **kwargs: object) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(np, "savez", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        atomic_save_npz(path, q=np.ones((3, 3)))
+    with np.load(path, allow_pickle=False) as data:
+        np.testing.assert_array_equal(data["q"], np.zeros((2, 2)))
+    assert _leftovers(tmp_path) == []
+
+
+def test_atomic_path_renames_on_success(tmp_path: Path) -> None:
+    path = tmp_path / "out.bin"
+    with atomic_path(path) as tmp:
+        assert tmp.parent == tmp_path and tmp != path
+        tmp.write_bytes(b"done")
+        assert not path.exists()  # nothing visible until the block succeeds
+    assert path.read_bytes() == b"done"
+    assert _leftovers(tmp_path) == []
+
+
+def test_npz_keeps_suffix_and_loads_without_pickle(tmp_path: Path) -> None:
+    path = atomic_save_npz(tmp_path / "x.npz", a=np.arange(3.0), names=np.array(["l", "r"]))
+    assert path == tmp_path / "x.npz" and path.is_file()
+    assert not (tmp_path / "x.npz.npz").exists()
+    with np.load(path, allow_pickle=False) as data:
+        assert data["names"].dtype.kind == "U"
+        np.testing.assert_array_equal(data["a"], np.arange(3.0))
+
+
+def test_npz_refuses_object_arrays(tmp_path: Path) -> None:
+    with pytest.raises(OutputError, match="object dtype"):
+        atomic_save_npz(tmp_path / "x.npz", names=np.array(["a", None], dtype=object))
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_missing_directory_is_an_error_naming_the_path(tmp_path: Path) -> None:
+    path = tmp_path / "missing" / "a.txt"
+    with pytest.raises(RetargetError, match=str(path)):
+        atomic_write_text(path, "x")
+
+
+def test_unique_run_dir_never_reuses_a_non_empty_directory(tmp_path: Path) -> None:
+    base = tmp_path / "run"
+    first = unique_run_dir(base)
+    assert first == base and first.is_dir()
+    assert unique_run_dir(base) == base  # still empty: reusable
+    (base / "metrics.json").write_text("{}")
+    second = unique_run_dir(base)
+    assert second == tmp_path / "run-1" and second.is_dir()
+    (second / "x").write_text("")
+    third = unique_run_dir(base)
+    assert third == tmp_path / "run-2"
+    (third / "x").write_text("")
+    seen = {first, second, third}
+    for _ in range(5):
+        new = unique_run_dir(base)
+        assert new not in seen and not any(new.iterdir())
+        (new / "x").write_text("")
+        seen.add(new)
+
+
+def test_unique_run_dir_skips_a_file_with_the_name(tmp_path: Path) -> None:
+    (tmp_path / "run").write_text("not a directory")
+    assert unique_run_dir(tmp_path / "run") == tmp_path / "run-1"
+
+
+def test_unique_run_dir_creates_parents(tmp_path: Path) -> None:
+    out = unique_run_dir(tmp_path / "a" / "b" / "run")
+    assert out.is_dir()
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root ignores directory permissions")
+def test_unwritable_directory_raises_output_error(tmp_path: Path) -> None:
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        with pytest.raises(OutputError, match="locked"):
+            atomic_write_text(locked / "a.txt", "x")
+    finally:
+        locked.chmod(0o700)
