@@ -343,6 +343,18 @@ class RobotKinematics:
         feats = [self.features(self.configuration_from_arms(qa)) for qa in q_arms]
         return ArmFeatures(*(np.stack([getattr(f, k) for f in feats]) for k in ArmFeatures._fields))
 
+    def frame_rotations_batch(self, q_arms: FloatArray, role: str) -> FloatArray:
+        """Rotations (T, H, 3, 3) of one named frame role ("wrist", "palm", ...) per side."""
+        import pinocchio as pin
+
+        ids = self.frame_ids[role]
+        out = np.empty((q_arms.shape[0], len(ids), 3, 3))
+        for t, qa in enumerate(q_arms):
+            pin.framesForwardKinematics(self.model, self.data, self.configuration_from_arms(qa))
+            for h, fid in enumerate(ids):
+                out[t, h] = self.data.oMf[fid].rotation
+        return out
+
     @functools.cached_property
     def reference_features(self) -> ArmFeatures:
         return self.features(self.q_reference)
