@@ -46,6 +46,7 @@ class RunConfig:
     validator: Any = None
     human: Any = None
     experiment: Any = None
+    sinks: Any = None
 
 
 @functools.cache

@@ -134,3 +134,35 @@ def angle_between_deg(a: FloatArray, b: FloatArray) -> FloatArray:
     """Angle between (..., 3) vectors [deg]."""
     c = np.sum(unit(a) * unit(b), axis=-1)
     return np.rad2deg(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+HANGING_DIRECTION_ROBOT = np.array([0.0, 0.0, -1.0])  # a relaxed forearm points down
+
+
+def active_arms(forearm_robot: FloatArray, valid: np.ndarray, threshold_deg: float) -> np.ndarray:
+    """(T, H) bool: arms whose forearm leaves the hanging direction by > threshold anywhere.
+
+    Activity is a sequence-level property (the paper solves the active arm of a
+    unilateral sequence and holds the complementary arm at its reference), broadcast
+    over frames.
+    """
+    deviation = angle_between_deg(forearm_robot, np.broadcast_to(HANGING_DIRECTION_ROBOT, forearm_robot.shape))
+    deviation = np.where(valid[:, None], deviation, 0.0)
+    per_side = np.max(deviation, axis=0, initial=0.0) > threshold_deg  # (H,)
+    return np.broadcast_to(per_side, (forearm_robot.shape[0], forearm_robot.shape[1])).copy()
+
+
+def palm_targets(
+    hands_camera: FloatArray, robot_palm_reference: FloatArray, calibration_frame: int | None
+) -> FloatArray:
+    """Palm target rotations (T, H, 3, 3) in the robot base.
+
+    With a calibration frame t0, eq. (11): R* = R_robot(t0) · R_human(t0)ᵀ · R_human(t),
+    with R_robot(t0) the robot palm at its reference configuration (the person is in the
+    matching relaxed posture at t0). Without one, the human palm frame is used as is.
+    """
+    human = rotation_camera_to_robot(palm_frames(hands_camera))  # (T, H, 3, 3)
+    if calibration_frame is None:
+        return human
+    calib = robot_palm_reference[None] @ np.swapaxes(human[calibration_frame][None], -1, -2)
+    return calib @ human

@@ -1,1 +1,12 @@
-"""Built-in plugins of retarget_framework."""
+"""Built-in hand adapter plugins."""
+
+from __future__ import annotations
+
+from retarget_framework.plugins import ConfigEntry, hookimpl
+
+
+@hookimpl
+def retarget_framework_register() -> list[ConfigEntry]:
+    from retarget_plugins.hands import hold
+
+    return [*hold.config_entries()]

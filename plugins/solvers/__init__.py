@@ -1,1 +1,19 @@
-"""Built-in plugins of retarget_framework."""
+"""Built-in IK solver plugins: ``pinocchio`` and ``placo`` (same stages, targets, limits)."""
+
+from __future__ import annotations
+
+from retarget_framework.plugins import ConfigEntry, hookimpl
+
+
+@hookimpl
+def retarget_framework_register() -> list[ConfigEntry]:
+    from retarget_plugins.solvers.pinocchio_solver import PinocchioSolverConfig
+
+    return [
+        ConfigEntry(
+            "solver",
+            "pinocchio",
+            PinocchioSolverConfig,
+            "four-stage damped least squares on Pinocchio's analytic Jacobians",
+        ),
+    ]

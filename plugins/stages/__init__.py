@@ -1,1 +1,18 @@
-"""Built-in plugins of retarget_framework."""
+"""Built-in generic stages: reconstruction, repair, targets, filters."""
+
+from __future__ import annotations
+
+from retarget_framework.plugins import ConfigEntry, hookimpl
+
+
+@hookimpl
+def retarget_framework_register() -> list[ConfigEntry]:
+    from retarget_plugins.stages import filters, reconstruction, repair, sink_entries, targets
+
+    return [
+        *reconstruction.config_entries(),
+        *repair.config_entries(),
+        *targets.config_entries(),
+        *filters.config_entries(),
+        *sink_entries.config_entries(),
+    ]

@@ -20,6 +20,7 @@ GROUPS: dict[str, str] = {
     "resample": "Filter",
     "validator": "Validator",
     "human": "HumanModel",
+    "sink": "Sink",
 }
 
 

@@ -57,7 +57,12 @@ def registered_entries() -> tuple[RegisteredEntry, ...]:
     for impl in pm.hook.retarget_framework_register.get_hookimpls():
         plugin_name = impl.plugin_name
         entries = impl.function()
-        for entry in entries or ():
+        if not isinstance(entries, list | tuple):
+            raise PluginError(
+                f"plugin {plugin_name!r}: retarget_framework_register must return a list of "
+                f"ConfigEntry, got {type(entries).__name__}"
+            )
+        for entry in entries:
             if not isinstance(entry, ConfigEntry):
                 raise PluginError(
                     f"plugin {plugin_name!r} registered {entry!r}; expected ConfigEntry"
@@ -82,8 +87,9 @@ def options(group: str) -> list[str]:
 def register_configs() -> None:
     """Store every plugin entry in Hydra's ConfigStore (once per process).
 
-    Each entry is stored as ``<group>/<name>`` (selectable directly, so a third-party
-    plugin needs no YAML) and as ``<group>/base_<name>`` for YAML presets that extend it.
+    Each entry is stored as ``<group>/base_<name>`` for YAML presets that extend it, and as
+    ``<group>/<name>`` (selectable directly, so a third-party plugin needs no YAML) unless
+    this project's ``conf/`` ships a preset of that name.
     """
     from hydra.core.config_store import ConfigStore
 
@@ -93,5 +99,14 @@ def register_configs() -> None:
     cs = ConfigStore.instance()
     for reg in registered_entries():
         e = reg.entry
-        cs.store(group=e.group, name=e.name, node=e.node, provider=reg.plugin)
         cs.store(group=e.group, name=f"base_{e.name}", node=e.node, provider=reg.plugin)
+        if not _has_yaml_preset(e.group, e.name):
+            cs.store(group=e.group, name=e.name, node=e.node, provider=reg.plugin)
+
+
+def _has_yaml_preset(group: str, name: str) -> bool:
+    """True when ``conf/<group>/<name>.yaml`` exists: the preset extends ``base_<name>``
+    and must not be shadowed by (or merged with) a ConfigStore node of the same name."""
+    from importlib.resources import files
+
+    return files("retarget_conf").joinpath(group, f"{name}.yaml").is_file()

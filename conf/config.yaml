@@ -1,0 +1,26 @@
+# Primary config of `retarget`. The robot and the solver are not chosen here: add them on
+# the command line with `+robot=<name> +solver=<name>` (`retarget-plugins` lists them).
+defaults:
+  - run_schema
+  - observer: demo
+  - reconstruction: framewise
+  - repair: none
+  - targets: relative_geometry
+  - hands: none
+  - filter: gaussian
+  - resample: none
+  - sink@sinks.trajectory: trajectory
+  - sink@sinks.metrics: metrics
+  - sink@sinks.report: report
+  - _self_
+
+seed: 0
+progress: true
+output:
+  dir: null
+  video: false
+  rerun: false
+
+hydra:
+  job:
+    chdir: false

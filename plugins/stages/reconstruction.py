@@ -1,0 +1,96 @@
+"""Reconstructors. ``framewise`` takes the frame-wise 3D initialisation as is (the paper's
+SAM 3D Body baseline), bridging frames where it is missing."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from retarget_framework.errors import InputError
+from retarget_framework.plugins import ConfigEntry
+from retarget_framework.stages.reconstructor import Reconstructor
+from retarget_framework.temporal import bridge_gaps, canonical_hands
+from retarget_framework.types import BODY_KEYPOINTS, HumanMotion, Observations
+
+_KP = {name: i for i, name in enumerate(BODY_KEYPOINTS)}
+
+
+@dataclass
+class FramewiseConfig:
+    _target_: str = "retarget_plugins.stages.reconstruction.Framewise"
+
+
+class Framewise(Reconstructor):
+    """The frame-wise 3D estimate, with invalid/missing frames bridged by interpolation."""
+
+    def reconstruct(self, observations: Observations) -> HumanMotion:
+        obs = observations
+        if obs.init_body_3d is None:
+            raise InputError(
+                f"sequence {obs.sequence!r}: reconstruction=framewise needs a frame-wise 3D "
+                f"initialisation, which sources {list(obs.sources)} do not provide; add a "
+                "source with 3D keypoints (e.g. observer=sam3d_body) or choose another "
+                "reconstruction"
+            )
+        body = obs.init_body_3d.copy()
+        body[~obs.valid] = np.nan
+        notes: list[str] = list(obs.notes)
+
+        def joints(kind: str) -> np.ndarray:
+            return np.stack([body[:, _KP[f"left_{kind}"]], body[:, _KP[f"right_{kind}"]]], axis=1)
+
+        arms = np.concatenate([joints("shoulder"), joints("elbow"), joints("wrist")], axis=1)
+        arms, arm_bridged = bridge_gaps(arms.reshape(obs.frames, -1))
+        arms = arms.reshape(obs.frames, 6, 3)
+        if arm_bridged is None:
+            raise InputError(
+                f"sequence {obs.sequence!r}: no frame has shoulders, elbows and wrists in 3D"
+            )
+        valid = obs.valid & np.all(np.isfinite(joints("wrist")), axis=(1, 2))
+        notes += [f"arms bridged over frames {a}-{b}" for a, b in arm_bridged]
+        shoulders, elbows, wrists = arms[:, 0:2], arms[:, 2:4], arms[:, 4:6]
+        if obs.init_hand_3d is not None:
+            hands_raw = obs.init_hand_3d.copy()
+            hands_raw[~obs.valid] = np.nan
+        else:
+            hands_raw = np.full((obs.frames, 2, 21, 3), np.nan)
+        hand_valid = np.all(np.isfinite(hands_raw), axis=(2, 3))
+        hands = np.empty_like(hands_raw)
+        for side in range(2):
+            # Hands are bridged in wrist-local coordinates so a gap follows the arm.
+            local = hands_raw[:, side] - hands_raw[:, side, :1]
+            filled, spans = bridge_gaps(local.reshape(obs.frames, -1))
+            if spans is None:
+                hands[:, side] = canonical_hands(elbows[:, side], wrists[:, side], side)
+                notes.append(f"{('left', 'right')[side]} hand never seen: held at a neutral hand")
+                continue
+            hands[:, side] = filled.reshape(obs.frames, 21, 3) + wrists[:, side, None]
+            notes += [f"{('left', 'right')[side]} hand bridged over frames {a}-{b}" for a, b in spans]
+        neck = None
+        if np.isfinite(body[:, _KP["neck"]]).any():
+            neck_filled, _ = bridge_gaps(body[:, _KP["neck"]])
+            neck = neck_filled
+        return HumanMotion(
+            sequence=obs.sequence,
+            fps=obs.fps,
+            shoulders=shoulders,
+            elbows=elbows,
+            wrists=wrists,
+            hands=hands,
+            valid=valid,
+            hand_valid=hand_valid,
+            neck=neck,
+            notes=tuple(notes),
+        )
+
+
+def config_entries() -> list[ConfigEntry]:
+    return [
+        ConfigEntry(
+            "reconstruction",
+            "framewise",
+            FramewiseConfig,
+            "frame-wise 3D initialisation taken as is (baseline), gaps bridged",
+        )
+    ]

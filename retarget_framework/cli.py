@@ -1,0 +1,175 @@
+"""Command line: ``retarget`` (a Hydra app) and ``retarget-plugins``."""
+
+from __future__ import annotations
+
+import logging
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+from retarget_framework.errors import ConfigError, RetargetError, choices
+
+log = logging.getLogger("retarget")
+
+REQUIRED_GROUPS = ("robot", "solver")
+_GROUP_ARG = re.compile(r"^\+{0,2}(?P<group>[a-z_]+)=(?P<value>[^\s]*)$")
+
+
+def _selected(argv: list[str], group: str) -> list[str] | None:
+    """Options a command line selects for ``group`` (comma sweeps split), or None."""
+    for arg in argv:
+        m = _GROUP_ARG.match(arg)
+        if m and m.group("group") == group:
+            value = m.group("value")
+            if value.startswith(("choice(", "range(", "glob(")):
+                return []  # a sweep function: let Hydra resolve it
+            return [v for v in value.split(",") if v]
+    return None
+
+
+def check_arguments(argv: list[str]) -> None:
+    """Fail early, listing what is installed, when robot/solver are missing or unknown."""
+    from retarget_framework.plugins import GROUPS, options
+
+    if any(a in ("--help", "-h", "--info", "--cfg", "-c", "--hydra-help") for a in argv):
+        return
+    missing = [g for g in REQUIRED_GROUPS if _selected(argv, g) is None]
+    if missing:
+        lines = [f"retarget needs {' and '.join('+' + g + '=<name>' for g in missing)}."]
+        for group in REQUIRED_GROUPS:
+            lines.append(f"  installed {group}s: {choices(options(group))}")
+        lines.append("example: retarget +robot=haier_s01 +solver=placo")
+        raise ConfigError("\n".join(lines))
+    for group in GROUPS:
+        chosen = _selected(argv, group)
+        if not chosen:
+            continue
+        valid = options(group)
+        for name in chosen:
+            if name not in valid and not Path(name).suffix:
+                raise ConfigError(f"unknown {group} {name!r}; installed {group}s: {choices(valid)}")
+
+
+def _instantiate_all(cfg: Any) -> tuple[Any, dict[str, Any]]:
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    from retarget_framework.engine import Pipeline
+
+    def build(node: Any, what: str) -> Any:
+        if node is None:
+            raise ConfigError(f"no {what} selected; add {what}=<name>")
+        try:
+            return instantiate(node, _convert_="all")
+        except RetargetError:
+            raise
+        except Exception as exc:  # Hydra wraps constructor errors in InstantiationException
+            cause = exc.__cause__ if isinstance(exc.__cause__, RetargetError) else None
+            if cause is not None:
+                raise cause from exc
+            raise ConfigError(f"cannot build {what}: {exc}") from exc
+
+    validators = []
+    if cfg.get("validator") is not None:
+        validators.append(build(cfg.validator, "validator"))
+    sinks = {name: build(node, f"sinks.{name}") for name, node in (cfg.get("sinks") or {}).items()}
+    pipe = Pipeline(
+        observer=build(cfg.observer, "observer"),
+        reconstructor=build(cfg.reconstruction, "reconstruction"),
+        repairer=build(cfg.repair, "repair"),
+        targets=build(cfg.targets, "targets"),
+        solver=build(cfg.solver, "solver"),
+        robot=build(cfg.robot, "robot"),
+        hands=build(cfg.hands, "hands"),
+        filter=build(cfg.filter, "filter"),
+        resample=build(cfg.resample, "resample"),
+        sinks=sinks,
+        validators=validators,
+        calibration_frame=int(cfg.targets.get("calibration_frame", 0)),
+    )
+    settings = OmegaConf.to_container(cfg, resolve=True)
+    assert isinstance(settings, dict)
+    return pipe, settings
+
+
+def run_config(cfg: Any) -> dict[str, Any]:
+    """Build the pipeline from a composed config and run it (used by the CLI and tests)."""
+    from retarget_framework import progress
+    from retarget_framework.engine import run
+
+    progress.set_enabled(bool(cfg.get("progress", True)))
+    pipe, settings = _instantiate_all(cfg)
+    if cfg.output.dir:
+        out = Path(cfg.output.dir)
+    else:
+        from hydra.core.hydra_config import HydraConfig
+
+        out = Path(HydraConfig.get().runtime.output_dir)
+    return run(pipe, out, settings)
+
+
+def _task(cfg: Any) -> None:
+    try:
+        summary = run_config(cfg)
+    except RetargetError as exc:
+        log.error("%s", exc)
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(1)
+    for name, metrics in summary["sequences"].items():
+        log.info(
+            "%s: %d frames, upper arm %.2f°, forearm %.2f°, palm %.2f°, %d limit violations",
+            name,
+            metrics["frames"],
+            metrics["retarget.upper_arm_deg_mean"],
+            metrics["retarget.forearm_deg_mean"],
+            metrics["retarget.palm_deg_mean"],
+            metrics["validation.joint_limit_violations"],
+        )
+    print(f"results written to {summary['output_dir']}")
+
+
+def main() -> None:
+    """Entry point of ``retarget``."""
+    import hydra
+
+    from retarget_framework.plugins import register_configs
+
+    try:
+        register_configs()
+        check_arguments(sys.argv[1:])
+    except RetargetError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    app = hydra.main(config_path="pkg://retarget_conf", config_name="config", version_base="1.3")(
+        _task
+    )
+    app()
+
+
+def plugins_main(argv: list[str] | None = None) -> None:
+    """Entry point of ``retarget-plugins``: list every installed plugin option."""
+    import argparse
+
+    from retarget_framework.plugins import registered_entries
+
+    parser = argparse.ArgumentParser(
+        prog="retarget-plugins", description="List the installed retarget_framework plugins."
+    )
+    parser.add_argument("--group", help="only this config group")
+    args = parser.parse_args(argv)
+    try:
+        entries = registered_entries()
+    except RetargetError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    rows = [
+        (r.entry.group, r.entry.name, r.distribution, r.entry.description)
+        for r in entries
+        if args.group is None or r.entry.group == args.group
+    ]
+    widths = [max([len(h)] + [len(row[i]) for row in rows]) for i, h in enumerate(("group", "name", "provider"))]
+    header = ("group", "name", "provider")
+    print("  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True)) + "  description")
+    for row in rows:
+        print("  ".join(c.ljust(w) for c, w in zip(row[:3], widths, strict=True)) + "  " + row[3])

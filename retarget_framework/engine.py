@@ -1,0 +1,246 @@
+"""The engine: runs the configured stages over every sequence, generically.
+
+It knows the stage ABCs only; every stage object comes from ``hydra.utils.instantiate``
+of the selected config entry. Per sequence, with per-stage timing:
+
+observe → reconstruct → repair → targets → ik → hands → filter → (metrics) → resample
+→ validate → sinks
+
+Retargeting metrics are taken on the conditioned trajectory before resampling (the
+paper's common output stage), so their frames align with the human motion.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from retarget_framework.errors import ConfigError, RetargetError
+from retarget_framework.io import atomic_write_text, unique_run_dir
+from retarget_framework.metrics import retarget_errors, retarget_metrics
+from retarget_framework.metrics_temporal import (
+    temporal_metrics,
+    temporal_nan_reasons,
+    validation_basic,
+)
+from retarget_framework.robot import Robot, RobotKinematics
+from retarget_framework.stages import (
+    Filter,
+    HandAdapter,
+    IKSolver,
+    Observer,
+    Reconstructor,
+    Repairer,
+    RunContext,
+    SequenceResult,
+    Sink,
+    TargetExtractor,
+    Validator,
+)
+from retarget_framework.types import (
+    HandCommands,
+    Observations,
+    RobotTrajectory,
+)
+
+log = logging.getLogger(__name__)
+
+TIMED_STAGES = (
+    "observe",
+    "reconstruct",
+    "repair",
+    "targets",
+    "ik",
+    "hands",
+    "filter",
+    "validate",
+    "sinks",
+)
+INCOMPLETE_MARKER = "INCOMPLETE"  # present in a run directory until every sequence is written
+
+
+@dataclass
+class Pipeline:
+    """The instantiated stages of one run."""
+
+    observer: Observer
+    reconstructor: Reconstructor
+    repairer: Repairer
+    targets: TargetExtractor
+    solver: IKSolver
+    robot: Robot
+    hands: HandAdapter
+    filter: Filter
+    resample: Filter
+    sinks: dict[str, Sink]
+    validators: list[Validator] = field(default_factory=list)
+    calibration_frame: int = 0
+
+    def describe(self) -> dict[str, str]:
+        stages: dict[str, Any] = {
+            "observer": self.observer,
+            "reconstruction": self.reconstructor,
+            "repair": self.repairer,
+            "targets": self.targets,
+            "solver": self.solver,
+            "robot": self.robot,
+            "hands": self.hands,
+            "filter": self.filter,
+            "resample": self.resample,
+        }
+        for i, v in enumerate(self.validators):
+            stages[f"validator[{i}]"] = v
+        for name, sink in self.sinks.items():
+            stages[f"sink.{name}"] = sink
+        return {k: repr(v) for k, v in stages.items()}
+
+
+class _Clock:
+    def __init__(self) -> None:
+        self.seconds: dict[str, float] = dict.fromkeys(TIMED_STAGES, 0.0)
+
+    @contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[name] += time.perf_counter() - start
+
+
+def _trajectory(
+    sequence: str,
+    robot: RobotKinematics,
+    q_arms: np.ndarray,
+    hands: HandCommands,
+    fps: float,
+    residual: np.ndarray,
+) -> RobotTrajectory:
+    T = q_arms.shape[0]
+    q = np.empty((T, robot.n_commands))
+    q[:, : robot.arm_dof] = q_arms
+    for side in range(2):
+        q[:, robot.hand_slice(side)] = hands.channels[:, side]
+    return RobotTrajectory(
+        sequence=sequence,
+        q=q,
+        names=robot.command_names,
+        fps=fps,
+        t=np.arange(T) / fps,
+        residual=residual,
+        hand_states=hands.states,
+    )
+
+
+def run_sequence(
+    pipe: Pipeline, observations: Observations, clock: _Clock, out_dir: Path, settings: dict
+) -> dict[str, Any]:
+    """Run every stage after observation on one sequence and write its outputs."""
+    robot = pipe.robot.kinematics
+    seq = observations.sequence
+    with clock.stage("reconstruct"):
+        motion = pipe.reconstructor.reconstruct(observations)
+    with clock.stage("repair"):
+        repaired = pipe.repairer.repair(motion)
+        motion = repaired.motion
+    with clock.stage("targets"):
+        targets = pipe.targets.extract(motion, robot)
+    with clock.stage("ik"):
+        ik = pipe.solver.solve(targets, robot)
+    with clock.stage("hands"):
+        hands = pipe.hands.adapt(motion, robot)
+    raw = _trajectory(seq, robot, ik.q_arms, hands, motion.fps, ik.residual)
+    with clock.stage("filter"):
+        conditioned = pipe.filter.apply(raw, robot)
+        final = pipe.resample.apply(conditioned, robot)
+    metrics: dict[str, Any] = {"sequence": seq, "frames": observations.frames}
+    nan_reasons: dict[str, str] = {}
+    errors = retarget_errors(
+        motion, conditioned.q[:, : robot.arm_dof], robot, targets.active, pipe.calibration_frame
+    )
+    m, reasons = retarget_metrics(errors, targets.active, motion.valid)
+    metrics.update(m)
+    nan_reasons.update(reasons)
+    arm = slice(0, robot.arm_dof)
+    metrics.update(temporal_metrics(raw.q, conditioned.q, arm))
+    nan_reasons.update(temporal_nan_reasons(raw.frames, conditioned.frames, robot.arm_dof))
+    metrics["reconstruction.roundtrip_outliers_before"] = repaired.outliers_before
+    metrics["reconstruction.roundtrip_outliers_after"] = repaired.outliers_after
+    with clock.stage("validate"):
+        metrics.update(validation_basic(final.q, robot.lower, robot.upper))
+        for validator in pipe.validators:
+            metrics.update(validator.validate(final, robot))
+    warnings = [*motion.notes, *targets.notes, *hands.notes]
+    unconverged = int((~ik.converged).sum())
+    if unconverged:
+        warnings.append(f"IK stopped at its iteration budget on {unconverged} frame(s)")
+    seq_dir = out_dir / seq
+    seq_dir.mkdir(parents=True, exist_ok=True)
+    for key in TIMED_STAGES:
+        metrics[f"timing.{key}_s"] = clock.seconds[key]
+    total = sum(clock.seconds.values())
+    metrics["timing.frames_per_second"] = observations.frames / total if total > 0 else float("nan")
+    result = SequenceResult(
+        observations=observations,
+        motion=motion,
+        targets=targets,
+        ik=ik,
+        hands=hands,
+        trajectory_before_filter=raw,
+        trajectory=final,
+        robot=robot,
+        metrics=metrics,
+        warnings=warnings,
+        nan_reasons=nan_reasons,
+    )
+    context = RunContext(sequence_dir=seq_dir, stages=pipe.describe(), settings=settings)
+    with clock.stage("sinks"):
+        # Sinks run in configuration order (the trajectory first), so a failing later sink
+        # cannot lose the trajectory.
+        for name, sink in pipe.sinks.items():
+            try:
+                sink.write(result, context)
+            except RetargetError:
+                raise
+            except Exception as exc:
+                raise RetargetError(f"sink {name!r} failed on sequence {seq!r}: {exc}") from exc
+    metrics["timing.sinks_s"] = clock.seconds["sinks"]
+    return metrics
+
+
+def resolve_output_dir(requested: Path) -> Path:
+    """The directory results go to; a directory holding an earlier run is never reused."""
+    requested = requested.resolve()
+    if (requested / "summary.json").exists() or any(requested.glob("*/trajectory.npz")):
+        return unique_run_dir(requested)
+    requested.mkdir(parents=True, exist_ok=True)
+    return requested
+
+
+def run(pipe: Pipeline, out_dir: Path, settings: dict[str, Any]) -> dict[str, Any]:
+    """Run every sequence of the observer; write ``summary.json``; return the summary."""
+    out_dir = resolve_output_dir(out_dir)
+    marker = out_dir / INCOMPLETE_MARKER
+    atomic_write_text(marker, "this run has not finished; its results may be partial\n")
+    summary: dict[str, Any] = {"sequences": {}}
+    names = pipe.observer.sequences()
+    if not names:
+        raise ConfigError("the observer selected no sequence")
+    for name in names:
+        clock = _Clock()
+        with clock.stage("observe"):
+            observations = pipe.observer.observe(name)
+        log.info("sequence %s: %d frames at %.1f fps", name, observations.frames, observations.fps)
+        summary["sequences"][name] = run_sequence(pipe, observations, clock, out_dir, settings)
+    atomic_write_text(out_dir / "summary.json", json.dumps(summary, indent=2, sort_keys=True))
+    marker.unlink()
+    summary["output_dir"] = str(out_dir)
+    return summary

@@ -1,0 +1,270 @@
+"""The per-frame geometric IK objective of the paper's eq. (14), with analytic Jacobians.
+
+Every solver evaluates the same :class:`FrameObjective`, so residuals are comparable
+across solvers. The objective is a sum of squared residual blocks ``r_i(q)``; each block
+is scaled by the square root of its weight, so ``cost = ||r||²``:
+
+====================  ==========================================  ===========
+term                  residual                                    units
+====================  ==========================================  ===========
+``upper_arm``         u_R(q) - u*                                  unit vector
+``forearm``           f_R(q) - f*                                  unit vector
+``bend``              sqrt(w_b) (b_R(q) - b*)                      unit vector
+``flexion``           theta_R(q) - theta*                          rad
+``palm``              log(R*ᵀ R_R(q))                              rad
+``position``          p_R(q) - p* (elbow, wrist; baseline only)    m
+``bilateral``         r_x^R - r_x^H, r_y^R - r_y^H                 shoulder widths
+``regularization``    q - q_anchor (free joints)                   rad
+====================  ==========================================  ===========
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from retarget_framework.geometry import EPS_LENGTH
+from retarget_framework.robot import RobotKinematics
+from retarget_framework.types import LEFT, N_HANDS, RIGHT, FloatArray, GeometricTargets
+
+ARM_TERMS = ("upper_arm", "forearm", "bend", "flexion", "position")
+ALL_TERMS = (*ARM_TERMS, "palm", "bilateral")
+MIN_SIN_FLEXION = 1e-6  # below this dθ/dq is undefined (arm straight); the term is dropped
+
+
+@dataclass
+class ObjectiveWeights:
+    """Weights λ of eq. (14); shared by every solver's config (unfrozen: Hydra overrides).
+
+    Attributes:
+        upper_arm, forearm: λ_u, λ_f [cost / unit²].
+        bend: λ_b, further scaled per frame by the observability weight w_b.
+        flexion: λ_θ [cost / rad²].
+        palm: λ_R [cost / rad²].
+        position: elbow/wrist position weight of the absolute-position baseline [cost / m²].
+        bilateral_x, bilateral_y: λ_x, λ_y of eq. (8) [cost / shoulder-width²].
+        regularization: pull toward the stage's anchor configuration [cost / rad²].
+    """
+
+    upper_arm: float = 1.0
+    forearm: float = 1.0
+    bend: float = 0.2
+    flexion: float = 0.2
+    palm: float = 0.3
+    position: float = 25.0
+    bilateral_x: float = 0.5
+    bilateral_y: float = 2.0
+    regularization: float = 1e-4
+
+
+class FrameTargets(NamedTuple):
+    """One frame's slice of :class:`GeometricTargets` (arrays per side, H first)."""
+
+    active: np.ndarray  # (H,) bool
+    palm_rotation: FloatArray  # (H, 3, 3)
+    palm_weight: FloatArray  # (H,)
+    upper_arm: FloatArray | None  # (H, 3)
+    forearm: FloatArray | None
+    flexion: FloatArray | None  # (H,)
+    bend_dir: FloatArray | None  # (H, 3)
+    bend_weight: FloatArray | None  # (H,)
+    elbow_position: FloatArray | None  # (H, 3)
+    wrist_position: FloatArray | None  # (H, 3)
+    relation: FloatArray | None  # (2,)
+    bilateral_weight: float
+
+
+def frame_targets(targets: GeometricTargets, t: int) -> FrameTargets:
+    """Slice frame ``t`` out of a sequence's targets."""
+
+    def pick(a: FloatArray | None) -> FloatArray | None:
+        return None if a is None else a[t]
+
+    return FrameTargets(
+        active=targets.active[t],
+        palm_rotation=targets.palm_rotation_robot[t],
+        palm_weight=(
+            np.ones(N_HANDS) if targets.palm_weight is None else targets.palm_weight[t]
+        ),
+        upper_arm=pick(targets.upper_arm_dir_robot),
+        forearm=pick(targets.forearm_dir_robot),
+        flexion=pick(targets.elbow_flexion_rad),
+        bend_dir=pick(targets.elbow_bend_dir_robot),
+        bend_weight=pick(targets.elbow_bend_weight),
+        elbow_position=pick(targets.elbow_position_robot),
+        wrist_position=pick(targets.wrist_position_robot),
+        relation=pick(targets.wrist_relation),
+        bilateral_weight=(
+            0.0 if targets.bilateral_weight is None else float(targets.bilateral_weight[t])
+        ),
+    )
+
+
+def _unit_jacobian(v: FloatArray, Jv: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Unit vector n = v/|v| and dn/dq = (I - n nᵀ) Jv / |v|."""
+    norm = float(np.linalg.norm(v))
+    if norm < EPS_LENGTH:
+        return np.zeros(3), np.zeros_like(Jv)
+    n = v / norm
+    return n, (Jv - np.outer(n, n @ Jv)) / norm
+
+
+class FrameObjective:
+    """Evaluates eq. (14) and its Jacobian w.r.t. the arm joints (A,) for one frame.
+
+    ``terms`` selects the residual blocks of a stage; ``free`` (A,) masks the joints a stage
+    may move (columns of fixed joints are zero); the regularization pulls free joints toward
+    ``anchor`` (A,).
+    """
+
+    def __init__(self, robot: RobotKinematics, weights: ObjectiveWeights) -> None:
+        import pinocchio as pin
+
+        self._pin = pin
+        self.robot = robot
+        self.weights = weights
+        self.model = robot.model
+        self.data = robot.model.createData()
+        self._q_full = robot.q_reference.copy()
+        wrist_parent = [robot.model.frames[f].parentJoint for f in robot.frame_ids["wrist"]]
+        arm_joint_ids = [robot.model.getJointId(n) for n in robot.command_names[: robot.arm_dof]]
+        support: set[int] = set()
+        for jid in wrist_parent:
+            support.update(int(j) for j in robot.model.supports[jid])
+        # Proximal joints move the wrist centre; distal (wrist) joints only orient the hand.
+        self.proximal = np.array([jid in support for jid in arm_joint_ids])
+        self.side_mask = np.zeros((N_HANDS, robot.arm_dof), dtype=bool)
+        for side in range(N_HANDS):
+            self.side_mask[side, robot.arm_slice(side)] = True
+        self.shoulder_width = robot.shoulder_width
+
+    # -- kinematics -----------------------------------------------------------------------
+    def _kinematics(self, q_arms: FloatArray, jacobians: bool) -> None:
+        pin = self._pin
+        self._q_full[self.robot.arm_q_index] = q_arms
+        if jacobians:
+            pin.computeJointJacobians(self.model, self.data, self._q_full)
+            pin.updateFramePlacements(self.model, self.data)
+        else:
+            pin.framesForwardKinematics(self.model, self.data, self._q_full)
+
+    def _frame(self, role: str, side: int, jacobians: bool) -> tuple[FloatArray, FloatArray, FloatArray | None]:
+        """Position (3,), rotation (3, 3) and, if asked, the 6×A world-aligned Jacobian."""
+        pin = self._pin
+        fid = self.robot.frame_ids[role][side]
+        placement = self.data.oMf[fid]
+        J = None
+        if jacobians:
+            J6 = pin.getFrameJacobian(
+                self.model, self.data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+            )
+            J = np.asarray(J6)[:, self.robot.arm_v_index]
+        return np.asarray(placement.translation), np.asarray(placement.rotation), J
+
+    # -- objective ------------------------------------------------------------------------
+    def evaluate(
+        self,
+        q_arms: FloatArray,
+        ft: FrameTargets,
+        terms: Iterable[str],
+        free: np.ndarray,
+        anchor: FloatArray,
+        jacobians: bool = True,
+        regularize: bool = True,
+    ) -> tuple[FloatArray, FloatArray | None]:
+        """Stacked residual r (m,) and, if asked, Jacobian (m, A) with fixed columns zeroed."""
+        terms = set(terms)
+        w = self.weights
+        self._kinematics(q_arms, jacobians)
+        rows: list[FloatArray] = []
+        jac_rows: list[FloatArray] = []
+        A = self.robot.arm_dof
+        zero = np.zeros((3, A))
+
+        def add(r: FloatArray, J: FloatArray | None, weight: float) -> None:
+            if weight <= 0.0:
+                return
+            s = np.sqrt(weight)
+            rows.append(s * np.atleast_1d(r))
+            if jacobians:
+                assert J is not None
+                jac_rows.append(s * np.atleast_2d(J))
+
+        wrists: dict[int, tuple[FloatArray, FloatArray | None]] = {}
+        for side in (LEFT, RIGHT):
+            if not ft.active[side]:
+                continue
+            pS, _, JS = self._frame("shoulder", side, jacobians)
+            pE, _, JE = self._frame("elbow", side, jacobians)
+            pW, _, JW = self._frame("wrist", side, jacobians)
+            wrists[side] = (pW, None if JW is None else JW[:3])
+            JSl = zero if JS is None else JS[:3]
+            JEl = zero if JE is None else JE[:3]
+            JWl = zero if JW is None else JW[:3]
+            u, Ju = _unit_jacobian(pE - pS, JEl - JSl)
+            f, Jf = _unit_jacobian(pW - pE, JWl - JEl)
+            if "upper_arm" in terms and ft.upper_arm is not None:
+                add(u - ft.upper_arm[side], Ju, w.upper_arm)
+            if "forearm" in terms and ft.forearm is not None:
+                add(f - ft.forearm[side], Jf, w.forearm)
+            c = float(np.clip(u @ f, -1.0, 1.0))
+            if "flexion" in terms and ft.flexion is not None:
+                theta = float(np.arccos(c))
+                sin_t = np.sqrt(max(0.0, 1.0 - c * c))
+                if sin_t > MIN_SIN_FLEXION:
+                    Jtheta = -(f @ Ju + u @ Jf) / sin_t
+                    add(np.array([theta - ft.flexion[side]]), Jtheta[None, :], w.flexion)
+            if "bend" in terms and ft.bend_dir is not None and ft.bend_weight is not None:
+                g = f - c * u
+                Jg = Jf - np.outer(u, f @ Ju + u @ Jf) - c * Ju
+                b, Jb = _unit_jacobian(g, Jg)
+                if np.linalg.norm(g) > MIN_SIN_FLEXION:
+                    add(b - ft.bend_dir[side], Jb, w.bend * float(ft.bend_weight[side]))
+            if "position" in terms and ft.wrist_position is not None:
+                add(pW - ft.wrist_position[side], JWl, w.position)
+            if "position" in terms and ft.elbow_position is not None:
+                add(pE - ft.elbow_position[side], JEl, w.position)
+            if "palm" in terms:
+                _, R, JP = self._frame("palm", side, jacobians)
+                rel = ft.palm_rotation[side].T @ R
+                e = np.asarray(self._pin.log3(rel))
+                Je = None
+                if jacobians:
+                    assert JP is not None
+                    Je = np.asarray(self._pin.Jlog3(rel)) @ (R.T @ JP[3:])
+                add(e, Je, w.palm * float(ft.palm_weight[side]))
+        if (
+            "bilateral" in terms
+            and ft.relation is not None
+            and ft.bilateral_weight > 0.0
+            and len(wrists) == N_HANDS
+        ):
+            (pL, JL), (pR, JR) = wrists[LEFT], wrists[RIGHT]
+            d = self.shoulder_width
+            dy, dz = pR[1] - pL[1], pR[2] - pL[2]
+            sign = 1.0 if dy >= 0.0 else -1.0
+            Jx = Jz = None
+            if jacobians:
+                assert JL is not None and JR is not None
+                Jx = (sign * (JR[1] - JL[1]) / d)[None, :]
+                Jz = ((JR[2] - JL[2]) / d)[None, :]
+            weight = ft.bilateral_weight
+            add(np.array([abs(dy) / d - ft.relation[0]]), Jx, w.bilateral_x * weight)
+            add(np.array([dz / d - ft.relation[1]]), Jz, w.bilateral_y * weight)
+        if regularize and w.regularization > 0.0:
+            add((q_arms - anchor) * free, np.diag(free.astype(np.float64)), w.regularization)
+        r = np.concatenate(rows) if rows else np.zeros(0)
+        if not jacobians:
+            return r, None
+        J = np.vstack(jac_rows) if jac_rows else np.zeros((0, A))
+        J[:, ~free] = 0.0
+        return r, J
+
+    def cost(self, q_arms: FloatArray, ft: FrameTargets, terms: Iterable[str] = ALL_TERMS) -> float:
+        """Full-objective value (no regularization) — the residual every solver reports."""
+        free = np.ones(self.robot.arm_dof, dtype=bool)
+        r, _ = self.evaluate(q_arms, ft, terms, free, q_arms, jacobians=False, regularize=False)
+        return float(r @ r)
