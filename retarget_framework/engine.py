@@ -202,10 +202,13 @@ def run_sequence(
         nan_reasons=nan_reasons,
     )
     context = RunContext(sequence_dir=seq_dir, stages=pipe.describe(), settings=settings)
+    sinks_start = time.perf_counter()
     with clock.stage("sinks"):
         # Sinks run in configuration order (the trajectory first), so a failing later sink
         # cannot lose the trajectory.
         for name, sink in pipe.sinks.items():
+            # metrics.json holds the time of the sinks that ran before it.
+            metrics["timing.sinks_s"] = clock.seconds["sinks"] + (time.perf_counter() - sinks_start)
             try:
                 sink.write(result, context)
             except RetargetError:

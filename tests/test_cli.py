@@ -1,0 +1,81 @@
+"""The command line as a user runs it (subprocesses of the installed console scripts)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+RETARGET = [sys.executable, "-c", "from retarget_framework.cli import main; main()"]
+PLUGINS = [sys.executable, "-c", "from retarget_framework.cli import plugins_main; plugins_main()"]
+
+
+def _run(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([*args], capture_output=True, text=True, timeout=900)
+
+
+def test_bare_retarget_lists_robots_and_solvers() -> None:
+    out = _run(*RETARGET)
+    assert out.returncode != 0
+    assert "+robot=<name>" in out.stderr and "'haier_s01'" in out.stderr
+    assert "'pinocchio'" in out.stderr and "'placo'" in out.stderr
+
+
+def test_unknown_robot_lists_valid_ones() -> None:
+    out = _run(*RETARGET, "+robot=haier_s02", "+solver=placo")
+    assert out.returncode != 0
+    assert "unknown robot 'haier_s02'" in out.stderr and "'haier_s01'" in out.stderr
+
+
+def test_unknown_solver_lists_valid_ones() -> None:
+    out = _run(*RETARGET, "+robot=haier_s01", "+solver=ikfast")
+    assert out.returncode != 0
+    assert "unknown solver 'ikfast'" in out.stderr and "'pinocchio'" in out.stderr
+
+
+def test_plugins_listing() -> None:
+    out = _run(*PLUGINS)
+    assert out.returncode == 0
+    lines = out.stdout.splitlines()
+    assert lines[0].split()[:3] == ["group", "name", "provider"]
+    assert any(line.split()[:3] == ["robot", "haier_s01", "retarget-framework"] for line in lines)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("solver", ["pinocchio", "placo"])
+def test_main_job_writes_the_output_contract(solver: str, tmp_path: Path) -> None:
+    out = _run(
+        *RETARGET,
+        "+robot=haier_s01",
+        f"+solver={solver}",
+        "observer.sequence=person",
+        f"output.dir={tmp_path}",
+        "progress=false",
+    )
+    assert out.returncode == 0, out.stderr
+    seq = tmp_path / "person"
+    with np.load(seq / "trajectory.npz", allow_pickle=False) as npz:
+        q, names = npz["q"], npz["names"]
+        assert q.shape[1] == 26 and len(names) == 26 and np.all(np.isfinite(q))
+        assert float(npz["fps"]) == 30.0 and npz["t"].shape == (q.shape[0],)
+    header = (seq / "trajectory.csv").read_text().splitlines()[0].split(",")
+    assert header[0] == "t" and header[1:] == list(names)
+    metrics = json.loads((seq / "metrics.json").read_text())
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["sequences"]["person"]["frames"] == metrics["frames"] == q.shape[0]
+    assert metrics["validation.joint_limit_violations"] == 0
+    assert metrics["retarget.height_order_agreement"] == 1.0
+    assert "## What ran" in (seq / "report.md").read_text()
+    assert not (tmp_path / "INCOMPLETE").exists()
+
+    # A second run into the same directory never overwrites the first.
+    first = (seq / "trajectory.npz").read_bytes()
+    again = _run(*RETARGET, "+robot=haier_s01", f"+solver={solver}",
+                 "observer.sequence=person", f"output.dir={tmp_path}", "progress=false")
+    assert again.returncode == 0, again.stderr
+    assert (seq / "trajectory.npz").read_bytes() == first
+    assert (tmp_path.parent / f"{tmp_path.name}-1" / "person" / "trajectory.npz").is_file()
