@@ -1,0 +1,258 @@
+"""The ``demo`` observer: synthetic upper-body and hand motion with known ground truth.
+
+The built-in, file-free default input. A kinematic human (:mod:`.skeleton`) performs the
+sequences of :mod:`.sequences` (the paper's ten signs and six reach-to-grasp motions)
+in front of a pinhole camera; the observer returns the exact 2D projections, the
+frame-wise 3D initialisation (optionally with Gaussian noise) and the ground truth.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from retarget_framework.errors import ConfigError, choices
+from retarget_framework.plugins import ConfigEntry
+from retarget_framework.stages.observer import Observer
+from retarget_framework.types import (
+    BODY_KEYPOINTS,
+    N_BODY,
+    N_HAND_LANDMARKS,
+    N_HANDS,
+    FloatArray,
+    GroundTruth,
+    HumanMotion,
+    Observations,
+)
+from retarget_plugins.observers.demo.sequences import (
+    GRASP_POINT_HAND,
+    HAND_STATES,
+    SEQUENCES,
+    SequenceSpec,
+    sample,
+)
+from retarget_plugins.observers.demo.skeleton import (
+    MIRROR_SAGITTAL,
+    R_BODY_TO_CAMERA,
+    BodyDimensions,
+    Pose,
+    forward_kinematics,
+    right_arm_fk,
+)
+
+__all__ = [
+    "HAND_STATES",
+    "SEQUENCES",
+    "DemoObserver",
+    "DemoObserverConfig",
+    "config_entries",
+]
+
+ALL = "all"
+IMAGE_SIZE = (640, 480)  # (width, height) [px]
+FOCAL_PX = 600.0  # [px]
+# Shoulder midpoint in camera coordinates [m]: 2.5 m in front of the camera, slightly
+# above the optical axis so that head and hands both stay in view.
+BODY_ORIGIN_CAMERA: FloatArray = np.array([0.0, -0.2, 2.5])
+
+
+@dataclass
+class DemoObserverConfig:
+    """Schema of ``observer=demo``.
+
+    Attributes:
+        sequence: one library name, or ``"all"`` for every sequence in library order.
+        seed: seeds the noise generator (per sequence, so one sequence's noise does not
+            depend on which others are generated).
+        fps: frame rate [frames/s]; the motion's duration in seconds is fixed.
+        noise_m: std of Gaussian noise on the frame-wise 3D initialisation [m].
+        noise_px: std of Gaussian noise on the 2D keypoints [px].
+        frames_scale: time stretch (2 plays every sequence at half speed, twice the frames).
+    """
+
+    _target_: str = "retarget_plugins.observers.demo.DemoObserver"
+    sequence: str = ALL
+    seed: int = 0
+    fps: float = 30.0
+    noise_m: float = 0.0
+    noise_px: float = 0.0
+    frames_scale: float = 1.0
+
+
+def config_entries() -> list[ConfigEntry]:
+    """This package's entries for the observers' registration hook."""
+    return [
+        ConfigEntry(
+            group="observer",
+            name="demo",
+            node=DemoObserverConfig,
+            description="synthetic signs and reach-to-grasp motions with ground truth "
+            f"({len(SEQUENCES)} sequences, no input files)",
+        )
+    ]
+
+
+def intrinsics() -> FloatArray:
+    """(3, 3) pinhole matrix of the demo camera [px]."""
+    w, h = IMAGE_SIZE
+    return np.array([[FOCAL_PX, 0.0, w / 2.0], [0.0, FOCAL_PX, h / 2.0], [0.0, 0.0, 1.0]])
+
+
+def project(points_camera: FloatArray, K: FloatArray) -> FloatArray:
+    """(..., 2) pixel coordinates of (..., 3) camera points."""
+    uvw = points_camera @ K.T
+    return uvw[..., :2] / uvw[..., 2:3]
+
+
+def body_to_camera(points_body: FloatArray) -> FloatArray:
+    """(..., 3) body-frame points [m] -> camera coordinates (person facing the camera)."""
+    return points_body @ R_BODY_TO_CAMERA.T + BODY_ORIGIN_CAMERA
+
+
+class DemoObserver(Observer):
+    """Generates the library sequences; deterministic for a given configuration."""
+
+    def __init__(
+        self,
+        sequence: str = ALL,
+        seed: int = 0,
+        fps: float = 30.0,
+        noise_m: float = 0.0,
+        noise_px: float = 0.0,
+        frames_scale: float = 1.0,
+    ) -> None:
+        if sequence != ALL and sequence not in SEQUENCES:
+            raise ConfigError(
+                f"observer.sequence={sequence!r} is not a demo sequence; valid: "
+                f"{choices([ALL, *SEQUENCES])}"
+            )
+        for option, value in (("fps", fps), ("frames_scale", frames_scale)):
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigError(f"observer.{option} must be a positive number, got {value}")
+        for option, value in (("noise_m", noise_m), ("noise_px", noise_px)):
+            if not (np.isfinite(value) and value >= 0):
+                raise ConfigError(f"observer.{option} must be >= 0, got {value}")
+        self.sequence = sequence
+        self.seed = int(seed)
+        self.fps = float(fps)
+        self.noise_m = float(noise_m)
+        self.noise_px = float(noise_px)
+        self.frames_scale = float(frames_scale)
+        self.dims = BodyDimensions()
+
+    def sequences(self) -> list[str]:
+        return list(SEQUENCES) if self.sequence == ALL else [self.sequence]
+
+    def observe(self, sequence: str) -> Observations:
+        spec = SEQUENCES.get(sequence)
+        if spec is None or sequence not in self.sequences():
+            raise ConfigError(
+                f"demo observer has no sequence {sequence!r}; valid: {choices(self.sequences())}"
+            )
+        T = round(spec.duration_s * self.fps * self.frames_scale) + 1
+        times_s = np.arange(T) / (self.fps * self.frames_scale)  # motion clock [s]
+        sampled = sample(spec, times_s)
+        pose = forward_kinematics(sampled.arm, sampled.hand, self.dims)
+        truth = self._truth(spec, pose, sampled.states, sampled.arm)
+        rng = np.random.default_rng([self.seed, zlib.crc32(sequence.encode())])
+        K = intrinsics()
+
+        body_cam = body_to_camera(_body_keypoints(pose))  # (T, K, 3)
+        hands_cam = truth.motion.hands
+        init_body = body_cam + self._noise(rng, self.noise_m, body_cam.shape)
+        init_hand = hands_cam + self._noise(rng, self.noise_m, hands_cam.shape)
+        body_2d = project(body_cam, K) + self._noise(rng, self.noise_px, (T, N_BODY, 2))
+        hand_2d = project(hands_cam, K) + self._noise(
+            rng, self.noise_px, (T, N_HANDS, N_HAND_LANDMARKS, 2)
+        )
+        hand_local = init_hand - init_hand[:, :, :1]
+        return Observations(
+            sequence=sequence,
+            fps=self.fps,
+            image_size=IMAGE_SIZE,
+            intrinsics=K,
+            valid=np.ones(T, dtype=bool),
+            sources=("demo",),
+            body_2d=body_2d,
+            body_2d_conf=np.ones((T, N_BODY)),
+            hand_2d=hand_2d,
+            hand_2d_conf=np.ones((T, N_HANDS, N_HAND_LANDMARKS)),
+            hand_local_3d=hand_local,
+            hand_local_conf=np.ones((T, N_HANDS)),
+            init_body_3d=init_body,
+            init_hand_3d=init_hand,
+            truth=truth,
+            notes=(f"demo: synthetic {spec.kind} sequence {sequence!r}: {spec.description}",),
+        )
+
+    @staticmethod
+    def _noise(rng: np.random.Generator, std: float, shape: tuple[int, ...]) -> FloatArray:
+        # Draw even when std == 0 so every array's noise is the same for any std.
+        return std * rng.standard_normal(shape)
+
+    def _truth(
+        self,
+        spec: SequenceSpec,
+        pose: Pose,
+        states: tuple[tuple[str, ...], tuple[str, ...]],
+        arm_angles: FloatArray,
+    ) -> GroundTruth:
+        T = arm_angles.shape[0]
+        motion = HumanMotion(
+            sequence=spec.name,
+            fps=self.fps,
+            shoulders=body_to_camera(pose.shoulders),
+            elbows=body_to_camera(pose.elbows),
+            wrists=body_to_camera(pose.wrists),
+            hands=body_to_camera(pose.hands),
+            valid=np.ones(T, dtype=bool),
+            hand_valid=np.ones((T, N_HANDS), dtype=bool),
+            neck=body_to_camera(pose.neck),
+        )
+        onset: int | None = None
+        obj: FloatArray | None = None
+        if spec.grasp_side is not None:
+            side = spec.grasp_side
+            grasping = np.flatnonzero(np.asarray(states[side]) == "grasp")
+            onset = int(grasping[0]) if grasping.size else None
+            obj = body_to_camera(_grasp_point_body(arm_angles[-1, side], side, self.dims))
+        return GroundTruth(
+            motion=motion,
+            hand_states=states,
+            grasp_onset_frame=onset,
+            object_position_camera=obj,
+            kind=spec.kind,
+        )
+
+    def __repr__(self) -> str:
+        return (
+            f"DemoObserver(sequence={self.sequence!r}, seed={self.seed}, fps={self.fps}, "
+            f"noise_m={self.noise_m}, noise_px={self.noise_px}, "
+            f"frames_scale={self.frames_scale})"
+        )
+
+
+def _body_keypoints(pose: Pose) -> FloatArray:
+    """(T, K, 3) body-frame keypoints in :data:`BODY_KEYPOINTS` order."""
+    parts = {
+        "nose": pose.nose,
+        "neck": pose.neck,
+        "left_shoulder": pose.shoulders[:, 0],
+        "right_shoulder": pose.shoulders[:, 1],
+        "left_elbow": pose.elbows[:, 0],
+        "right_elbow": pose.elbows[:, 1],
+        "left_wrist": pose.wrists[:, 0],
+        "right_wrist": pose.wrists[:, 1],
+        "left_hip": pose.hips[:, 0],
+        "right_hip": pose.hips[:, 1],
+    }
+    return np.stack([parts[name] for name in BODY_KEYPOINTS], axis=1)
+
+
+def _grasp_point_body(arm_angles: FloatArray, side: int, dims: BodyDimensions) -> FloatArray:
+    """(3,) centre of the grasped object [m, body frame] for one side's (7,) arm angles."""
+    chain = right_arm_fk(arm_angles, dims)
+    point = chain.wrist + chain.hand_rotation @ GRASP_POINT_HAND
+    return point @ MIRROR_SAGITTAL if side == 0 else point
