@@ -88,9 +88,9 @@ def _instantiate_all(cfg: Any) -> tuple[Any, dict[str, Any]]:
         validators=validators,
         calibration_frame=int(cfg.targets.get("calibration_frame", 0)),
     )
-    settings = OmegaConf.to_container(cfg, resolve=True)
-    assert isinstance(settings, dict)
-    return pipe, settings
+    container = OmegaConf.to_container(cfg, resolve=True)
+    assert isinstance(container, dict)
+    return pipe, {str(k): v for k, v in container.items()}
 
 
 def run_config(cfg: Any) -> dict[str, Any]:
@@ -168,7 +168,10 @@ def plugins_main(argv: list[str] | None = None) -> None:
         for r in entries
         if args.group is None or r.entry.group == args.group
     ]
-    widths = [max([len(h)] + [len(row[i]) for row in rows]) for i, h in enumerate(("group", "name", "provider"))]
+    widths = [
+        max([len(h)] + [len(row[i]) for row in rows])
+        for i, h in enumerate(("group", "name", "provider"))
+    ]
     header = ("group", "name", "provider")
     print("  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True)) + "  description")
     for row in rows:

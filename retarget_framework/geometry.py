@@ -146,7 +146,9 @@ def active_arms(forearm_robot: FloatArray, valid: np.ndarray, threshold_deg: flo
     unilateral sequence and holds the complementary arm at its reference), broadcast
     over frames.
     """
-    deviation = angle_between_deg(forearm_robot, np.broadcast_to(HANGING_DIRECTION_ROBOT, forearm_robot.shape))
+    deviation = angle_between_deg(
+        forearm_robot, np.broadcast_to(HANGING_DIRECTION_ROBOT, forearm_robot.shape)
+    )
     deviation = np.where(valid[:, None], deviation, 0.0)
     per_side = np.max(deviation, axis=0, initial=0.0) > threshold_deg  # (H,)
     return np.broadcast_to(per_side, (forearm_robot.shape[0], forearm_robot.shape[1])).copy()

@@ -197,7 +197,7 @@ class FrameIKSolver(IKSolver):
         iteration budget.
         """
 
-    def prepare(self, robot: RobotKinematics) -> None:  # noqa: B027 - optional hook
+    def prepare(self, robot: RobotKinematics) -> None:
         """Build per-robot state once per sequence (e.g. a Placo solver)."""
 
     def solve_frame(
@@ -207,13 +207,20 @@ class FrameIKSolver(IKSolver):
 
         Among candidates within :data:`COST_TIE` of the lowest cost, the one nearest the
         reference wins, so symmetric branches are resolved the same way on every frame.
+        When both arms are active, one more start is tried: each arm taken from the
+        candidate that fitted that arm best. Candidate ``k`` pairs both arms' ``k``-th
+        library entries, so without it a frame whose arms find their right branch in
+        different candidates ends with one arm in a local minimum.
         """
         robot = objective.robot
         q_ref = robot.reference_commands[: robot.arm_dof]
         best: tuple[FloatArray, float, FloatArray, bool] | None = None
         best_key = (np.inf, np.inf)
         stages = plan_stages(objective, ft, self.config.bilateral)
-        for q0 in library.proximal_starts(ft, self.config.candidates):
+        finals: list[FloatArray] = []
+
+        def run(q0: FloatArray) -> None:
+            nonlocal best, best_key
             q = q0.copy()
             per_stage = np.full(len(STAGE_NAMES), np.nan)
             converged = False
@@ -228,14 +235,29 @@ class FrameIKSolver(IKSolver):
                 and np.all(q <= robot.arm_upper + LIMIT_SLACK_RAD)
             )
             if not valid:
-                continue
+                return
+            finals.append(q)
             cost = objective.cost(q, ft)
             key = (cost, float(np.sum((q - q_ref) ** 2)))
-            if best is None or key[0] < best_key[0] - COST_TIE or (
-                key[0] <= best_key[0] + COST_TIE and key[1] < best_key[1]
+            if (
+                best is None
+                or key[0] < best_key[0] - COST_TIE
+                or (key[0] <= best_key[0] + COST_TIE and key[1] < best_key[1])
             ):
                 best = (np.clip(q, robot.arm_lower, robot.arm_upper), cost, per_stage, converged)
                 best_key = key
+
+        for q0 in library.proximal_starts(ft, self.config.candidates):
+            run(q0)
+        if len(finals) > 1 and bool(np.all(ft.active)):
+            mixed = q_ref.copy()
+            for side in range(N_HANDS):
+                one_side = ft._replace(active=np.arange(N_HANDS) == side)
+                side_costs = [objective.cost(q, one_side) for q in finals]
+                mask = objective.side_mask[side]
+                mixed[mask] = finals[int(np.argmin(side_costs))][mask]
+            if not any(np.array_equal(mixed, q) for q in finals):
+                run(mixed)
         if best is None:
             raise SolverError(
                 f"{type(self).__name__}: no initialization candidate gave a finite "

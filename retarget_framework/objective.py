@@ -86,9 +86,7 @@ def frame_targets(targets: GeometricTargets, t: int) -> FrameTargets:
     return FrameTargets(
         active=targets.active[t],
         palm_rotation=targets.palm_rotation_robot[t],
-        palm_weight=(
-            np.ones(N_HANDS) if targets.palm_weight is None else targets.palm_weight[t]
-        ),
+        palm_weight=(np.ones(N_HANDS) if targets.palm_weight is None else targets.palm_weight[t]),
         upper_arm=pick(targets.upper_arm_dir_robot),
         forearm=pick(targets.forearm_dir_robot),
         flexion=pick(targets.elbow_flexion_rad),
@@ -151,7 +149,9 @@ class FrameObjective:
         else:
             pin.framesForwardKinematics(self.model, self.data, self._q_full)
 
-    def _frame(self, role: str, side: int, jacobians: bool) -> tuple[FloatArray, FloatArray, FloatArray | None]:
+    def _frame(
+        self, role: str, side: int, jacobians: bool
+    ) -> tuple[FloatArray, FloatArray, FloatArray | None]:
         """Position (3,), rotation (3, 3) and, if asked, the 6×A world-aligned Jacobian."""
         pin = self._pin
         fid = self.robot.frame_ids[role][side]

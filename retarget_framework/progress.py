@@ -16,8 +16,16 @@ def set_enabled(enabled: bool) -> None:
     _enabled = enabled
 
 
-def progress(items: Iterable[T], *, desc: str, unit: str = "it", total: int | None = None) -> Iterator[T]:
+def progress(
+    items: Iterable[T], *, desc: str, unit: str = "it", total: int | None = None
+) -> Iterator[T]:
     """Iterate with a progress bar showing the rate (e.g. frames/s) when enabled."""
     yield from tqdm(
-        items, desc=desc, unit=unit, total=total, disable=not _enabled, leave=False, dynamic_ncols=True
+        items,
+        desc=desc,
+        unit=unit,
+        total=total,
+        disable=not _enabled,
+        leave=False,
+        dynamic_ncols=True,
     )

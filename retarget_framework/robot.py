@@ -209,16 +209,16 @@ class RobotKinematics:
         )
         self.arm_q_index = self.command_q_index[: self.arm_dof]
         self.arm_v_index = self.command_v_index[: self.arm_dof]
-        self.locked_q_index = {
-            name: joint_q_index(name, "locked") for name in description.locked
-        }
+        self.locked_q_index = {name: joint_q_index(name, "locked") for name in description.locked}
         self.mimic_q_index = [
             (joint_q_index(m.joint, "mimic"), joint_q_index(m.driver, "mimic driver"), m)
             for m in self.mimics
         ]
         self.frame_ids = {
-            role: tuple(frame_id(getattr(arm, f"{role}_frame"), f"{side} {role}")
-                        for side, arm in zip(SIDES, description.arms, strict=True))
+            role: tuple(
+                frame_id(getattr(arm, f"{role}_frame"), f"{side} {role}")
+                for side, arm in zip(SIDES, description.arms, strict=True)
+            )
             for role in ("shoulder", "elbow", "wrist", "palm")
         }
         lower = np.asarray(self.model.lowerPositionLimit)[self.command_q_index].astype(np.float64)
@@ -229,7 +229,7 @@ class RobotKinematics:
                 f"robot {description.name!r}: joints with lower > upper limit: {bad}"
             )
         self.lower, self.upper = lower, upper
-        for name, value in description.reference.items():
+        for name in description.reference:
             if name not in arm_joints:
                 raise RobotDescriptionError(
                     f"robot {description.name!r}: reference names {name!r}, which is not an arm "

@@ -73,9 +73,7 @@ def _check(name: str, value: Any, shape: tuple[int | None, ...], *, owner: str) 
         raise InputError(f"{owner}.{name} has shape {value.shape}, expected {want}")
 
 
-def _check_optional(
-    name: str, value: Any, shape: tuple[int | None, ...], *, owner: str
-) -> None:
+def _check_optional(name: str, value: Any, shape: tuple[int | None, ...], *, owner: str) -> None:
     if value is not None:
         _check(name, value, shape, owner=owner)
 

@@ -74,8 +74,14 @@ def test_main_job_writes_the_output_contract(solver: str, tmp_path: Path) -> Non
 
     # A second run into the same directory never overwrites the first.
     first = (seq / "trajectory.npz").read_bytes()
-    again = _run(*RETARGET, "+robot=haier_s01", f"+solver={solver}",
-                 "observer.sequence=person", f"output.dir={tmp_path}", "progress=false")
+    again = _run(
+        *RETARGET,
+        "+robot=haier_s01",
+        f"+solver={solver}",
+        "observer.sequence=person",
+        f"output.dir={tmp_path}",
+        "progress=false",
+    )
     assert again.returncode == 0, again.stderr
     assert (seq / "trajectory.npz").read_bytes() == first
     assert (tmp_path.parent / f"{tmp_path.name}-1" / "person" / "trajectory.npz").is_file()

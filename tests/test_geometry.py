@@ -44,7 +44,9 @@ def test_bend_weight_vanishes_when_straight(rng: np.random.Generator) -> None:
     elbow = np.array([0.0, 0.0, -0.3])
     angles = np.deg2rad(np.array([0.0, 2.0, 10.0, 30.0, 60.0]))
     wrist = elbow + 0.25 * np.stack([np.sin(angles), 0 * angles, -np.cos(angles)], axis=-1)
-    g = arm_geometry(np.broadcast_to(shoulder, wrist.shape), np.broadcast_to(elbow, wrist.shape), wrist)
+    g = arm_geometry(
+        np.broadcast_to(shoulder, wrist.shape), np.broadcast_to(elbow, wrist.shape), wrist
+    )
     np.testing.assert_allclose(np.rad2deg(g.flexion_rad), np.rad2deg(angles), atol=1e-9)
     assert g.bend_weight[0] == 0.0
     assert np.all(np.diff(g.bend_weight) >= 0) and g.bend_weight[-1] == 1.0

@@ -17,11 +17,11 @@ from retarget_framework.plugins import (
     GROUPS,
     ConfigEntry,
     hookimpl,
+    hookspecs,
     options,
     register_configs,
     registered_entries,
 )
-from retarget_framework.plugins import hookspecs
 from retarget_framework.plugins.manager import plugin_manager
 
 FIXTURE_DIST = Path(__file__).parent / "fixtures" / "plugin_dist"
@@ -115,7 +115,11 @@ def test_out_of_tree_plugin_is_installed_and_selected(tmp_path: Path) -> None:
     )
     try:
         listing = subprocess.run(
-            [sys.executable, "-c", "from retarget_framework.cli import plugins_main; plugins_main()"],
+            [
+                sys.executable,
+                "-c",
+                "from retarget_framework.cli import plugins_main; plugins_main()",
+            ],
             capture_output=True,
             text=True,
             check=True,

@@ -20,7 +20,7 @@ def _description():
 def test_missing_frame_is_named_with_alternatives() -> None:
     d = _description()
     arm = dataclasses.replace(d.arms[0], palm_frame="left_plam")
-    with pytest.raises(RobotDescriptionError, match="left_plam.*frames there"):
+    with pytest.raises(RobotDescriptionError, match=r"left_plam.*frames there"):
         RobotKinematics(dataclasses.replace(d, arms=(arm, d.arms[1])))
 
 
@@ -36,7 +36,7 @@ def test_preset_outside_limits_is_named() -> None:
     presets = dict(d.hands[0].presets)
     presets["fist"] = (0.0, 0.0, 9.0, 0.0, 0.0, 0.0)
     hand = dataclasses.replace(d.hands[0], presets=presets)
-    with pytest.raises(RobotDescriptionError, match="preset 'fist'.*left_index_joint"):
+    with pytest.raises(RobotDescriptionError, match=r"preset 'fist'.*left_index_joint"):
         RobotKinematics(dataclasses.replace(d, hands=(hand, d.hands[1])))
 
 
@@ -55,7 +55,7 @@ def test_missing_urdf() -> None:
 
 
 def test_unknown_preset_lists_valid_states(haier) -> None:
-    with pytest.raises(RobotDescriptionError, match="valid: .*'fist'"):
+    with pytest.raises(RobotDescriptionError, match=r"valid: .*'fist'"):
         haier.description.hands[0].preset("victory")
 
 

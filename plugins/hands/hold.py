@@ -29,6 +29,4 @@ class HoldReference(HandAdapter):
 
 
 def config_entries() -> list[ConfigEntry]:
-    return [
-        ConfigEntry("hands", "none", HoldReferenceConfig, "hold the reference handshape")
-    ]
+    return [ConfigEntry("hands", "none", HoldReferenceConfig, "hold the reference handshape")]

@@ -8,6 +8,7 @@ from retarget_framework.plugins import ConfigEntry, hookimpl
 @hookimpl
 def retarget_framework_register() -> list[ConfigEntry]:
     from retarget_plugins.solvers.pinocchio_solver import PinocchioSolverConfig
+    from retarget_plugins.solvers.placo_solver import PlacoSolverConfig
 
     return [
         ConfigEntry(
@@ -15,5 +16,12 @@ def retarget_framework_register() -> list[ConfigEntry]:
             "pinocchio",
             PinocchioSolverConfig,
             "four-stage damped least squares on Pinocchio's analytic Jacobians",
+        ),
+        ConfigEntry(
+            "solver",
+            "placo",
+            PlacoSolverConfig,
+            "four-stage Placo task-space QP (axis-align, orientation, relative position, "
+            "joints, regularisation)",
         ),
     ]

@@ -66,7 +66,9 @@ class Framewise(Reconstructor):
                 notes.append(f"{('left', 'right')[side]} hand never seen: held at a neutral hand")
                 continue
             hands[:, side] = filled.reshape(obs.frames, 21, 3) + wrists[:, side, None]
-            notes += [f"{('left', 'right')[side]} hand bridged over frames {a}-{b}" for a, b in spans]
+            notes += [
+                f"{('left', 'right')[side]} hand bridged over frames {a}-{b}" for a, b in spans
+            ]
         neck = None
         if np.isfinite(body[:, _KP["neck"]]).any():
             neck_filled, _ = bridge_gaps(body[:, _KP["neck"]])

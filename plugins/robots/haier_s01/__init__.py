@@ -15,6 +15,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from retarget_framework.plugins import ConfigEntry, hookimpl
+from retarget_framework.robot import Robot, RobotDescription, build_description
 from retarget_plugins.robots.haier_s01.generate_urdf import (
     ROBOT_NAME,
     SIDES,
@@ -22,9 +24,6 @@ from retarget_plugins.robots.haier_s01.generate_urdf import (
     collision_links,
     hand_channel_names,
 )
-
-from retarget_framework.plugins import ConfigEntry, hookimpl
-from retarget_framework.robot import Robot, RobotDescription, build_description
 
 URDF_PATH = Path(__file__).with_name(f"{ROBOT_NAME}.urdf")
 

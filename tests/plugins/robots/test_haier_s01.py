@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+from retarget_framework.robot import RobotKinematics
+from retarget_framework.types import SIDES
 from retarget_plugins.robots.haier_s01 import (
     URDF_PATH,
     HaierS01,
@@ -12,9 +15,6 @@ from retarget_plugins.robots.haier_s01 import (
     retarget_framework_register,
 )
 from retarget_plugins.robots.haier_s01 import generate_urdf as gen
-
-from retarget_framework.robot import RobotKinematics
-from retarget_framework.types import SIDES
 
 FK_POSITION_TOL_M = 1e-6  # cross-library frame position agreement [m]
 FK_ROTATION_TOL_RAD = 1e-6  # cross-library frame rotation agreement [rad]

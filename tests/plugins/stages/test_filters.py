@@ -10,6 +10,10 @@ import numpy as np
 import pytest
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
+
+from retarget_framework.errors import ConfigError, InputError
+from retarget_framework.metrics_temporal import temporal_metrics
+from retarget_framework.types import RobotTrajectory
 from retarget_plugins.stages.filters import (
     GaussianFilter,
     IdentityFilter,
@@ -17,10 +21,6 @@ from retarget_plugins.stages.filters import (
     config_entries,
     gaussian_kernel,
 )
-
-from retarget_framework.errors import ConfigError, InputError
-from retarget_framework.metrics_temporal import temporal_metrics
-from retarget_framework.types import RobotTrajectory
 
 NAMES = ("arm_a", "arm_b", "hand_a")
 LOWER = np.array([-2.0, -2.0, 0.0])

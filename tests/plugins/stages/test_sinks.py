@@ -11,12 +11,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-from retarget_plugins.stages.sinks import (
-    MetricsSink,
-    ReportSink,
-    TrajectorySink,
-    default_sinks,
-)
 
 from retarget_framework.stages.sink import RunContext, SequenceResult
 from retarget_framework.types import (
@@ -26,6 +20,12 @@ from retarget_framework.types import (
     IKResult,
     Observations,
     RobotTrajectory,
+)
+from retarget_plugins.stages.sinks import (
+    MetricsSink,
+    ReportSink,
+    TrajectorySink,
+    default_sinks,
 )
 
 NAMES = ("l_shoulder_pitch", "r_shoulder_pitch", "l_thumb", "r_thumb")

@@ -57,7 +57,9 @@ def test_relative_geometry_recovers_robot_directions(haier, rng: np.random.Gener
     assert np.max(angle_between_deg(targets.upper_arm_dir_robot, u)) < 1e-6
     # Frame 0 is the reference pose, so calibration is exact and every palm target equals
     # the robot's own palm (the test hand's frame is the robot palm frame).
-    assert np.max(rotation_angle_deg(targets.palm_rotation_robot, f.palm_rotation)) < 1e-4  # arccos resolution near 0
+    assert (
+        np.max(rotation_angle_deg(targets.palm_rotation_robot, f.palm_rotation)) < 1e-4
+    )  # arccos resolution near 0
     assert targets.active.all() and targets.bilateral
     assert targets.wrist_relation is not None and targets.bilateral_weight is not None
     np.testing.assert_allclose(targets.bilateral_weight, 1.0)
