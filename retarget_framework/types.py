@@ -112,6 +112,7 @@ class Observations:
     init_hand_3d: FloatArray | None = None  # (T, H, 21, 3) frame-wise estimate, camera [m]
     init_params: Mapping[str, FloatArray] = field(default_factory=dict)  # name -> (T, ...)
     truth: GroundTruth | None = None
+    video_path: str | None = None  # the source video, for sinks that show its frames
     notes: tuple[str, ...] = ()  # warnings for the report
 
     @property
