@@ -54,7 +54,7 @@ class SolverConfig:
     """
 
     weights: ObjectiveWeights = field(default_factory=ObjectiveWeights)
-    candidates: int = 4
+    candidates: int = 6
     library_size: int = 2048
     max_iterations: int = 40
     tolerance: float = 1e-10
