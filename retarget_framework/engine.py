@@ -178,7 +178,7 @@ def run_sequence(
         metrics.update(validation_basic(final.q, robot.lower, robot.upper))
         for validator in pipe.validators:
             metrics.update(validator.validate(final, robot))
-    warnings = [*motion.notes, *targets.notes, *hands.notes]
+    warnings = [*robot.notes, *motion.notes, *targets.notes, *hands.notes]
     unconverged = int((~ik.converged).sum())
     if unconverged:
         warnings.append(f"IK stopped at its iteration budget on {unconverged} frame(s)")

@@ -81,6 +81,7 @@ class RobotDescription:
     locked: Mapping[str, float] = field(default_factory=dict)  # joints held fixed [rad]
     package_dirs: tuple[Path, ...] = ()  # where ``package://`` mesh URIs resolve
     mujoco_compatible: bool = True
+    notes: tuple[str, ...] = ()  # facts about the robot every run's report states
 
 
 class Robot(ABC):
@@ -144,6 +145,7 @@ class RobotKinematics:
 
     Attributes:
         model: the Pinocchio model (fixed base).
+        notes: the description's notes plus one per hand substitute (for the report).
         command_names: ``C`` command names in the documented order.
         arm_dof: ``A`` = number of arm joints over both arms.
         lower, upper: (C,) command limits [rad].
@@ -256,6 +258,20 @@ class RobotKinematics:
                 cmd[self.hand_slice(side_index)] = hand.presets[state]
                 self._check_within_limits(f"{SIDES[side_index]} hand preset {state!r}", cmd)
         self.q_reference = self.configuration(self.reference_commands)
+        self.notes: tuple[str, ...] = (*description.notes, *self._substitution_notes())
+
+    def _substitution_notes(self) -> list[str]:
+        """One note per hand state formed by another preset (``HandSpec.substitutes``):
+        the engine puts :attr:`notes` in every run's report, so a handshape the robot
+        cannot form is never replaced silently."""
+        notes = []
+        for side, hand in zip(SIDES, self.description.hands, strict=True):
+            for state, used in sorted(hand.substitutes.items()):
+                notes.append(
+                    f"robot {self.description.name!r}: the {side} hand cannot form "
+                    f"{state!r}; it forms {used!r} instead"
+                )
+        return notes
 
     # -- layout ---------------------------------------------------------------------------
     def arm_slice(self, side: int) -> slice:
@@ -375,6 +391,7 @@ def build_description(
     reference: Mapping[str, float],
     locked: Mapping[str, float] | None = None,
     package_dirs: Sequence[Path] = (),
+    notes: Sequence[str] = (),
 ) -> RobotDescription:
     """Build a :class:`RobotDescription` from plain (config) mappings."""
     arm_specs = tuple(
@@ -407,4 +424,5 @@ def build_description(
         reference=dict(reference),
         locked=dict(locked or {}),
         package_dirs=tuple(Path(p) for p in package_dirs),
+        notes=tuple(notes),
     )
