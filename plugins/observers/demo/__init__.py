@@ -26,6 +26,7 @@ from retarget_framework.types import (
     HumanMotion,
     Observations,
 )
+from retarget_plugins.observers.demo.perception import REALISTIC, PerceptionModel, simulate
 from retarget_plugins.observers.demo.sequences import (
     GRASP_POINT_HAND,
     HAND_STATES,
@@ -70,6 +71,10 @@ class DemoObserverConfig:
         noise_m: std of Gaussian noise on the frame-wise 3D initialisation [m].
         noise_px: std of Gaussian noise on the 2D keypoints [px].
         frames_scale: time stretch (2 plays every sequence at half speed, twice the frames).
+        perception: ``exact`` (observations are the projections of the truth) or
+            ``realistic`` (the simulated sources of :mod:`.perception`: noisy frame-wise
+            3D with poor hands, noisy 2D, a hand tracker with misses and transient
+            artifacts). ``noise_m``/``noise_px`` add on top of either.
     """
 
     _target_: str = "retarget_plugins.observers.demo.DemoObserver"
@@ -79,6 +84,10 @@ class DemoObserverConfig:
     noise_m: float = 0.0
     noise_px: float = 0.0
     frames_scale: float = 1.0
+    perception: str = "exact"
+
+
+PERCEPTION_MODELS = {"exact": PerceptionModel(), "realistic": REALISTIC}
 
 
 def config_entries() -> list[ConfigEntry]:
@@ -122,7 +131,14 @@ class DemoObserver(Observer):
         noise_m: float = 0.0,
         noise_px: float = 0.0,
         frames_scale: float = 1.0,
+        perception: str = "exact",
     ) -> None:
+        if perception not in PERCEPTION_MODELS:
+            raise ConfigError(
+                f"observer.perception={perception!r} is not a perception model; valid: "
+                f"{choices(PERCEPTION_MODELS)}"
+            )
+        self.perception = perception
         if sequence != ALL and sequence not in SEQUENCES:
             raise ConfigError(
                 f"observer.sequence={sequence!r} is not a demo sequence; valid: "
@@ -168,6 +184,28 @@ class DemoObserver(Observer):
             rng, self.noise_px, (T, N_HANDS, N_HAND_LANDMARKS, 2)
         )
         hand_local = init_hand - init_hand[:, :, :1]
+        body_conf = np.ones((T, N_BODY))
+        hand_2d_conf = np.ones((T, N_HANDS, N_HAND_LANDMARKS))
+        hand_local_conf = np.ones((T, N_HANDS))
+        notes = [f"demo: synthetic {spec.kind} sequence {sequence!r}: {spec.description}"]
+        if self.perception != "exact":
+            wrists = (BODY_KEYPOINTS.index("left_wrist"), BODY_KEYPOINTS.index("right_wrist"))
+            sim = simulate(
+                PERCEPTION_MODELS[self.perception],
+                rng,
+                init_body,
+                init_hand,
+                lambda p: project(p, K),
+                wrists,
+            )
+            init_body, init_hand = sim.init_body, sim.init_hand
+            body_2d = sim.body_2d + (body_2d - project(body_cam, K))
+            body_conf, hand_2d, hand_2d_conf = sim.body_2d_conf, sim.hand_2d, sim.hand_2d_conf
+            hand_local, hand_local_conf = sim.hand_local, sim.hand_local_conf
+            notes.append(
+                f"demo: {self.perception} perception: {int(sim.artifacts.sum())} transient hand "
+                f"artifacts and {int(sim.missed.sum())} missed hand detections injected"
+            )
         return Observations(
             sequence=sequence,
             fps=self.fps,
@@ -176,15 +214,15 @@ class DemoObserver(Observer):
             valid=np.ones(T, dtype=bool),
             sources=("demo",),
             body_2d=body_2d,
-            body_2d_conf=np.ones((T, N_BODY)),
+            body_2d_conf=body_conf,
             hand_2d=hand_2d,
-            hand_2d_conf=np.ones((T, N_HANDS, N_HAND_LANDMARKS)),
+            hand_2d_conf=hand_2d_conf,
             hand_local_3d=hand_local,
-            hand_local_conf=np.ones((T, N_HANDS)),
+            hand_local_conf=hand_local_conf,
             init_body_3d=init_body,
             init_hand_3d=init_hand,
             truth=truth,
-            notes=(f"demo: synthetic {spec.kind} sequence {sequence!r}: {spec.description}",),
+            notes=tuple(notes),
         )
 
     @staticmethod
@@ -230,7 +268,7 @@ class DemoObserver(Observer):
         return (
             f"DemoObserver(sequence={self.sequence!r}, seed={self.seed}, fps={self.fps}, "
             f"noise_m={self.noise_m}, noise_px={self.noise_px}, "
-            f"frames_scale={self.frames_scale})"
+            f"frames_scale={self.frames_scale}, perception={self.perception!r})"
         )
 
 
