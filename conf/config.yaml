@@ -9,9 +9,11 @@ defaults:
   - hands: none
   - filter: gaussian
   - resample: none
+  - validator: mujoco_playback
   - sink@sinks.trajectory: trajectory
   - sink@sinks.metrics: metrics
   - sink@sinks.report: report
+  - sink@sinks.frame_errors: frame_errors
   - _self_
 
 seed: 0

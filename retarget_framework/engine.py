@@ -26,6 +26,7 @@ import numpy as np
 from retarget_framework.errors import ConfigError, RetargetError
 from retarget_framework.io import atomic_write_text, unique_run_dir
 from retarget_framework.metrics import retarget_errors, retarget_metrics
+from retarget_framework.metrics_task import task_metrics
 from retarget_framework.metrics_temporal import (
     temporal_metrics,
     temporal_nan_reasons,
@@ -169,6 +170,20 @@ def run_sequence(
     m, reasons = retarget_metrics(errors, targets.active, motion.valid)
     metrics.update(m)
     nan_reasons.update(reasons)
+    m, reasons = task_metrics(
+        observations.truth, conditioned.q[:, : robot.arm_dof], robot, conditioned.fps
+    )
+    metrics.update(m)
+    nan_reasons.update(reasons)
+    series = {
+        "retarget.upper_arm_deg": errors.upper_arm_deg,
+        "retarget.forearm_deg": errors.forearm_deg,
+        "retarget.elbow_bend_dir_deg": errors.bend_deg,
+        "retarget.elbow_flexion_deg": errors.flexion_deg,
+        "retarget.palm_deg": errors.palm_deg,
+        "retarget.relation_human": errors.relation_human,
+        "retarget.relation_robot": errors.relation_robot,
+    }
     arm = slice(0, robot.arm_dof)
     metrics.update(temporal_metrics(raw.q, conditioned.q, arm))
     nan_reasons.update(temporal_nan_reasons(raw.frames, conditioned.frames, robot.arm_dof))
@@ -200,6 +215,7 @@ def run_sequence(
         metrics=metrics,
         warnings=warnings,
         nan_reasons=nan_reasons,
+        series=series,
     )
     context = RunContext(sequence_dir=seq_dir, stages=pipe.describe(), settings=settings)
     sinks_start = time.perf_counter()

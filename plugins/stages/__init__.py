@@ -7,7 +7,15 @@ from retarget_framework.plugins import ConfigEntry, hookimpl
 
 @hookimpl
 def retarget_framework_register() -> list[ConfigEntry]:
-    from retarget_plugins.stages import filters, reconstruction, repair, sink_entries, targets
+    from retarget_plugins.stages import (
+        filters,
+        frame_series,
+        reconstruction,
+        repair,
+        sink_entries,
+        targets,
+        validators,
+    )
 
     return [
         *reconstruction.config_entries(),
@@ -15,4 +23,6 @@ def retarget_framework_register() -> list[ConfigEntry]:
         *targets.config_entries(),
         *filters.config_entries(),
         *sink_entries.config_entries(),
+        *frame_series.config_entries(),
+        *validators.config_entries(),
     ]

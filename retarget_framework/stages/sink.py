@@ -42,6 +42,9 @@ class SequenceResult:
     metrics: dict[str, float | int | str]
     warnings: list[str] = field(default_factory=list)
     nan_reasons: dict[str, str] = field(default_factory=dict)  # NaN metric key -> why undefined
+    # Per-frame evaluation series (name -> array with frames first) behind the metrics,
+    # frame-aligned with ``motion`` (e.g. "retarget.forearm_deg": (T, H) [deg]).
+    series: dict[str, Any] = field(default_factory=dict)
 
 
 class Sink(ABC):

@@ -1,0 +1,221 @@
+"""retarget-report: the bootstrap on cases with known answers, sweep discovery and pairing,
+and the written tables, on synthetic sweep directories (no pipeline runs)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from retarget_framework.errors import InputError
+from retarget_framework.report import (
+    BootstrapSettings,
+    bootstrap_ci,
+    build_report,
+    find_comparisons,
+    load_sweep,
+    main,
+    parse_overrides,
+    swept_keys,
+)
+
+ROW_KEYS = {
+    "comparison",
+    "metric",
+    "n",
+    "baseline_mean",
+    "variant_mean",
+    "mean_diff",
+    "ci_low",
+    "ci_high",
+}
+FAST = BootstrapSettings(resamples=2_000, seed=0)
+
+
+def test_identical_runs_give_a_zero_width_interval_at_zero() -> None:
+    assert bootstrap_ci(np.zeros(16)) == (0.0, 0.0)
+
+
+def test_a_constant_shift_gives_that_shift() -> None:
+    low, high = bootstrap_ci(np.full(16, 2.5))
+    assert low == pytest.approx(2.5, abs=1e-12) and high == pytest.approx(2.5, abs=1e-12)
+
+
+def test_interval_matches_the_sampling_distribution_of_the_mean(rng) -> None:
+    # For n large the bootstrap distribution of the mean is ~ N(mean, s²/n): the 95%
+    # interval is mean ± 1.96 s/√n within Monte-Carlo error.
+    d = rng.normal(1.0, 2.0, size=400)
+    low, high = bootstrap_ci(d, resamples=20_000, seed=1)
+    half = 1.959964 * d.std(ddof=0) / np.sqrt(d.size)
+    assert low == pytest.approx(d.mean() - half, abs=0.02)
+    assert high == pytest.approx(d.mean() + half, abs=0.02)
+
+
+def test_bootstrap_is_deterministic_for_a_seed_and_varies_with_it(rng) -> None:
+    d = rng.normal(size=16)
+    assert bootstrap_ci(d, seed=3) == bootstrap_ci(d, seed=3)
+    assert bootstrap_ci(d, seed=3) != bootstrap_ci(d, seed=4)
+
+
+def test_bootstrap_rejects_empty_or_nan_input() -> None:
+    with pytest.raises(InputError):
+        bootstrap_ci(np.array([]))
+    with pytest.raises(InputError):
+        bootstrap_ci(np.array([1.0, np.nan]))
+
+
+def test_parse_overrides_normalises_prefixes_and_booleans() -> None:
+    parsed = parse_overrides(
+        [
+            "+robot=haier_s01",
+            "++solver=placo",
+            "targets.bilateral=False",
+            "hydra.job.num=3",
+            "~validator",
+        ]
+    )
+    assert parsed == {
+        "robot": "haier_s01",
+        "solver": "placo",
+        "targets.bilateral": "false",
+        "~validator": "",
+    }
+
+
+def _job(root: Path, num: int, overrides: list[str], sequences: dict[str, dict]) -> None:
+    job = root / str(num)
+    (job / ".hydra").mkdir(parents=True)
+    (job / ".hydra" / "overrides.yaml").write_text("".join(f"- {o}\n" for o in overrides))
+    (job / "summary.json").write_text(json.dumps({"sequences": sequences}))
+
+
+def _metrics(palm: float, forearm: float, agree: float = float("nan")) -> dict:
+    return {
+        "frames": 90,
+        "timing.ik_s": 1.0,
+        "retarget.palm_deg_mean": palm,
+        "retarget.forearm_deg_mean": forearm,
+        "retarget.height_order_agreement": agree,
+        "validation.finite": 1.0,
+        "validation.joint_limit_violations": 0,
+        "validation.min_clearance_m": 0.1,
+    }
+
+
+COMMON = ["+robot=haier_s01", "+solver=placo", "+experiment=ablation_palm"]
+
+
+def _palm_sweep(root: Path, shift: float = 3.0) -> dict[str, float]:
+    baseline = {"a": 10.0, "b": 12.0, "c": 9.0}
+    _job(
+        root,
+        0,
+        [*COMMON, "targets.palm_calibration=False"],
+        {s: _metrics(p, 5.0, 0.5) for s, p in baseline.items()},
+    )
+    _job(
+        root,
+        1,
+        [*COMMON, "targets.palm_calibration=True"],
+        {s: _metrics(p - shift, 5.0, 1.0) for s, p in baseline.items()},
+    )
+    return baseline
+
+
+def test_a_constant_improvement_is_reported_exactly_with_sign(tmp_path: Path) -> None:
+    _palm_sweep(tmp_path, shift=3.0)
+    report = build_report(tmp_path, FAST)
+    (comparison,) = report.comparisons
+    assert comparison.name == "Palm calibration"
+    rows = {r["metric"]: r for r in comparison.rows}
+    palm = rows["retarget.palm_deg_mean"]
+    assert set(palm) == ROW_KEYS and palm["n"] == 3
+    # Lower error is better: the improvement is baseline - variant = +3.
+    assert palm["mean_diff"] == pytest.approx(3.0) and palm["ci_low"] == pytest.approx(3.0)
+    assert palm["baseline_mean"] == pytest.approx(31 / 3)
+    # Higher agreement is better: +0.5.
+    assert rows["retarget.height_order_agreement"]["mean_diff"] == pytest.approx(0.5)
+    # Unchanged metrics give zero; timing is never compared.
+    assert rows["retarget.forearm_deg_mean"]["ci_high"] == 0.0
+    assert not any(m.startswith("timing.") or m == "frames" for m in rows)
+
+
+def test_sequences_are_paired_by_name_and_nan_pairs_dropped(tmp_path: Path) -> None:
+    _job(
+        tmp_path,
+        0,
+        ["targets=absolute_position"],
+        {"x": _metrics(20.0, 10.0), "y": _metrics(float("nan"), 12.0), "z": _metrics(1.0, 1.0)},
+    )
+    # The variant ran x and y only, in another order.
+    _job(
+        tmp_path,
+        1,
+        ["targets=relative_geometry"],
+        {"y": _metrics(5.0, 4.0), "x": _metrics(15.0, 6.0)},
+    )
+    (comparison,) = build_report(tmp_path, FAST).comparisons
+    assert comparison.name == "Relative geometry"
+    rows = {r["metric"]: r for r in comparison.rows}
+    assert rows["retarget.palm_deg_mean"]["n"] == 1  # y is NaN on one side, z unpaired
+    assert rows["retarget.palm_deg_mean"]["mean_diff"] == pytest.approx(5.0)
+    assert rows["retarget.forearm_deg_mean"]["n"] == 2
+    assert rows["retarget.forearm_deg_mean"]["mean_diff"] == pytest.approx(6.0)
+
+
+def test_jobs_split_by_sequence_merge_into_one_variant(tmp_path: Path) -> None:
+    for num, (value, seq) in enumerate(
+        [("none", "a"), ("none", "b"), ("gaussian", "a"), ("gaussian", "b")]
+    ):
+        _job(tmp_path, num, [f"filter={value}", f"observer.sequence={seq}"], {seq: _metrics(1, 1)})
+    variants = load_sweep(tmp_path)
+    assert [sorted(v.sequences) for v in variants] == [["a", "b"], ["a", "b"]]
+    assert swept_keys(variants) == ["filter"]
+    (comparison,) = find_comparisons(variants)
+    assert comparison.name == "Gaussian conditioning"
+
+
+def test_crossed_sweeps_compare_within_each_context(tmp_path: Path) -> None:
+    num = 0
+    for solver in ("placo", "pinocchio"):
+        for value in ("false", "true"):
+            _job(
+                tmp_path,
+                num,
+                [f"+solver={solver}", f"targets.bilateral={value}"],
+                {"a": _metrics(1, 1, 0.5 if value == "false" else 1.0)},
+            )
+            num += 1
+    names = sorted(c.name for c in find_comparisons(load_sweep(tmp_path)))
+    assert "Bilateral relation (solver=placo)" in names
+    assert "Bilateral relation (solver=pinocchio)" in names
+    # The other swept key is compared too, within each bilateral setting.
+    assert "solver: placo → pinocchio (targets.bilateral=false)" in names
+
+
+def test_unknown_sweeps_compare_against_the_first_value(tmp_path: Path) -> None:
+    for num, sigma in enumerate(("1.25", "2.0", "3.0")):
+        _job(tmp_path, num, [f"filter.sigma={sigma}"], {"a": _metrics(1, 1)})
+    names = [c.name for c in find_comparisons(load_sweep(tmp_path))]
+    assert names == ["filter.sigma: 1.25 → 2.0", "filter.sigma: 1.25 → 3.0"]
+
+
+def test_cli_writes_markdown_json_and_plots(tmp_path: Path, capsys) -> None:
+    _palm_sweep(tmp_path)
+    main([str(tmp_path), "--resamples", "500"])
+    rows = json.loads((tmp_path / "report.json").read_text())
+    assert rows and all(set(r) == ROW_KEYS for r in rows)
+    md = (tmp_path / "report.md").read_text()
+    assert "## Table II" in md and "| Palm calibration | Palm error (°) | 3 |" in md
+    assert "## Simulation validation" in md and "## Per-sequence metrics" in md
+    assert (tmp_path / "paired_palm_calibration.png").stat().st_size > 1000
+    assert "report.md" in capsys.readouterr().out
+
+
+def test_a_directory_without_jobs_is_a_clear_error(tmp_path: Path, capsys) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main([str(tmp_path)])
+    assert exc.value.code == 2
+    assert "summary.json" in capsys.readouterr().err
