@@ -11,6 +11,12 @@ from retarget_framework.plugins import ConfigEntry, hookimpl
 
 @hookimpl
 def retarget_framework_register() -> list[ConfigEntry]:
-    from retarget_plugins.observers import demo
+    from retarget_plugins.observers import demo, dyn_hamr, multi, sam3d_body, sam_body4d
 
-    return [*demo.config_entries()]
+    return [
+        *demo.config_entries(),
+        *sam3d_body.config_entries(),
+        *sam_body4d.config_entries(),
+        *dyn_hamr.config_entries(),
+        *multi.config_entries(),
+    ]
