@@ -6,7 +6,8 @@ defaults:
   - reconstruction: framewise
   - repair: none
   - targets: relative_geometry
-  - hands: none
+  - hands: handshape
+  - clearance: bilateral
   - filter: gaussian
   - resample: none
   - validator: mujoco_playback

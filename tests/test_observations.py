@@ -129,7 +129,7 @@ def test_fps_and_image_size_must_agree(rng: np.random.Generator) -> None:
         merge_observations([a, _body("b", rng, init=False, fps=25.0)], align="truncate")
     with pytest.raises(InputError, match="image size"):
         merge_observations([a, _body("b", rng, init=False, image_size=(320, 240))])
-    with pytest.raises(ConfigError, match="observer.align='pad'"):
+    with pytest.raises(ConfigError, match=r"observer\.align='pad'"):
         merge_observations([a, a], align="pad")
     with pytest.raises(InputError, match="at least one source"):
         merge_observations([])

@@ -54,11 +54,17 @@ def test_builtins_register_through_entry_points() -> None:
 
 
 def test_every_entry_instantiates() -> None:
-    from hydra.utils import instantiate
+    from hydra.utils import get_class, instantiate
     from omegaconf import OmegaConf
 
     for reg in registered_entries():
-        obj = instantiate(OmegaConf.structured(reg.entry.node), _convert_="all")
+        cfg = OmegaConf.structured(reg.entry.node)
+        if OmegaConf.missing_keys(cfg):
+            # Needs user input (e.g. observer.path=???); its target must still resolve, and
+            # the plugin's own tests instantiate it with that input.
+            assert isinstance(get_class(cfg._target_), type), reg.entry
+            continue
+        obj = instantiate(cfg, _convert_="all")
         assert type(obj).__name__ in repr(obj), reg.entry
 
 

@@ -17,8 +17,10 @@ merge_observations` gives the rules). ``fps``, ``image_size``, ``focal_px`` and
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
+
+from omegaconf import MISSING
 
 from retarget_framework.errors import ConfigError, InputError
 from retarget_framework.observations import ALIGN_MODES, merge_observations
@@ -43,7 +45,7 @@ class MultiObserverConfig:
     """
 
     _target_: str = "retarget_plugins.observers.multi.MultiObserver"
-    sources: dict[str, Any] = field(default_factory=dict)
+    sources: dict[str, Any] = MISSING
     align: str = "strict"
     sequence: str | None = None
     fps: float = 30.0

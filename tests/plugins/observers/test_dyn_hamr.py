@@ -66,7 +66,10 @@ def write_dyn_hamr(
     out = root / "opt"
     out.mkdir()
     np.savez(out / f"{seq}_000120_world_results.npz", **results)
-    np.savez(out / f"{seq}_000060_world_results.npz", **{**results, "is_right": results["is_right"][::-1]})
+    np.savez(
+        out / f"{seq}_000060_world_results.npz",
+        **{**results, "is_right": results["is_right"][::-1]},
+    )
     return root
 
 
@@ -81,7 +84,7 @@ def test_layout_from_the_real_hands_reads_back(tmp_path: Path, rng: np.random.Ge
     # Dyn-HaMR's world frame: an arbitrary rigid transform of the camera frame.
     R, t = _rotation(rng), np.array([0.3, -1.0, 2.0])
     world = (body.init_hand_3d - t) @ R  # camera = R·world + t
-    root = write_dyn_hamr(
+    write_dyn_hamr(
         tmp_path, "clip", body.hand_2d, conf, world, R, t,
         intrins=np.array([SAMPLE_FOCAL_PX, SAMPLE_FOCAL_PX, 960.0, 445.0]),
     )  # fmt: skip
@@ -106,7 +109,9 @@ def test_highest_iteration_results_are_chosen(tmp_path: Path, rng: np.random.Gen
     assert find_results(tmp_path, "s") == tmp_path / "opt" / "s_000120_world_results.npz"
 
 
-def test_without_exported_joints_the_gap_is_stated(tmp_path: Path, rng: np.random.Generator) -> None:
+def test_without_exported_joints_the_gap_is_stated(
+    tmp_path: Path, rng: np.random.Generator
+) -> None:
     T = 4
     hand_2d = rng.uniform(0, 500, (T, 2, 21, 2))
     conf = np.ones((T, 2, 21))
@@ -125,9 +130,9 @@ def test_frames_beyond_results_and_missing_inputs(tmp_path: Path, rng: np.random
     write_dyn_hamr(tmp_path, "s", rng.uniform(0, 500, (T, 2, 21, 2)), np.ones((T, 2, 21)))
     with pytest.raises(InputError, match="does not save the image size"):
         DynHamrObserver(str(tmp_path), focal_px=500.0)
-    with pytest.raises(InputError, match="observer.focal_px"):
+    with pytest.raises(InputError, match=r"observer\.focal_px"):
         DynHamrObserver(str(tmp_path), image_size=[640, 480])
-    with pytest.raises(InputError, match="covers 3 frames, but observer.frames=5"):
+    with pytest.raises(InputError, match=r"covers 3 frames, but observer\.frames=5"):
         DynHamrObserver(str(tmp_path), image_size=[640, 480], focal_px=500.0, frames=5)
     with pytest.raises(InputError, match="no sequence 'other'"):
         DynHamrObserver(str(tmp_path), sequence="other", image_size=[640, 480], focal_px=500.0)
@@ -157,5 +162,5 @@ def test_no_hand_anywhere(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="no hand found in any frame"):
         DynHamrObserver(str(tmp_path), image_size=[640, 480], focal_px=500.0, results="none")
     (tmp_path / "track_preds" / "t" / "000").mkdir(parents=True)
-    with pytest.raises(ConfigError, match="several sequences; choose observer.sequence"):
+    with pytest.raises(ConfigError, match=r"several sequences; choose observer\.sequence"):
         DynHamrObserver(str(tmp_path), image_size=[640, 480], focal_px=500.0)

@@ -100,7 +100,9 @@ def test_real_files_give_camera_frame_geometry(samples: Sam3dBodyObserver) -> No
     # OpenCV axes: people stand upright (y down: head above hips), about 7-8.5 m away.
     assert np.all(body[:, k["nose"], 1] < body[:, k["left_hip"], 1])
     assert np.all((body[..., 2] > 6.5) & (body[..., 2] < 9.0))
-    shoulder_width = np.linalg.norm(body[:, k["left_shoulder"]] - body[:, k["right_shoulder"]], axis=1)
+    shoulder_width = np.linalg.norm(
+        body[:, k["left_shoulder"]] - body[:, k["right_shoulder"]], axis=1
+    )
     assert np.all((shoulder_width > 0.2) & (shoulder_width < 0.45))  # [m] shoulder joint centres
     # Hand landmark 0 is the body's wrist (the same MHR70 point).
     assert obs.init_hand_3d is not None
@@ -118,7 +120,7 @@ def test_real_files_give_camera_frame_geometry(samples: Sam3dBodyObserver) -> No
 
 def test_pinhole_fit_recovers_the_sample_intrinsics(samples: Sam3dBodyObserver) -> None:
     frames = samples.frames
-    pts = (np.stack([p["pred_keypoints_3d"] + p["pred_cam_t"] for p in frames.persons if p]))
+    pts = np.stack([p["pred_keypoints_3d"] + p["pred_cam_t"] for p in frames.persons if p])
     pix = np.stack([p["pred_keypoints_2d"] for p in frames.persons if p])
     f, cx, cy = fit_pinhole(pts.reshape(-1, 3), pix.reshape(-1, 2))
     assert abs(f - SAMPLE_FOCAL_PX) < 0.01 and abs(cx - 960) < 0.01 and abs(cy - 445) < 0.01
@@ -201,13 +203,15 @@ def test_empty_directory_and_bad_options(tmp_path: Path, rng: np.random.Generato
     with pytest.raises(InputError, match="is not a directory"):
         Sam3dBodyObserver(str(tmp_path / "absent"))
     directory = _write_frames(tmp_path / "ok", [_person(rng)])
-    with pytest.raises(ConfigError, match="observer.fps"):
+    with pytest.raises(ConfigError, match=r"observer\.fps"):
         Sam3dBodyObserver(str(directory), fps=0.0)
-    with pytest.raises(ConfigError, match="observer.image_size"):
+    with pytest.raises(ConfigError, match=r"observer\.image_size"):
         Sam3dBodyObserver(str(directory), image_size=[640])
 
 
-def test_missing_key_fails_the_cli_without_outputs(tmp_path: Path, rng: np.random.Generator) -> None:
+def test_missing_key_fails_the_cli_without_outputs(
+    tmp_path: Path, rng: np.random.Generator
+) -> None:
     persons = [_person(rng) for _ in range(2)]
     persons[0].pop("pred_keypoints_3d")
     directory = _write_frames(tmp_path / "clip", persons)

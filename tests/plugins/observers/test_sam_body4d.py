@@ -32,7 +32,7 @@ def write_body4d(root: Path, frames: list[list[dict] | None], ids: list[list[int
     out = root / "mhr_params"
     out.mkdir(parents=True)
     for t, people in enumerate(frames):
-        data = None if people is None else np.array(people + [None], dtype=object)[:-1]
+        data = None if people is None else np.array([*people, None], dtype=object)[:-1]
         np.savez_compressed(out / f"{t:08d}_data.npz", data=data)
         if ids is not None:
             np.savez_compressed(out / f"{t:08d}_id.npz", data=None if people is None else ids[t])
@@ -134,5 +134,7 @@ def test_missing_key_inside_the_pickled_list(tmp_path: Path, rng: np.random.Gene
     person = _synthetic(rng, 0.0)
     del person["pred_keypoints_2d"]
     root = write_body4d(tmp_path / "bad", [[_synthetic(rng, 0.0)], [person]], ids=None)
-    with pytest.raises(InputError, match=r"00000001_data\.npz: missing key\(s\) \['pred_keypoints_2d'\]"):
+    with pytest.raises(
+        InputError, match=r"00000001_data\.npz: missing key\(s\) \['pred_keypoints_2d'\]"
+    ):
         SamBody4dObserver(str(root), allow_pickle=True, image_size=[640, 480])
