@@ -41,6 +41,7 @@ class RunConfig:
     solver: Any = None
     robot: Any = None
     hands: Any = None
+    clearance: Any = None
     filter: Any = None
     resample: Any = None
     validator: Any = None

@@ -3,7 +3,8 @@
 It knows the stage ABCs only; every stage object comes from ``hydra.utils.instantiate``
 of the selected config entry. Per sequence, with per-stage timing:
 
-observe → reconstruct → repair → targets → ik → hands → filter → (metrics) → resample
+observe → reconstruct → repair → targets → ik → hands → clearance → filter → clearance
+(again: conditioning can pull a frame back toward its neighbours) → (metrics) → resample
 → validate → sinks
 
 Retargeting metrics are taken on the conditioned trajectory before resampling (the
@@ -26,6 +27,7 @@ import numpy as np
 from retarget_framework.errors import ConfigError, RetargetError
 from retarget_framework.io import atomic_write_text, unique_run_dir
 from retarget_framework.metrics import retarget_errors, retarget_metrics
+from retarget_framework.metrics_hands import hand_metrics
 from retarget_framework.metrics_task import task_metrics
 from retarget_framework.metrics_temporal import (
     temporal_metrics,
@@ -34,6 +36,7 @@ from retarget_framework.metrics_temporal import (
 )
 from retarget_framework.robot import Robot, RobotKinematics
 from retarget_framework.stages import (
+    ClearanceAdjuster,
     Filter,
     HandAdapter,
     IKSolver,
@@ -61,6 +64,7 @@ TIMED_STAGES = (
     "targets",
     "ik",
     "hands",
+    "clearance",
     "filter",
     "validate",
     "sinks",
@@ -84,6 +88,7 @@ class Pipeline:
     sinks: dict[str, Sink]
     validators: list[Validator] = field(default_factory=list)
     calibration_frame: int = 0
+    clearance: ClearanceAdjuster | None = None
 
     def describe(self) -> dict[str, str]:
         stages: dict[str, Any] = {
@@ -97,6 +102,8 @@ class Pipeline:
             "filter": self.filter,
             "resample": self.resample,
         }
+        if self.clearance is not None:
+            stages["clearance"] = self.clearance
         for i, v in enumerate(self.validators):
             stages[f"validator[{i}]"] = v
         for name, sink in self.sinks.items():
@@ -159,8 +166,23 @@ def run_sequence(
     with clock.stage("hands"):
         hands = pipe.hands.adapt(motion, robot)
     raw = _trajectory(seq, robot, ik.q_arms, hands, motion.fps, ik.residual)
+    clearance_notes: list[str] = []
+    adjusted = infeasible = None
+    if pipe.clearance is not None:
+        with clock.stage("clearance"):
+            before = pipe.clearance.adjust(raw, robot)
+        raw = before.trajectory
     with clock.stage("filter"):
         conditioned = pipe.filter.apply(raw, robot)
+    if pipe.clearance is not None:
+        with clock.stage("clearance"):
+            after = pipe.clearance.adjust(conditioned, robot)
+        conditioned = after.trajectory
+        adjusted = int((before.adjusted | after.adjusted).sum())
+        if np.all(np.isfinite(after.min_distance_m)):
+            infeasible = int(after.infeasible.sum())
+        clearance_notes = [*before.notes, *(f"after filtering, {n}" for n in after.notes)]
+    with clock.stage("filter"):
         final = pipe.resample.apply(conditioned, robot)
     metrics: dict[str, Any] = {"sequence": seq, "frames": observations.frames}
     nan_reasons: dict[str, str] = {}
@@ -187,13 +209,16 @@ def run_sequence(
     arm = slice(0, robot.arm_dof)
     metrics.update(temporal_metrics(raw.q, conditioned.q, arm))
     nan_reasons.update(temporal_nan_reasons(raw.frames, conditioned.frames, robot.arm_dof))
+    m, reasons = hand_metrics(hands, observations.truth, motion.fps, adjusted, infeasible)
+    metrics.update(m)
+    nan_reasons.update(reasons)
     metrics["reconstruction.roundtrip_outliers_before"] = repaired.outliers_before
     metrics["reconstruction.roundtrip_outliers_after"] = repaired.outliers_after
     with clock.stage("validate"):
         metrics.update(validation_basic(final.q, robot.lower, robot.upper))
         for validator in pipe.validators:
             metrics.update(validator.validate(final, robot))
-    warnings = [*robot.notes, *motion.notes, *targets.notes, *hands.notes]
+    warnings = [*robot.notes, *motion.notes, *targets.notes, *hands.notes, *clearance_notes]
     unconverged = int((~ik.converged).sum())
     if unconverged:
         warnings.append(f"IK stopped at its iteration budget on {unconverged} frame(s)")

@@ -7,6 +7,6 @@ from retarget_framework.plugins import ConfigEntry, hookimpl
 
 @hookimpl
 def retarget_framework_register() -> list[ConfigEntry]:
-    from retarget_plugins.hands import hold
+    from retarget_plugins.hands import handshape, hold
 
-    return [*hold.config_entries()]
+    return [*hold.config_entries(), *handshape.config_entries()]

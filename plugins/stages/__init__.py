@@ -8,6 +8,7 @@ from retarget_framework.plugins import ConfigEntry, hookimpl
 @hookimpl
 def retarget_framework_register() -> list[ConfigEntry]:
     from retarget_plugins.stages import (
+        clearance,
         filters,
         frame_series,
         reconstruction,
@@ -22,6 +23,7 @@ def retarget_framework_register() -> list[ConfigEntry]:
         *repair.config_entries(),
         *targets.config_entries(),
         *filters.config_entries(),
+        *clearance.config_entries(),
         *sink_entries.config_entries(),
         *frame_series.config_entries(),
         *validators.config_entries(),

@@ -16,6 +16,7 @@ GROUPS: dict[str, str] = {
     "solver": "IKSolver",
     "robot": "Robot",
     "hands": "HandAdapter",
+    "clearance": "ClearanceAdjuster",
     "filter": "Filter",
     "resample": "Filter",
     "validator": "Validator",

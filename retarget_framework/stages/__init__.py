@@ -1,6 +1,7 @@
 """One abstract base class per pipeline stage (DESIGN.md, "The pipeline")."""
 
 from retarget_framework.robot import Robot
+from retarget_framework.stages.clearance import ClearanceAdjuster, ClearanceResult
 from retarget_framework.stages.filter import Filter
 from retarget_framework.stages.hand_adapter import HandAdapter
 from retarget_framework.stages.human_model import HumanModel
@@ -13,6 +14,8 @@ from retarget_framework.stages.target_extractor import TargetExtractor
 from retarget_framework.stages.validator import Validator
 
 __all__ = [
+    "ClearanceAdjuster",
+    "ClearanceResult",
     "Filter",
     "HandAdapter",
     "HumanModel",

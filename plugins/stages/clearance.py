@@ -1,0 +1,220 @@
+"""Clearance plugins: ``clearance=bilateral`` (Pinocchio + coal distances) and ``none``.
+
+``bilateral`` measures, per frame, the distance between every left-arm and every
+right-arm collision geometry (``ArmSpec.collision_links``, from the robot's URDF) with
+coal through Pinocchio. Where the closest pair is nearer than ``margin_m`` it moves the
+arm joints by the smallest change that restores the margin to first order: with the
+distance gradients g_k = n_kᵀ (J_p2 − J_p1) of the violating pairs (n the separation
+direction, J the translational Jacobians of the two closest points, arm columns only),
+Δq = Gᵀ (G Gᵀ + λI)⁻¹ (margin + slack − d), clipped to the joint limits and to a step
+bound, repeated until the frame is clear or the iteration budget is spent (then the
+frame is reported infeasible). Only the frames that violate the margin are touched, so
+the retargeted pose is kept everywhere else.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from retarget_framework.errors import ConfigError, RobotDescriptionError
+from retarget_framework.plugins import ConfigEntry
+from retarget_framework.robot import RobotKinematics
+from retarget_framework.stages.clearance import ClearanceAdjuster, ClearanceResult
+from retarget_framework.types import SIDES, FloatArray, RobotTrajectory
+
+DAMPING = 1e-6  # λ of the damped least-squares step [m^2/rad^2]
+SLACK_M = 2e-3  # aim this far beyond the margin so one linearised step clears it [m]
+MAX_STEP_RAD = 0.1  # largest joint change per iteration [rad]
+GRADIENT_EPS = 1e-9  # below this a distance gradient norm is zero (no arm joint moves it)
+# GJK stops at coal's default tolerance with witness points that are off by millimetres
+# on cylinders, which makes n·(J_p2 - J_p1) disagree with the distance's true gradient
+# by ~0.03 m/rad; at this tolerance they agree with finite differences to ~1e-6.
+GJK_TOLERANCE = 1e-10
+GJK_MAX_ITERATIONS = 1000
+
+
+@dataclass
+class BilateralClearanceConfig:
+    """Schema of ``clearance=bilateral``.
+
+    Attributes:
+        margin_m: smallest allowed distance between left- and right-arm geometry [m].
+        max_iterations: linearised steps per frame before a frame is called infeasible.
+    """
+
+    _target_: str = "retarget_plugins.stages.clearance.BilateralClearance"
+    margin_m: float = 0.01
+    max_iterations: int = 20
+
+
+@dataclass
+class NoClearanceConfig:
+    _target_: str = "retarget_plugins.stages.clearance.NoClearance"
+
+
+class _ArmGeometry:
+    """The robot's cross-arm collision pairs in a Pinocchio geometry model."""
+
+    def __init__(self, robot: RobotKinematics) -> None:
+        import pinocchio as pin
+
+        desc = robot.description
+        with warnings.catch_warnings():
+            # Pinocchio warns when package dirs are passed for a model without meshes.
+            warnings.simplefilter("ignore", UserWarning)
+            self.model = pin.buildGeomFromUrdf(
+                robot.model,
+                str(desc.urdf_path),
+                pin.GeometryType.COLLISION,
+                [str(p) for p in desc.package_dirs],
+            )
+        frame_names = [f.name for f in robot.model.frames]
+        by_link: dict[str, list[int]] = {}
+        for i, geom in enumerate(self.model.geometryObjects):
+            by_link.setdefault(frame_names[geom.parentFrame], []).append(i)
+        sides = []
+        for side, arm in zip(SIDES, desc.arms, strict=True):
+            missing = [link for link in arm.collision_links if link not in by_link]
+            if missing or not arm.collision_links:
+                raise RobotDescriptionError(
+                    f"robot {desc.name!r}: clearance needs collision geometry on the {side} "
+                    f"arm's collision_links {list(arm.collision_links)}; links without "
+                    f"geometry: {missing or 'none listed'}; links with geometry: "
+                    f"{sorted(by_link)}"
+                )
+            sides.append([g for link in arm.collision_links for g in by_link[link]])
+        for a in sides[0]:
+            for b in sides[1]:
+                self.model.addCollisionPair(pin.CollisionPair(a, b))
+        self.data = pin.GeometryData(self.model)
+        for request in self.data.distanceRequests:
+            request.gjk_tolerance = GJK_TOLERANCE
+            request.gjk_max_iterations = GJK_MAX_ITERATIONS
+        self.pairs = [(p.first, p.second) for p in self.model.collisionPairs]
+
+
+class BilateralClearance(ClearanceAdjuster):
+    """Keeps the arms ``margin_m`` apart by minimal joint changes (module docstring)."""
+
+    def __init__(self, margin_m: float = 0.01, max_iterations: int = 20) -> None:
+        if not (np.isfinite(margin_m) and margin_m >= 0):
+            raise ConfigError(f"clearance.margin_m must be a distance >= 0 [m], got {margin_m}")
+        if int(max_iterations) != max_iterations or max_iterations < 1:
+            raise ConfigError(
+                f"clearance.max_iterations must be an integer >= 1, got {max_iterations}"
+            )
+        self.margin_m = float(margin_m)
+        self.max_iterations = int(max_iterations)
+
+    @staticmethod
+    @functools.lru_cache(maxsize=4)
+    def _geometry(robot: RobotKinematics) -> _ArmGeometry:
+        return _ArmGeometry(robot)
+
+    def distances(
+        self, robot: RobotKinematics, commands: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Per-pair distances (P,) [m] and their gradients (P, A) w.r.t. the arm commands."""
+        import pinocchio as pin
+
+        geo = self._geometry(robot)
+        q = robot.configuration(commands)
+        pin.computeJointJacobians(robot.model, robot.data, q)
+        pin.updateGeometryPlacements(robot.model, robot.data, geo.model, geo.data, q)
+        pin.computeDistances(geo.model, geo.data)
+        d = np.empty(len(geo.pairs))
+        grad = np.zeros((len(geo.pairs), robot.arm_dof))
+        for k, (g1, g2) in enumerate(geo.pairs):
+            res = geo.data.distanceResults[k]
+            d[k] = res.min_distance
+            p1, p2 = np.asarray(res.getNearestPoint1()), np.asarray(res.getNearestPoint2())
+            n = p2 - p1
+            norm = np.linalg.norm(n)
+            # Touching or penetrating: the points coincide; coal's normal (o1 -> o2) says
+            # which way separates them.
+            n = n / norm if norm > 1e-9 else np.asarray(res.normal, dtype=np.float64)
+            row = np.zeros(robot.model.nv)
+            for sign, g, p in ((-1.0, g1, p1), (1.0, g2, p2)):
+                joint = geo.model.geometryObjects[g].parentJoint
+                J = pin.getJointJacobian(
+                    robot.model, robot.data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+                )
+                r = p - robot.data.oMi[joint].translation
+                J_point = J[:3] - np.cross(r, J[3:].T).T  # v_p = v_o + ω × r
+                row += sign * (n @ J_point)
+            grad[k] = row[robot.arm_v_index]
+        return d, grad
+
+    def adjust(self, trajectory: RobotTrajectory, robot: RobotKinematics) -> ClearanceResult:
+        T = trajectory.frames
+        q = trajectory.q.copy()
+        adjusted = np.zeros(T, dtype=bool)
+        infeasible = np.zeros(T, dtype=bool)
+        closest = np.empty(T)
+        lower, upper = robot.arm_lower, robot.arm_upper
+        A = robot.arm_dof
+        for t in range(T):
+            d, grad = self.distances(robot, q[t])
+            for _ in range(self.max_iterations):
+                violated = d < self.margin_m
+                if not violated.any():
+                    break
+                G, r = grad[violated], self.margin_m + SLACK_M - d[violated]
+                usable = np.linalg.norm(G, axis=1) > GRADIENT_EPS
+                if not usable.any():
+                    break
+                G, r = G[usable], r[usable]
+                step = G.T @ np.linalg.solve(G @ G.T + DAMPING * np.eye(len(r)), r)
+                step *= min(1.0, MAX_STEP_RAD / max(float(np.abs(step).max()), 1e-12))
+                q[t, :A] = np.clip(q[t, :A] + step, lower, upper)
+                adjusted[t] = True
+                d, grad = self.distances(robot, q[t])
+            closest[t] = d.min()
+            infeasible[t] = bool(d.min() < self.margin_m)
+        notes = []
+        if adjusted.any():
+            notes.append(
+                f"clearance: {int(adjusted.sum())} frame(s) adjusted to keep the arms "
+                f"{self.margin_m * 1000:.0f} mm apart"
+                + (f", {int(infeasible.sum())} still closer" if infeasible.any() else "")
+            )
+        return ClearanceResult(
+            trajectory=dataclasses.replace(trajectory, q=q),
+            adjusted=adjusted,
+            infeasible=infeasible,
+            min_distance_m=closest,
+            notes=tuple(notes),
+        )
+
+    def __repr__(self) -> str:
+        return f"BilateralClearance(margin_m={self.margin_m}, max_iterations={self.max_iterations})"
+
+
+class NoClearance(ClearanceAdjuster):
+    """Hands the trajectory on unchanged and measures nothing."""
+
+    def adjust(self, trajectory: RobotTrajectory, robot: RobotKinematics) -> ClearanceResult:
+        T = trajectory.frames
+        return ClearanceResult(
+            trajectory=trajectory,
+            adjusted=np.zeros(T, dtype=bool),
+            infeasible=np.zeros(T, dtype=bool),
+            min_distance_m=np.full(T, np.nan),
+        )
+
+
+def config_entries() -> list[ConfigEntry]:
+    return [
+        ConfigEntry(
+            "clearance",
+            "bilateral",
+            BilateralClearanceConfig,
+            "keep left- and right-arm collision geometry a margin apart (Pinocchio + coal)",
+        ),
+        ConfigEntry("clearance", "none", NoClearanceConfig, "no cross-arm clearance check"),
+    ]
