@@ -11,7 +11,15 @@ from retarget_framework.plugins import ConfigEntry, hookimpl
 
 @hookimpl
 def retarget_framework_register() -> list[ConfigEntry]:
-    from retarget_plugins.observers import demo, dyn_hamr, multi, sam3d_body, sam_body4d
+    from retarget_plugins.observers import (
+        demo,
+        dyn_hamr,
+        multi,
+        pose_file,
+        sam3d_body,
+        sam_body4d,
+        video,
+    )
 
     return [
         *demo.config_entries(),
@@ -19,4 +27,6 @@ def retarget_framework_register() -> list[ConfigEntry]:
         *sam_body4d.config_entries(),
         *dyn_hamr.config_entries(),
         *multi.config_entries(),
+        *video.config_entries(),
+        *pose_file.config_entries(),
     ]

@@ -1,0 +1,311 @@
+"""The video observer: camera geometry with known answers, hand assignment with mirrored
+labels, input validation, and the real MediaPipe on short clips of the shared videos (the
+full videos and command-line runs are ``slow``)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from retarget_framework.errors import ConfigError, InputError
+from retarget_framework.types import BODY_KEYPOINTS, LEFT, RIGHT
+from retarget_plugins.observers.mediapipe_layout import POSE33_TO_BODY, map_body
+from retarget_plugins.observers.video import (
+    VideoObserver,
+    assign_hands,
+    default_intrinsics,
+    palm_size,
+    place_in_camera,
+    project,
+    similarity_align,
+)
+
+DATA = Path(__file__).resolve().parents[3] / ".." / "shared" / "data"
+VIDEOS = DATA / "videos"
+HAND3D = DATA / "hand3d" / "hand_open_close_right_joints.npz"
+SHORT_CLIP_FRAMES = 30
+PLACE_TOL_M = 1e-6  # noise-free placement is exact up to the solver's conditioning
+ALIGN_TOL = 1e-9
+HAND3D_RESIDUAL_MAX = 0.05  # palm-scale units, the issue's acceptance bound
+RIGHT_HAND_FRACTION_MIN = 0.9  # of hand_open_close's frames
+
+
+def _kabsch_residual(ours: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """Per-landmark residual (N, 21) of wrist-centred hands after palm-scale normalisation
+    and the per-frame best rotation about the wrist (Kabsch, reflections excluded)."""
+    a = ours / palm_size(ours)[:, None, None]
+    b = ref / palm_size(ref)[:, None, None]
+    U, _, Vt = np.linalg.svd(np.einsum("npi,npj->nij", b, a))
+    D = np.tile(np.eye(3), (len(a), 1, 1))
+    D[:, 2, 2] = np.sign(np.linalg.det(U @ Vt))
+    R = U @ D @ Vt
+    return np.linalg.norm(np.einsum("nij,npj->npi", R, a) - b, axis=-1)
+
+
+# ------------------------------------------------------------------- geometry, no MediaPipe
+
+
+def test_place_in_camera_recovers_the_root_translation(rng: np.random.Generator) -> None:
+    K = default_intrinsics(640, 480)
+    T, P = 5, 12
+    local = rng.normal(scale=0.3, size=(T, P, 3))
+    truth = np.column_stack(
+        [rng.uniform(-0.5, 0.5, T), rng.uniform(-0.3, 0.3, T), [2, 3, 4, 2.5, 1.5]]
+    )
+    pixels = project(local + truth[:, None], K)
+    weight = rng.uniform(0.5, 1.0, (T, P))
+    weight[0, :3] = 0.0  # ignored points must not matter
+    pixels[0, :3] = 1e4
+    t, rms = place_in_camera(local, pixels, weight, K)
+    np.testing.assert_allclose(t, truth, atol=PLACE_TOL_M)
+    assert np.all(rms < 1e-6)
+
+
+def test_place_in_camera_refuses_frames_with_too_few_points(rng: np.random.Generator) -> None:
+    K = default_intrinsics(640, 480)
+    local = rng.normal(size=(1, 4, 3))
+    pixels = project(local + np.array([0.0, 0.0, 3.0]), K)
+    t, rms = place_in_camera(local, pixels, np.array([[1.0, 1.0, 0.0, 0.0]]), K)
+    assert np.isnan(t).all() and np.isnan(rms).all()
+
+
+def test_similarity_align_recovers_rotation_and_scale(rng: np.random.Generator) -> None:
+    R_true = Rotation.random(4, random_state=1).as_matrix()
+    src = rng.normal(size=(4, 21, 3))
+    dst = 250.0 * np.einsum("nij,npj->npi", R_true, src) + rng.normal(size=(4, 1, 3))
+    R, s = similarity_align(src, dst)
+    np.testing.assert_allclose(R, R_true, atol=ALIGN_TOL)
+    np.testing.assert_allclose(s, 250.0, rtol=1e-9)
+    # A mirrored target still gets a proper rotation (never a reflection).
+    R_m, _ = similarity_align(src, dst * [-1.0, 1.0, 1.0])
+    np.testing.assert_allclose(np.linalg.det(R_m), 1.0)
+
+
+def test_hands_are_assigned_by_geometry_even_when_labels_are_mirrored() -> None:
+    # Body wrists: the person's left wrist on the image right (person faces the camera).
+    body_wrists = np.array([[[400.0, 300.0], [200.0, 300.0]]] * 3)  # (T, side, xy)
+    det = np.array(
+        [
+            [[205.0, 310.0], [395.0, 290.0]],  # near right wrist, near left wrist
+            [[398.0, 305.0], [900.0, 900.0]],  # near left wrist; a far false detection
+            [[300.0, 300.0], [0.0, 0.0]],
+        ]
+    )
+    present = np.array([[True, True], [True, True], [True, False]])
+    # Labels mirrored on purpose: they claim the opposite of the geometry in frame 0.
+    labels = np.array([[LEFT, RIGHT], [RIGHT, LEFT], [LEFT, RIGHT]])
+    body = np.array([True, True, False])
+    gate = np.full(3, 150.0)
+    side = assign_hands(det, present, labels, body_wrists, body, gate)
+    np.testing.assert_array_equal(side[0], [RIGHT, LEFT])  # geometry, not the labels
+    np.testing.assert_array_equal(side[1], [LEFT, -1])  # far detection dropped
+    np.testing.assert_array_equal(side[2], [LEFT, -1])  # no body: the label decides
+
+
+def test_pose33_map_derives_the_neck_from_the_shoulders(rng: np.random.Generator) -> None:
+    pts = rng.normal(size=(2, 33, 3))
+    conf = rng.uniform(size=(2, 33))
+    body, c = map_body(pts, conf, POSE33_TO_BODY)
+    k = {name: i for i, name in enumerate(BODY_KEYPOINTS)}
+    np.testing.assert_allclose(body[:, k["left_wrist"]], pts[:, 15])
+    np.testing.assert_allclose(body[:, k["right_hip"]], pts[:, 24])
+    np.testing.assert_allclose(body[:, k["neck"]], 0.5 * (pts[:, 11] + pts[:, 12]))
+    np.testing.assert_allclose(c[:, k["neck"]], np.minimum(conf[:, 11], conf[:, 12]))
+
+
+def test_default_intrinsics_and_override() -> None:
+    K = default_intrinsics(1280, 720)
+    assert K[0, 0] == pytest.approx(np.hypot(1280, 720)) and tuple(K[:2, 2]) == (640, 360)
+    assert default_intrinsics(1280, 720, 1000.0)[1, 1] == 1000.0
+
+
+# ------------------------------------------------------------------------- input errors
+
+
+@pytest.mark.parametrize(
+    ("content", "match"),
+    [
+        (b"this is not a video\n", "cannot open this file as a video"),
+        (b"", "cannot open this file as a video"),
+    ],
+)
+def test_non_videos_fail_clearly(tmp_path: Path, content: bytes, match: str) -> None:
+    bad = tmp_path / "clip.mp4"
+    bad.write_bytes(content)
+    with pytest.raises(InputError, match=match) as info:
+        VideoObserver(path=str(bad), cache_dir=str(tmp_path / "cache"))
+    assert str(bad) in str(info.value)
+
+
+@pytest.mark.parametrize("keep", ["head", "tail"])
+def test_truncated_videos_fail_clearly(tmp_path: Path, keep: str) -> None:
+    data = (VIDEOS / "asl_house.mp4").read_bytes()
+    half = len(data) // 2
+    bad = tmp_path / "cut.mp4"
+    bad.write_bytes(data[:half] if keep == "head" else data[half:])
+    with pytest.raises(InputError, match=r"cut\.mp4"):
+        VideoObserver(path=str(bad), cache_dir=str(tmp_path / "cache"))
+
+
+def test_missing_file_and_bad_options(tmp_path: Path) -> None:
+    with pytest.raises(InputError, match="no such file"):
+        VideoObserver(path=str(tmp_path / "nope.mp4"))
+    with pytest.raises(ConfigError, match=r"observer\.path"):
+        VideoObserver(path="???")
+    with pytest.raises(ConfigError, match="focal_px"):
+        VideoObserver(path=str(VIDEOS / "asl_house.mp4"), focal_px=-1.0)
+    with pytest.raises(ConfigError, match="hand_model_complexity"):
+        VideoObserver(path=str(VIDEOS / "asl_house.mp4"), hand_model_complexity=3)
+
+
+# ------------------------------------------------------------------ real MediaPipe, short
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("perception_cache")
+
+
+def test_short_signing_clip(cache_dir: Path) -> None:
+    """asl_house's first 30 frames: the signer's body, both hands once they rise."""
+    obs = VideoObserver(
+        path=str(VIDEOS / "asl_house.mp4"), max_frames=SHORT_CLIP_FRAMES, cache_dir=str(cache_dir)
+    ).observe("asl_house")
+    k = {name: i for i, name in enumerate(BODY_KEYPOINTS)}
+    assert obs.frames == SHORT_CLIP_FRAMES and obs.fps == pytest.approx(25.0)
+    assert obs.image_size == (320, 240) and obs.valid.all()
+    body = obs.init_body_3d
+    assert body is not None and np.isfinite(body).all()
+    shoulder_m = np.linalg.norm(body[:, k["left_shoulder"]] - body[:, k["right_shoulder"]], axis=-1)
+    assert np.all((shoulder_m > 0.25) & (shoulder_m < 0.45))  # an adult's shoulders
+    assert np.all((body[..., 2] > 0.5) & (body[..., 2] < 5.0))  # in front of the camera
+    # The person's left shoulder appears on the image right (facing the camera).
+    assert np.all(obs.body_2d[:, k["left_shoulder"], 0] > obs.body_2d[:, k["right_shoulder"], 0])
+    # The 3D initialisation reprojects near the 2D keypoints it was placed on.
+    reproj = np.linalg.norm(project(body, obs.intrinsics) - obs.body_2d, axis=-1)
+    upper = [k[n] for n in ("left_shoulder", "right_shoulder", "nose")]
+    assert np.median(reproj[:, upper]) < 15.0  # [px] in a 320x240 image
+    seen = obs.hand_local_conf > 0
+    assert seen[:, LEFT].sum() >= 5 and seen[:, RIGHT].sum() >= 5
+    # Hands sit at the body's wrists and their wrist-local 3D starts at the wrist.
+    d = np.linalg.norm(
+        obs.hand_2d[:, :, 0] - obs.body_2d[:, [k["left_wrist"], k["right_wrist"]]], axis=-1
+    )
+    assert np.nanmedian(d) < 20.0
+    np.testing.assert_allclose(obs.hand_local_3d[seen][:, 0], 0.0, atol=1e-12)
+    palm = palm_size(obs.hand_local_3d[seen])
+    assert np.all((palm > 0.05) & (palm < 0.14))  # [m]
+    np.testing.assert_allclose(
+        obs.init_hand_3d[seen][:, 0, 2], body[:, [k["left_wrist"], k["right_wrist"]]][seen][:, 2]
+    )
+    assert np.all(np.isnan(obs.hand_2d[~seen])) and np.all(obs.hand_2d_conf[~seen] == 0)
+
+
+def test_perception_is_cached_by_content_and_settings(cache_dir: Path, tmp_path: Path) -> None:
+    clip = tmp_path / "renamed.mp4"
+    clip.write_bytes((VIDEOS / "sign_one_hand.mp4").read_bytes())
+    first = VideoObserver(path=str(clip), max_frames=10, cache_dir=str(cache_dir))
+    assert not first.cache_file.exists()
+    a = first.observe("renamed")
+    assert first.cache_file.exists()
+    with np.load(first.cache_file, allow_pickle=False) as data:
+        assert all(data[name].dtype != object for name in data.files)
+    start = time.perf_counter()
+    again = VideoObserver(path=str(clip), max_frames=10, cache_dir=str(cache_dir))
+    b = again.observe("renamed")
+    assert time.perf_counter() - start < 1.0  # no MediaPipe
+    np.testing.assert_array_equal(a.hand_2d, b.hand_2d)
+    np.testing.assert_array_equal(a.init_body_3d, b.init_body_3d)
+    # Another focal length reuses the perception; another perception setting does not.
+    c = VideoObserver(path=str(clip), max_frames=10, cache_dir=str(cache_dir), focal_px=500.0)
+    assert c.cache_file == first.cache_file
+    assert not np.allclose(c.observe("renamed").init_body_3d, a.init_body_3d)
+    other = VideoObserver(
+        path=str(clip), max_frames=10, cache_dir=str(cache_dir), hand_model_complexity=0
+    )
+    assert other.cache_file != first.cache_file
+
+
+def test_hand_close_up_has_the_right_hand_and_no_body(cache_dir: Path) -> None:
+    kwargs = {
+        "path": str(VIDEOS / "hand_open_close.mp4"),
+        "max_frames": SHORT_CLIP_FRAMES,
+        "cache_dir": str(cache_dir),
+    }
+    with pytest.raises(InputError, match="no body") as info:
+        VideoObserver(**kwargs).observe("hand_open_close")
+    assert "require_body=false" in str(info.value)
+    obs = VideoObserver(**kwargs, require_body=False).observe("hand_open_close")
+    assert not np.isfinite(obs.init_body_3d).any()
+    seen = obs.hand_local_conf > 0
+    assert seen[:, RIGHT].sum() >= RIGHT_HAND_FRACTION_MIN * SHORT_CLIP_FRAMES
+    assert not seen[:, LEFT].any()
+    ref = np.load(HAND3D)["joints"][:SHORT_CLIP_FRAMES].astype(np.float64)
+    ok = seen[:, RIGHT]
+    residual = _kabsch_residual(obs.hand_local_3d[ok, RIGHT], ref[ok])
+    assert residual.mean() <= HAND3D_RESIDUAL_MAX
+    # Without a body the hand is placed at its own depth, in front of the camera.
+    assert np.all(
+        (obs.init_hand_3d[ok, RIGHT, 0, 2] > 0.2) & (obs.init_hand_3d[ok, RIGHT, 0, 2] < 3)
+    )
+
+
+# ------------------------------------------------------------------------- full videos
+
+
+@pytest.mark.slow
+def test_full_hand_open_close_acceptance(tmp_path: Path) -> None:
+    obs = VideoObserver(
+        path=str(VIDEOS / "hand_open_close.mp4"), require_body=False, cache_dir=str(tmp_path)
+    ).observe("hand_open_close")
+    assert obs.frames == 621
+    seen = obs.hand_local_conf[:, RIGHT] > 0
+    assert seen.mean() >= RIGHT_HAND_FRACTION_MIN
+    ref = np.load(HAND3D)["joints"].astype(np.float64)
+    residual = _kabsch_residual(obs.hand_local_3d[seen, RIGHT], ref[seen])
+    assert residual.mean() <= HAND3D_RESIDUAL_MAX
+
+
+def _retarget(video: str, out: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [
+            "retarget",
+            "+robot=haier_s01",
+            "+solver=placo",
+            "observer=video",
+            f"observer.path={VIDEOS / video}",
+            f"output.dir={out}",
+            "progress=false",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("video", "min_both"), [("asl_house", 20), ("sign_one_hand", 0)])
+def test_retarget_signing_videos(video: str, min_both: int, tmp_path: Path) -> None:
+    proc = _retarget(f"{video}.mp4", tmp_path / "out")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    metrics = json.loads((tmp_path / "out" / video / "metrics.json").read_text())
+    assert metrics["validation.finite"] == 1.0
+    assert metrics["validation.joint_limit_violations"] == 0
+    obs = VideoObserver(path=str(VIDEOS / f"{video}.mp4")).observe(video)
+    seen = obs.hand_local_conf > 0
+    assert seen.all(axis=1).sum() >= min_both
+    assert seen.any(axis=1).sum() >= 20
+
+
+@pytest.mark.slow
+def test_retarget_hand_close_up_fails_clearly(tmp_path: Path) -> None:
+    proc = _retarget("hand_open_close.mp4", tmp_path / "out")
+    assert proc.returncode != 0
+    assert "no body" in proc.stderr and "Traceback" not in proc.stderr
+    assert not list((tmp_path / "out").glob("*/trajectory.npz"))
