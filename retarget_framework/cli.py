@@ -149,13 +149,20 @@ def main() -> None:
 
 
 def plugins_main(argv: list[str] | None = None) -> None:
-    """Entry point of ``retarget-plugins``: list every installed plugin option."""
+    """Entry point of ``retarget-plugins``: list every installed plugin option, or
+    ``retarget-plugins check <robot>``: check a robot plugin (exit 1 naming each problem)."""
     import argparse
 
     from retarget_framework.plugins import registered_entries
 
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["check"]:
+        _check_main(argv[1:])
+        return
     parser = argparse.ArgumentParser(
-        prog="retarget-plugins", description="List the installed retarget_framework plugins."
+        prog="retarget-plugins",
+        description="List the installed retarget_framework plugins. "
+        "'retarget-plugins check <robot>' checks a robot plugin.",
     )
     parser.add_argument("--group", help="only this config group")
     args = parser.parse_args(argv)
@@ -177,3 +184,39 @@ def plugins_main(argv: list[str] | None = None) -> None:
     print("  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True)) + "  description")
     for row in rows:
         print("  ".join(c.ljust(w) for c, w in zip(row[:3], widths, strict=True)) + "  " + row[3])
+
+
+def _check_main(argv: list[str]) -> None:
+    """``retarget-plugins check <robot>``: see :mod:`retarget_framework.robot_check`."""
+    import argparse
+
+    from retarget_framework import progress
+    from retarget_framework.robot_check import (
+        FK_SAMPLES,
+        ROUND_TRIP_FRAMES,
+        check_robot,
+        load_robot,
+    )
+
+    parser = argparse.ArgumentParser(
+        prog="retarget-plugins check",
+        description="Load a robot in Pinocchio, Placo and MuJoCo; check its frames, limits, "
+        "presets and reference pose; run every solver's round trip on it.",
+    )
+    parser.add_argument("robot", help="an installed robot (see 'retarget-plugins --group robot')")
+    parser.add_argument("--solver", action="append", help="only this solver (repeatable)")
+    parser.add_argument("--fk-samples", type=int, default=FK_SAMPLES)
+    parser.add_argument("--frames", type=int, default=ROUND_TRIP_FRAMES, help="round-trip frames")
+    args = parser.parse_args(argv)
+    progress.set_enabled(False)
+    try:
+        robot = load_robot(args.robot)
+        report = check_robot(
+            robot, solvers=args.solver, fk_samples=args.fk_samples, round_trip_frames=args.frames
+        )
+    except RetargetError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    print(report.text())
+    if not report.ok:
+        sys.exit(1)

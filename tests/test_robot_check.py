@@ -1,0 +1,106 @@
+"""``retarget-plugins check``: good robots pass; broken copies fail naming the problem."""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+
+import pytest
+
+from retarget_framework.errors import PluginError
+from retarget_framework.plugins import options
+from retarget_framework.robot import Robot, RobotDescription
+from retarget_framework.robot_check import CheckReport, check_robot, load_robot
+
+FAST = {"fk_samples": 4, "round_trip_frames": 4}
+
+
+class _Broken(Robot):
+    """An out-of-tree-style plugin: the Haier S01's description with one edit applied."""
+
+    def __init__(self, edit) -> None:
+        self.edit = edit
+
+    def description(self) -> RobotDescription:
+        from retarget_plugins.robots.haier_s01 import HaierS01
+
+        return self.edit(HaierS01().description())
+
+
+def missing_palm_frame(d: RobotDescription) -> RobotDescription:
+    arm = dataclasses.replace(d.arms[0], palm_frame="left_plam")
+    return dataclasses.replace(d, arms=(arm, d.arms[1]))
+
+
+def preset_outside_limits(d: RobotDescription) -> RobotDescription:
+    presets = dict(d.hands[1].presets)
+    presets["fist"] = (0.5, 0.8, 9.0, 1.5, 1.5, 1.5)
+    hand = dataclasses.replace(d.hands[1], presets=presets)
+    return dataclasses.replace(d, hands=(d.hands[0], hand))
+
+
+def wrist_frame_after_the_wrist(d: RobotDescription) -> RobotDescription:
+    arms = tuple(dataclasses.replace(a, wrist_frame=a.palm_frame) for a in d.arms)
+    return dataclasses.replace(d, arms=arms)
+
+
+def failed(report: CheckReport) -> dict[str, str]:
+    return {r.name: r.detail for r in report.problems()}
+
+
+def test_haier_passes_every_check() -> None:
+    report = check_robot(load_robot("haier_s01"), **FAST)
+    assert report.ok, report.text()
+    names = [r.name for r in report.results]
+    for check in ("libraries", "frames", "limits", "presets", "reference", "arm structure"):
+        assert check in names
+    assert {f"round trip {s}" for s in options("solver")} <= set(names)
+    for errors in report.round_trip_errors_deg.values():
+        assert max(errors.values()) < 1.0
+
+
+def test_missing_frame_is_named() -> None:
+    report = check_robot(_Broken(missing_palm_frame), solvers=(), **FAST)
+    problems = failed(report)
+    assert "left palm frame 'left_plam'" in problems["frames"]
+    assert "kinematics" in problems  # RobotKinematics refuses it too, naming the frame
+    assert "left_plam" in problems["kinematics"]
+
+
+def test_preset_outside_limits_is_named() -> None:
+    report = check_robot(_Broken(preset_outside_limits), solvers=(), **FAST)
+    detail = failed(report)["presets"]
+    assert "right preset 'fist'" in detail and "right_index_joint=9.0000" in detail
+
+
+def test_wrist_frame_on_the_hand_is_rejected() -> None:
+    report = check_robot(_Broken(wrist_frame_after_the_wrist), solvers=(), **FAST)
+    assert "before the wrist joints" in failed(report)["arm structure"]
+
+
+def test_unknown_robot_lists_the_installed_ones() -> None:
+    with pytest.raises(PluginError, match=r"no robot 'nao'.*'haier_s01'"):
+        load_robot("nao")
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+    code = "from retarget_framework.cli import plugins_main; plugins_main()"
+    return subprocess.run(
+        [sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=600
+    )
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("robot", options("robot"))
+def test_cli_check_passes_on_every_installed_robot(robot: str) -> None:
+    run = _cli("check", robot, "--frames", "8", "--fk-samples", "5")
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "all checks passed" in run.stdout
+    assert "FAIL" not in run.stdout
+
+
+def test_cli_check_of_an_unknown_robot_exits_2() -> None:
+    run = _cli("check", "nao")
+    assert run.returncode == 2
+    assert "haier_s01" in run.stderr
