@@ -169,7 +169,8 @@ CANONICAL_POSES: dict[str, FloatArray] = {
     # Index, middle and ring extended (the demo's and the counting "three"); a robot
     # preset may realise it differently, the features describe the human hand.
     "three": _pose((True, True, True, False), _THUMB_WRAPPED, spread_deg=6.0),
-    "four": _pose((True, True, True, True), (5.0, 40.0, 40.0, 40.0), spread_deg=6.0),
+    # Thumb folded across the palm, its tip near the ring finger's base.
+    "four": _pose((True, True, True, True), (0.0, 30.0, 45.0, 45.0), spread_deg=6.0),
     "thumb": _pose((False, False, False, False), (60.0, 0.0, 0.0, 0.0), spread_deg=1.0),
     # Power grasp around a ~6 cm object: fingers half closed, thumb opposed.
     "grasp": _pose(

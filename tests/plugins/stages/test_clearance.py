@@ -1,0 +1,124 @@
+"""Bilateral clearance: distance gradients, minimal adjustment, the bilateral demo sign."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from retarget_framework.errors import ConfigError
+from retarget_framework.types import RobotTrajectory
+from retarget_plugins.stages.clearance import BilateralClearance, NoClearance
+
+FD_STEP_RAD = 1e-6
+GRADIENT_TOL = 1e-4  # [m/rad] analytic vs central differences (GJK witness-point accuracy)
+MARGIN_TOL_M = 1e-6
+
+
+def _near_configuration(haier, rng: np.random.Generator) -> np.ndarray:
+    """Commands with the arms a few centimetres apart (rejection sampling)."""
+    clearance = BilateralClearance()
+    while True:
+        cmd = haier.reference_commands.copy()
+        cmd[: haier.arm_dof] = rng.uniform(haier.arm_lower, haier.arm_upper)
+        d, _ = clearance.distances(haier, cmd)
+        if 0.005 < d.min() < 0.05:
+            return cmd
+
+
+def _trajectory(haier, q: np.ndarray) -> RobotTrajectory:
+    T = q.shape[0]
+    return RobotTrajectory(
+        sequence="test",
+        q=q,
+        names=haier.command_names,
+        fps=30.0,
+        t=np.arange(T) / 30.0,
+        residual=np.zeros(T),
+    )
+
+
+def test_distance_gradients_match_finite_differences(haier, rng: np.random.Generator) -> None:
+    clearance = BilateralClearance()
+    cmd = _near_configuration(haier, rng)
+    _, grad = clearance.distances(haier, cmd)
+    fd = np.zeros_like(grad)
+    for j in range(haier.arm_dof):
+        step = np.zeros_like(cmd)
+        step[j] = FD_STEP_RAD
+        fd[:, j] = (
+            clearance.distances(haier, cmd + step)[0] - clearance.distances(haier, cmd - step)[0]
+        ) / (2 * FD_STEP_RAD)
+    np.testing.assert_allclose(grad, fd, atol=GRADIENT_TOL)
+
+
+def test_only_violating_frames_move_and_they_end_clear(haier, rng: np.random.Generator) -> None:
+    near = _near_configuration(haier, rng)
+    q = np.stack([haier.reference_commands, near, haier.reference_commands])
+    d_near = BilateralClearance().distances(haier, near)[0].min()
+    margin = d_near + 0.03  # force an adjustment of the middle frame
+    result = BilateralClearance(margin_m=margin).adjust(_trajectory(haier, q), haier)
+    np.testing.assert_array_equal(result.adjusted, [False, True, False])
+    np.testing.assert_array_equal(result.trajectory.q[[0, 2]], q[[0, 2]])
+    assert not result.infeasible.any()
+    assert result.min_distance_m[1] >= margin - MARGIN_TOL_M
+    moved = result.trajectory.q[1]
+    # Hands untouched, arms inside their limits, and the change is small.
+    np.testing.assert_array_equal(moved[haier.arm_dof :], near[haier.arm_dof :])
+    assert np.all(moved[: haier.arm_dof] >= haier.arm_lower - 1e-12)
+    assert np.all(moved[: haier.arm_dof] <= haier.arm_upper + 1e-12)
+    assert np.linalg.norm(moved - near) < 0.5
+    assert result.notes and "1 frame(s) adjusted" in result.notes[0]
+
+
+def test_an_unreachable_margin_is_reported_infeasible(haier) -> None:
+    q = haier.reference_commands[None].copy()
+    result = BilateralClearance(margin_m=5.0, max_iterations=3).adjust(_trajectory(haier, q), haier)
+    assert result.adjusted[0] and result.infeasible[0]
+    assert "still closer" in result.notes[0]
+
+
+def test_none_changes_nothing_and_measures_nothing(haier) -> None:
+    traj = _trajectory(haier, haier.reference_commands[None].copy())
+    result = NoClearance().adjust(traj, haier)
+    assert result.trajectory is traj and not result.adjusted.any()
+    assert np.isnan(result.min_distance_m).all()
+
+
+@pytest.mark.parametrize(
+    ("options", "match"),
+    [({"margin_m": -0.1}, "margin_m"), ({"max_iterations": 0}, "max_iterations")],
+)
+def test_bad_options_raise_config_errors(options: dict, match: str) -> None:
+    with pytest.raises(ConfigError, match=match):
+        BilateralClearance(**options)
+
+
+@pytest.mark.slow
+def test_bilateral_demo_sign_keeps_the_margin_after_filtering(tmp_path) -> None:
+    """The full run of the bilateral sign ``name`` (hands tap 4 cm apart): with a 60 mm
+    margin frames must be adjusted, and every output frame keeps the margin or is
+    reported infeasible; MuJoCo's independent measurement agrees."""
+    from hydra import compose, initialize_config_module
+
+    from retarget_framework.cli import run_config
+    from retarget_framework.plugins import register_configs
+
+    register_configs()
+    margin = 0.06
+    with initialize_config_module(config_module="retarget_conf", version_base="1.3"):
+        cfg = compose(
+            config_name="config",
+            overrides=[
+                "+robot=haier_s01",
+                "+solver=pinocchio",
+                "observer.sequence=name",
+                f"clearance.margin_m={margin}",
+                f"output.dir={tmp_path}",
+                "progress=false",
+                "~sinks",
+            ],
+        )
+    m = run_config(cfg)["sequences"]["name"]
+    assert m["hands.clearance_adjusted_frames"] > 0
+    assert m["hands.clearance_infeasible_frames"] == 0
+    assert m["validation.min_clearance_m"] >= margin - 1e-3
