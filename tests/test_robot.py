@@ -73,3 +73,19 @@ def test_layout_slices(haier) -> None:
     assert haier.arm_slice(1) == slice(7, 14)
     assert haier.hand_slice(0) == slice(14, 20) and haier.hand_slice(1) == slice(20, 26)
     assert haier.command_names[haier.hand_slice(1)][0] == "right_thumb_rotation_joint"
+
+
+def test_substitutes_and_description_notes_reach_the_notes() -> None:
+    """A hand state formed by another preset is stated in every run's report (the engine
+    writes ``RobotKinematics.notes`` into it), never replaced silently."""
+    from retarget_plugins.robots.haier_s01 import HaierS01
+
+    kin = HaierS01(substitutes={"four": "open"}).kinematics
+    for hand in kin.description.hands:
+        assert hand.preset("four") == hand.preset("open")
+    assert kin.notes == (
+        "robot 'haier_s01': the left hand cannot form 'four'; it forms 'open' instead",
+        "robot 'haier_s01': the right hand cannot form 'four'; it forms 'open' instead",
+    )
+    d = dataclasses.replace(HaierS01().description(), notes=("torso fixed",))
+    assert RobotKinematics(d).notes == ("torso fixed",)
