@@ -12,9 +12,13 @@ joints to lower the stage's objective within the joint limits.
 
 from __future__ import annotations
 
+import itertools
+import multiprocessing
+import os
 from abc import abstractmethod
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -51,6 +55,9 @@ class SolverConfig:
         tolerance: stop when the cost decreases by less than this [cost].
         bilateral: run stage 2 (the bilateral relation) on bilateral frames.
         seed: seed of the start library (the same library for every frame).
+        workers: processes solving frame chunks in parallel; 0 = automatic (one per
+            available core, as long as every worker gets enough frames to pay for its
+            start-up). Results do not depend on it.
     """
 
     weights: ObjectiveWeights = field(default_factory=ObjectiveWeights)
@@ -60,6 +67,7 @@ class SolverConfig:
     tolerance: float = 1e-10
     bilateral: bool = True
     seed: int = 0
+    workers: int = 0
 
 
 class Stage(NamedTuple):
@@ -109,6 +117,10 @@ class StartLibrary:
         self.forearm = _unit(feats.wrist - feats.elbow)
         self.elbow_rel = feats.elbow - feats.shoulder  # (S, H, 3) [m]
         self.wrist_rel = feats.wrist - feats.shoulder
+        self._sq_upper_arm = np.sum(self.upper_arm**2, axis=-1)  # (S, H)
+        self._sq_forearm = np.sum(self.forearm**2, axis=-1)
+        self._sq_elbow_rel = np.sum(self.elbow_rel**2, axis=-1)
+        self._sq_wrist_rel = np.sum(self.wrist_rel**2, axis=-1)
         wrist_rot = robot.frame_rotations_batch(samples, "wrist")  # (S, H, 3, 3)
         self.wrist_to_palm = np.swapaxes(wrist_rot, -1, -2) @ feats.palm_rotation
         self.shoulder_ref = robot.reference_features.shoulder  # (H, 3)
@@ -120,35 +132,104 @@ class StartLibrary:
 
     def proximal_starts(self, ft: FrameTargets, count: int) -> FloatArray:
         """(n ≤ count, A): the reference, then the nearest library arms, both sides."""
+
+        def one(a: FloatArray | None) -> FloatArray | None:
+            return None if a is None else a[None]
+
+        order = self._nearest(
+            one(ft.upper_arm),
+            one(ft.forearm),
+            one(ft.elbow_position),
+            one(ft.wrist_position),
+            count - 1,
+            1,
+        )
+        return self._starts(order, ft.active[None], count)[0]
+
+    def proximal_starts_batch(
+        self, targets: GeometricTargets, count: int, start: int = 0, stop: int | None = None
+    ) -> FloatArray:
+        """:meth:`proximal_starts` of frames ``start:stop`` at once: (T, count, A)."""
+        frames = slice(start, targets.frames if stop is None else stop)
+
+        def part(a: FloatArray | None) -> FloatArray | None:
+            return None if a is None else a[frames]
+
+        order = self._nearest(
+            part(targets.upper_arm_dir_robot),
+            part(targets.forearm_dir_robot),
+            part(targets.elbow_position_robot),
+            part(targets.wrist_position_robot),
+            count - 1,
+            frames.stop - frames.start,
+        )
+        return self._starts(order, targets.active[frames], count)
+
+    def _nearest(
+        self,
+        upper_arm: FloatArray | None,
+        forearm: FloatArray | None,
+        elbow: FloatArray | None,
+        wrist: FloatArray | None,
+        k: int,
+        T: int,
+    ) -> np.ndarray:
+        """Library indices (T, k, H) of the k entries nearest each frame's targets (T, H, ·),
+        nearest first; ties keep library order.
+
+        ||l - t||² = |l|² - 2 l·t + |t|²: one matrix product per term instead of a (T, S, H, 3)
+        difference, and |t|² is dropped (the same for every entry of a frame and side).
+        """
         w = self.objective.weights
-        cost = np.zeros((self.q.shape[0], N_HANDS))
-        if ft.upper_arm is not None:
-            cost += w.upper_arm * np.sum((self.upper_arm - ft.upper_arm) ** 2, axis=-1)
-        if ft.forearm is not None:
-            cost += w.forearm * np.sum((self.forearm - ft.forearm) ** 2, axis=-1)
-        if ft.elbow_position is not None:
-            target = ft.elbow_position - self.shoulder_ref
-            cost += w.position * np.sum((self.elbow_rel - target) ** 2, axis=-1)
-        if ft.wrist_position is not None:
-            target = ft.wrist_position - self.shoulder_ref
-            cost += w.position * np.sum((self.wrist_rel - target) ** 2, axis=-1)
-        cost += self.ref_distance[:, None]
-        starts = [self.q_ref.copy()]
-        order = np.argsort(cost, axis=0, kind="stable")  # (S, H)
-        for rank in range(count - 1):
-            q = self.q_ref.copy()
-            for side in range(N_HANDS):
-                if ft.active[side]:
-                    cols = self.side_mask[side] & self.proximal
-                    q[cols] = self.q[order[rank, side], cols]
-            starts.append(q)
-        return np.array(starts)
+        cost = np.broadcast_to(
+            self.ref_distance[None, :, None], (T, self.q.shape[0], N_HANDS)
+        ).copy()
+        terms = (
+            (w.upper_arm, self._sq_upper_arm, self.upper_arm, upper_arm),
+            (w.forearm, self._sq_forearm, self.forearm, forearm),
+            (
+                w.position,
+                self._sq_elbow_rel,
+                self.elbow_rel,
+                None if elbow is None else elbow - self.shoulder_ref,
+            ),
+            (
+                w.position,
+                self._sq_wrist_rel,
+                self.wrist_rel,
+                None if wrist is None else wrist - self.shoulder_ref,
+            ),
+        )
+        for lam, sq, library, target in terms:
+            if target is not None:
+                cost += lam * (sq[None] - 2.0 * np.einsum("shk,thk->tsh", library, target))
+        k = max(0, min(k, cost.shape[1]))
+        if k == 0:
+            return np.zeros((T, 0, N_HANDS), dtype=np.int64)
+        if k < cost.shape[1]:
+            part = np.argpartition(cost, k - 1, axis=1)[:, :k]  # (T, k, H), unordered
+            part.sort(axis=1)  # library order first, so the stable sort breaks ties by index
+        else:
+            part = np.broadcast_to(np.arange(k)[None, :, None], (T, k, N_HANDS)).copy()
+        rank = np.argsort(np.take_along_axis(cost, part, axis=1), axis=1, kind="stable")
+        return np.take_along_axis(part, rank, axis=1)
+
+    def _starts(self, order: np.ndarray, active: np.ndarray, count: int) -> FloatArray:
+        """(T, count, A) from library orders (T, S, H) and active arms (T, H)."""
+        T = order.shape[0]
+        starts = np.broadcast_to(self.q_ref, (T, count, self.q_ref.size)).copy()
+        for side in range(N_HANDS):
+            cols = np.flatnonzero(self.side_mask[side] & self.proximal)
+            rows = np.flatnonzero(active[:, side])
+            sub = starts[rows]
+            sub[:, 1:, cols] = self.q[order[rows, :, side]][..., cols]
+            starts[rows] = sub
+        return starts
 
     def best_distal(self, q: FloatArray, ft: FrameTargets) -> FloatArray:
         """``q`` with each active side's distal joints set to the library entry whose
         wrist-to-palm rotation is nearest the one the palm target needs."""
-        robot = self.objective.robot
-        wrist_rot = robot.frame_rotations_batch(q[None], "wrist")[0]  # (H, 3, 3)
+        wrist_rot = self.objective.rotations(q, "wrist")  # (H, 3, 3)
         out = q.copy()
         for side in range(N_HANDS):
             if not ft.active[side] or ft.palm_weight[side] <= 0.0:
@@ -171,8 +252,53 @@ def _unit(v: FloatArray) -> FloatArray:
     return v / np.maximum(n, 1e-12)
 
 
-class FrameIKSolver(IKSolver):
-    """Template: frames × candidates × stages, with the stage step left to the subclass."""
+CHUNKS_PER_WORKER = 4  # frame chunks per process: balances frames of unequal cost
+_POOL_TASK: tuple[ChunkedIKSolver, GeometricTargets, RobotKinematics] | None = None
+
+
+def available_cores() -> int:
+    """Cores this process may run on."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return os.cpu_count() or 1
+
+
+def _solve_chunk_in_worker(bounds: tuple[int, int]) -> IKResult:
+    """Pool task: the forked worker inherited the solver, targets and robot."""
+    from retarget_framework import progress as progress_module
+
+    assert _POOL_TASK is not None, "the pool must be forked after _POOL_TASK is set"
+    progress_module.set_enabled(False)
+    solver, targets, robot = _POOL_TASK
+    return solver.solve_range(targets, robot, *bounds)
+
+
+def _concatenate(parts: list[IKResult]) -> IKResult:
+    stage = [p.stage_residuals for p in parts]
+    return IKResult(
+        q_arms=np.concatenate([p.q_arms for p in parts]),
+        residual=np.concatenate([p.residual for p in parts]),
+        converged=np.concatenate([p.converged for p in parts]),
+        stage_residuals=(
+            None if any(s is None for s in stage) else np.concatenate(stage)  # type: ignore[arg-type]
+        ),
+    )
+
+
+class ChunkedIKSolver(IKSolver):
+    """Frame-independent solver: any split of the frames gives the same result, so a long
+    sequence is cut into contiguous chunks solved by a pool of forked processes.
+
+    A subclass implements :meth:`solve_range`; the pool, the ``solver.workers`` option and
+    the shared config checks live here.
+
+    Attributes:
+        config: the :class:`SolverConfig` (or a subclass).
+        min_frames_per_worker: frames a worker must get before a second process pays for
+            its start-up (fork, result transfer) under ``workers=0``.
+    """
+
+    min_frames_per_worker = 48
 
     def __init__(self, config: SolverConfig | None = None, **overrides: object) -> None:
         self.config = config if config is not None else SolverConfig()
@@ -182,10 +308,88 @@ class FrameIKSolver(IKSolver):
             if key == "weights" and not isinstance(value, ObjectiveWeights):
                 value = ObjectiveWeights(**dict(value))  # type: ignore[call-overload]
             setattr(self.config, key, value)
-        if self.config.max_iterations < 1:
-            raise ConfigError(
-                f"solver.max_iterations must be >= 1, got {self.config.max_iterations}"
-            )
+        self.check_config()
+
+    def check_config(self) -> None:
+        c = self.config
+        for name, value, least in (
+            ("max_iterations", c.max_iterations, 1),
+            ("candidates", c.candidates, 1),
+            ("library_size", c.library_size, 1),
+            ("workers", c.workers, 0),
+        ):
+            if value < least:
+                raise ConfigError(f"solver.{name} must be >= {least}, got {value}")
+
+    @abstractmethod
+    def solve_range(
+        self, targets: GeometricTargets, robot: RobotKinematics, start: int, stop: int
+    ) -> IKResult:
+        """The result of frames ``start:stop`` (each frame solved on its own)."""
+
+    def prepare(self, robot: RobotKinematics) -> None:
+        """Build per-robot state once per sequence (e.g. a Placo solver)."""
+
+    def setup(self, robot: RobotKinematics) -> None:
+        """Everything :meth:`solve_range` needs, built before the pool forks (shared)."""
+        self.prepare(robot)
+
+    def workers_for(self, frames: int) -> int:
+        """Processes for a sequence of ``frames`` frames (``solver.workers``, 0 = auto)."""
+        if multiprocessing.current_process().daemon or (
+            "fork" not in multiprocessing.get_all_start_methods()
+        ):
+            return 1  # daemonic workers cannot fork; without fork state is not inherited
+        if self.config.workers > 0:
+            return max(1, min(self.config.workers, frames))
+        return max(1, min(available_cores(), frames // self.min_frames_per_worker))
+
+    def solve(self, targets: GeometricTargets, robot: RobotKinematics) -> IKResult:
+        global _POOL_TASK
+        self.check_config()
+        self.setup(robot)
+        T = targets.frames
+        workers = self.workers_for(T)
+        if workers <= 1:
+            return self.solve_range(targets, robot, 0, T)
+        edges = np.linspace(0, T, min(T, workers * CHUNKS_PER_WORKER) + 1).round().astype(int)
+        bounds = [(int(a), int(b)) for a, b in itertools.pairwise(edges) if b > a]
+        _POOL_TASK = (self, targets, robot)
+        try:
+            context = multiprocessing.get_context("fork")
+            with ProcessPoolExecutor(workers, mp_context=context) as pool:
+                parts = list(
+                    progress(
+                        pool.map(_solve_chunk_in_worker, bounds),
+                        desc=f"ik {type(self).__name__} ({workers} workers)",
+                        unit="chunk",
+                        total=len(bounds),
+                    )
+                )
+        finally:
+            _POOL_TASK = None
+        return _concatenate(parts)
+
+
+class FrameIKSolver(ChunkedIKSolver):
+    """Template: frames × candidates × stages, with the stage step left to the subclass."""
+
+    def __init__(self, config: SolverConfig | None = None, **overrides: object) -> None:
+        super().__init__(config, **overrides)
+        self._state: tuple[Any, FrameObjective, StartLibrary] | None = None
+
+    def _objective_and_library(self, robot: RobotKinematics) -> tuple[FrameObjective, StartLibrary]:
+        """Built once per robot and setting (the library is the same for every frame)."""
+        c = self.config
+        key = (robot, c.library_size, c.seed, repr(c.weights))
+        if self._state is None or self._state[0] != key:
+            objective = FrameObjective(robot, c.weights)
+            self._state = (key, objective, StartLibrary(objective, c.library_size, c.seed))
+        return self._state[1], self._state[2]
+
+    def setup(self, robot: RobotKinematics) -> None:
+        self.prepare(robot)
+        self._objective_and_library(robot)
 
     @abstractmethod
     def run_stage(
@@ -196,9 +400,6 @@ class FrameIKSolver(IKSolver):
         Returns the new configuration and whether the stage met its tolerance within the
         iteration budget.
         """
-
-    def prepare(self, robot: RobotKinematics) -> None:
-        """Build per-robot state once per sequence (e.g. a Placo solver)."""
 
     def solve_frame(
         self, objective: FrameObjective, ft: FrameTargets, library: StartLibrary
@@ -237,7 +438,7 @@ class FrameIKSolver(IKSolver):
             if not valid:
                 return
             finals.append(q)
-            cost = objective.cost(q, ft)
+            cost = float(per_stage[STAGE_NAMES.index(stages[-1].name)])  # the final q's cost
             key = (cost, float(np.sum((q - q_ref) ** 2)))
             if (
                 best is None
@@ -265,22 +466,20 @@ class FrameIKSolver(IKSolver):
             )
         return best[0], best[1], best[3], best[2]
 
-    def solve(self, targets: GeometricTargets, robot: RobotKinematics) -> IKResult:
-        objective = FrameObjective(robot, self.config.weights)
+    def solve_range(
+        self, targets: GeometricTargets, robot: RobotKinematics, start: int, stop: int
+    ) -> IKResult:
         self.prepare(robot)
-        if self.config.candidates < 1:
-            raise ConfigError(f"solver.candidates must be >= 1, got {self.config.candidates}")
-        if self.config.library_size < 1:
-            raise ConfigError(f"solver.library_size must be >= 1, got {self.config.library_size}")
-        library = StartLibrary(objective, self.config.library_size, self.config.seed)
-        T = targets.frames
+        objective, library = self._objective_and_library(robot)
+        T = stop - start
         q = np.empty((T, robot.arm_dof))
         residual = np.empty(T)
         converged = np.zeros(T, dtype=bool)
         stage_res = np.empty((T, len(STAGE_NAMES)))
-        for t in progress(range(T), desc=f"ik {type(self).__name__}", unit="frame"):
+        frames = range(start, stop)
+        for i, t in enumerate(progress(frames, desc=f"ik {type(self).__name__}", unit="frame")):
             try:
-                q[t], residual[t], converged[t], stage_res[t] = self.solve_frame(
+                q[i], residual[i], converged[i], stage_res[i] = self.solve_frame(
                     objective, frame_targets(targets, t), library
                 )
             except SolverError as exc:

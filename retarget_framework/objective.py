@@ -164,6 +164,11 @@ class FrameObjective:
             J = np.asarray(J6)[:, self.robot.arm_v_index]
         return np.asarray(placement.translation), np.asarray(placement.rotation), J
 
+    def rotations(self, q_arms: FloatArray, role: str) -> FloatArray:
+        """Rotations (H, 3, 3) of a frame role ("wrist", "palm", ...) at arms ``q_arms`` (A,)."""
+        self._kinematics(q_arms, jacobians=False)
+        return np.array([self.data.oMf[fid].rotation for fid in self.robot.frame_ids[role]])
+
     # -- objective ------------------------------------------------------------------------
     def evaluate(
         self,

@@ -18,12 +18,15 @@ from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
 from retarget_framework.errors import RobotDescriptionError, choices
 from retarget_framework.types import SIDES, FloatArray
+
+if TYPE_CHECKING:
+    from retarget_framework.batch_kinematics import BatchKinematics
 
 LIMIT_TOLERANCE_RAD = 1e-9  # slack when checking values against joint limits [rad]
 
@@ -354,22 +357,35 @@ class RobotKinematics:
             palm_rotation=np.array([of[i].rotation for i in self.frame_ids["palm"]]),
         )
 
+    @functools.cached_property
+    def batch(self) -> BatchKinematics:
+        """Vectorised FK of the named arm frames (one numpy pass for many configurations)."""
+        from retarget_framework.batch_kinematics import BatchKinematics
+
+        return BatchKinematics(self)
+
     def features_batch(self, q_arms: FloatArray) -> ArmFeatures:
         """:meth:`features` for a sequence of arm configurations (T, A) -> arrays with T first."""
-        feats = [self.features(self.configuration_from_arms(qa)) for qa in q_arms]
-        return ArmFeatures(*(np.stack([getattr(f, k) for f in feats]) for k in ArmFeatures._fields))
+        from retarget_framework.batch_kinematics import frame_index
+
+        poses = self.batch.poses(np.asarray(q_arms, dtype=np.float64).reshape(-1, self.arm_dof))
+
+        def role(name: str) -> list[int]:
+            return [frame_index(name, side) for side in range(len(SIDES))]
+
+        return ArmFeatures(
+            shoulder=poses.position[:, role("shoulder")],
+            elbow=poses.position[:, role("elbow")],
+            wrist=poses.position[:, role("wrist")],
+            palm_rotation=poses.rotation[:, role("palm")],
+        )
 
     def frame_rotations_batch(self, q_arms: FloatArray, role: str) -> FloatArray:
         """Rotations (T, H, 3, 3) of one named frame role ("wrist", "palm", ...) per side."""
-        import pinocchio as pin
+        from retarget_framework.batch_kinematics import frame_index
 
-        ids = self.frame_ids[role]
-        out = np.empty((q_arms.shape[0], len(ids), 3, 3))
-        for t, qa in enumerate(q_arms):
-            pin.framesForwardKinematics(self.model, self.data, self.configuration_from_arms(qa))
-            for h, fid in enumerate(ids):
-                out[t, h] = self.data.oMf[fid].rotation
-        return out
+        poses = self.batch.poses(np.asarray(q_arms, dtype=np.float64).reshape(-1, self.arm_dof))
+        return poses.rotation[:, [frame_index(role, side) for side in range(len(SIDES))]]
 
     @functools.cached_property
     def reference_features(self) -> ArmFeatures:

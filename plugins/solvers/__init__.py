@@ -1,4 +1,5 @@
-"""Built-in IK solver plugins: ``pinocchio`` and ``placo`` (same stages, targets, limits)."""
+"""Built-in IK solver plugins: ``pinocchio``, ``placo`` and ``batched`` (same stages,
+targets, limits)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from retarget_framework.plugins import ConfigEntry, hookimpl
 
 @hookimpl
 def retarget_framework_register() -> list[ConfigEntry]:
+    from retarget_plugins.solvers.batched import BatchedSolverConfig
     from retarget_plugins.solvers.pinocchio_solver import PinocchioSolverConfig
     from retarget_plugins.solvers.placo_solver import PlacoSolverConfig
 
@@ -23,5 +25,12 @@ def retarget_framework_register() -> list[ConfigEntry]:
             PlacoSolverConfig,
             "four-stage Placo task-space QP (axis-align, orientation, relative position, "
             "joints, regularisation)",
+        ),
+        ConfigEntry(
+            "solver",
+            "batched",
+            BatchedSolverConfig,
+            "the pinocchio solver's four-stage LM vectorised over all frames x candidates "
+            "(batched analytic FK and Jacobians)",
         ),
     ]

@@ -1,0 +1,656 @@
+"""``batched``: the four-stage projected Levenberg-Marquardt of ``pinocchio``, vectorised
+over every frame × initialization candidate of a sequence at once.
+
+Frames are independent and all start from the same candidates, so the per-frame solve
+is a map over rows ``(frame, candidate)``. This solver runs that map as array operations:
+
+- :class:`~retarget_framework.batch_kinematics.BatchKinematics` gives the arm frames and
+  their analytic Jacobians for all rows in one pass (no per-row Pinocchio call);
+- :class:`BatchObjective` is :class:`~retarget_framework.objective.FrameObjective` with a
+  leading row axis: the same residual blocks, weights, singular-point rules and Jacobians.
+  A term that does not apply to a row (inactive arm, absent target, straight arm) has
+  weight 0, which leaves its residual and normal-equation contribution exactly zero, as
+  omitting the block does per frame;
+- :func:`_lm_stage` is :meth:`PinocchioSolver.run_stage
+  <retarget_plugins.solvers.pinocchio_solver.PinocchioSolver.run_stage>` row-wise: the same
+  damping schedule, active set at the limits, projection and stopping rules, with rows
+  leaving the batch as they stop. Joints a row may not move get an identity row in the
+  normal equations, so their step is exactly zero and the free block solves the same
+  system as the per-frame solver;
+- candidates, the palm start, the "per-arm best" combined start and the tie-break toward
+  the reference follow :class:`~retarget_framework.ik.FrameIKSolver` exactly.
+
+Results agree with ``pinocchio`` frame by frame up to floating-point summation order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from retarget_framework.batch_kinematics import BatchKinematics, frame_index
+from retarget_framework.errors import SolverError
+from retarget_framework.geometry import EPS_LENGTH
+from retarget_framework.ik import (
+    COST_TIE,
+    LIMIT_SLACK_RAD,
+    STAGE_NAMES,
+    ChunkedIKSolver,
+    SolverConfig,
+    StartLibrary,
+)
+from retarget_framework.objective import (
+    ALL_TERMS,
+    ARM_TERMS,
+    MIN_SIN_FLEXION,
+    FrameObjective,
+    ObjectiveWeights,
+)
+from retarget_framework.robot import RobotKinematics
+from retarget_framework.types import LEFT, N_HANDS, RIGHT, FloatArray, GeometricTargets, IKResult
+from retarget_plugins.solvers.pinocchio_solver import (
+    DAMPING_INITIAL,
+    DAMPING_MAX,
+    DAMPING_MIN,
+    STEP_TOLERANCE_RAD,
+)
+
+AT_LIMIT_RAD = 1e-12  # a joint this close to a bound is "at" it (as in ``pinocchio``) [rad]
+CHUNK_FRAMES = 256  # frames solved together: bounds memory, keeps arrays in cache
+SMALL_ANGLE_RAD = 1e-6  # below this, log3/Jlog3 use their Taylor series [rad]
+NEAR_PI_RAD = 1e-6  # within this of π, log3 reads the axis from the symmetric part [rad]
+STAGE_TERMS = {
+    "arm": ARM_TERMS,
+    "bilateral": (*ARM_TERMS, "bilateral"),
+    "palm": ("palm",),
+    "full": ALL_TERMS,
+}
+
+
+@dataclass
+class BatchedSolverConfig(SolverConfig):
+    """``+solver=batched``: :class:`SolverConfig` (same stages, candidates, limits)."""
+
+    _target_: str = "retarget_plugins.solvers.batched.BatchedSolver"
+
+
+# -- SO(3) helpers, batched ------------------------------------------------------------------
+def _hat(v: FloatArray) -> FloatArray:
+    """Skew matrices (..., 3, 3) of vectors (..., 3)."""
+    out = np.zeros((*v.shape[:-1], 3, 3))
+    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
+    return out
+
+
+def log3(R: FloatArray) -> FloatArray:
+    """Rotation vectors (N, 3) of rotations (N, 3, 3), like ``pinocchio.log3``."""
+    cos = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    theta = np.arccos(cos)
+    vee = np.stack(
+        [R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=-1
+    )
+    sin = np.sin(theta)
+    small = theta < SMALL_ANGLE_RAD
+    factor = np.where(small, 0.5 + theta**2 / 12.0, theta / (2.0 * np.where(small, 1.0, sin)))
+    out = factor[:, None] * vee
+    near_pi = theta > np.pi - NEAR_PI_RAD
+    if np.any(near_pi):
+        # sin θ ≈ 0 there: the axis comes from R + Rᵀ = 2 cos θ I + 2 (1 - cos θ) a aᵀ.
+        Rn, th = R[near_pi], theta[near_pi]
+        diag = np.diagonal(Rn, axis1=-2, axis2=-1)
+        a2 = np.clip((diag - cos[near_pi, None]) / (1.0 - cos[near_pi, None]), 0.0, None)
+        axis = np.sqrt(a2)
+        k = np.argmax(a2, axis=-1)
+        sym = 0.5 * (Rn + np.swapaxes(Rn, -1, -2))
+        ref = sym[np.arange(k.size), k]  # row k ∝ a_k a: fixes the relative signs
+        axis = np.copysign(axis, ref * np.sign(ref[np.arange(k.size), k])[:, None])
+        sign = np.sign(np.sum(axis * vee[near_pi], axis=-1))
+        axis *= np.where(sign == 0.0, 1.0, sign)[:, None]
+        out[near_pi] = th[:, None] * axis
+    return out
+
+
+def jlog3(w: FloatArray) -> FloatArray:
+    """Jacobians (N, 3, 3) of log3 w.r.t. a local perturbation, at rotation vectors (N, 3)
+    (``pinocchio.Jlog3``): I + ½[w]× + (1/θ² − (1 + cos θ)/(2 θ sin θ)) [w]×²."""
+    theta = np.linalg.norm(w, axis=-1)
+    small = theta < SMALL_ANGLE_RAD
+    th = np.where(small, 1.0, theta)
+    alpha = np.where(small, 1.0 / 12.0, 1.0 / th**2 - (1.0 + np.cos(th)) / (2.0 * th * np.sin(th)))
+    K = _hat(w)
+    return np.eye(3) + 0.5 * K + alpha[:, None, None] * (K @ K)
+
+
+def _unit_jacobian(v: FloatArray, Jv: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Batched unit vectors (N, 3), their Jacobians (N, 3, A) and the norms (N,)."""
+    norm = np.linalg.norm(v, axis=-1)
+    ok = norm >= EPS_LENGTH
+    safe = np.where(ok, norm, 1.0)
+    n = np.where(ok[:, None], v / safe[:, None], 0.0)
+    Jn = (Jv - n[:, :, None] * np.einsum("ni,nia->na", n, Jv)[:, None, :]) / safe[:, None, None]
+    return n, np.where(ok[:, None, None], Jn, 0.0), norm
+
+
+# -- targets and objective ---------------------------------------------------------------
+class RowTargets(NamedTuple):
+    """Targets per row, every term present: absent or inapplicable terms have weight 0.
+
+    Weights are the objective's λ already multiplied by the per-frame weights (bend
+    observability, palm confidence, bilateral weight) and the arm-active masks.
+    """
+
+    upper_arm: FloatArray  # (N, H, 3)
+    forearm: FloatArray
+    bend_dir: FloatArray
+    flexion: FloatArray  # (N, H)
+    wrist_position: FloatArray  # (N, H, 3)
+    elbow_position: FloatArray
+    palm_rotation: FloatArray  # (N, H, 3, 3)
+    relation: FloatArray  # (N, 2)
+    w_upper_arm: FloatArray  # (N, H)
+    w_forearm: FloatArray
+    w_bend: FloatArray
+    w_flexion: FloatArray
+    w_position_wrist: FloatArray
+    w_position_elbow: FloatArray
+    w_palm: FloatArray
+    w_bilateral_x: FloatArray  # (N,)
+    w_bilateral_y: FloatArray
+    active: np.ndarray  # (N, H) bool
+
+    def take(self, rows: np.ndarray) -> RowTargets:
+        return RowTargets(*(a[rows] for a in self))
+
+    @classmethod
+    def from_targets(cls, targets: GeometricTargets, weights: ObjectiveWeights) -> RowTargets:
+        """One row per frame of ``targets``."""
+        T = targets.frames
+        active = np.asarray(targets.active, dtype=bool)
+        on = active.astype(np.float64)
+
+        def term(values: FloatArray | None, shape: tuple[int, ...]) -> tuple[FloatArray, bool]:
+            if values is None:
+                return np.zeros(shape), False
+            return np.nan_to_num(np.asarray(values, dtype=np.float64)), True
+
+        def weight(present: bool, lam: float, per_frame: FloatArray | None = None) -> FloatArray:
+            if not present or lam <= 0.0:
+                return np.zeros((T, N_HANDS))
+            w = lam * on
+            return w if per_frame is None else np.maximum(w * per_frame, 0.0)
+
+        upper, has_u = term(targets.upper_arm_dir_robot, (T, N_HANDS, 3))
+        fore, has_f = term(targets.forearm_dir_robot, (T, N_HANDS, 3))
+        bend, has_b = term(targets.elbow_bend_dir_robot, (T, N_HANDS, 3))
+        has_b = has_b and targets.elbow_bend_weight is not None
+        bend_w = (
+            np.zeros((T, N_HANDS))
+            if targets.elbow_bend_weight is None
+            else np.asarray(targets.elbow_bend_weight, dtype=np.float64)
+        )
+        flex, has_t = term(targets.elbow_flexion_rad, (T, N_HANDS))
+        wrist, has_w = term(targets.wrist_position_robot, (T, N_HANDS, 3))
+        elbow, has_e = term(targets.elbow_position_robot, (T, N_HANDS, 3))
+        relation, has_r = term(targets.wrist_relation, (T, 2))
+        palm_w = (
+            np.ones((T, N_HANDS))
+            if targets.palm_weight is None
+            else np.asarray(targets.palm_weight, dtype=np.float64)
+        )
+        bil = (
+            np.zeros(T)
+            if targets.bilateral_weight is None
+            else np.asarray(targets.bilateral_weight, dtype=np.float64)
+        )
+        bil = np.where(has_r & (bil > 0.0) & active.all(axis=1), bil, 0.0)
+        return cls(
+            upper_arm=upper,
+            forearm=fore,
+            bend_dir=bend,
+            flexion=flex,
+            wrist_position=wrist,
+            elbow_position=elbow,
+            palm_rotation=np.asarray(targets.palm_rotation_robot, dtype=np.float64),
+            relation=relation,
+            w_upper_arm=weight(has_u, weights.upper_arm),
+            w_forearm=weight(has_f, weights.forearm),
+            w_bend=weight(has_b, weights.bend, bend_w),
+            w_flexion=weight(has_t, weights.flexion),
+            w_position_wrist=weight(has_w, weights.position),
+            w_position_elbow=weight(has_e, weights.position),
+            w_palm=weight(True, weights.palm, palm_w),
+            w_bilateral_x=np.maximum(weights.bilateral_x * bil, 0.0),
+            w_bilateral_y=np.maximum(weights.bilateral_y * bil, 0.0),
+            active=active,
+        )
+
+
+class BatchObjective:
+    """:class:`~retarget_framework.objective.FrameObjective` over a row axis ``N``.
+
+    :meth:`evaluate` returns the residual blocks without the regularization; the
+    regularization's contribution (diagonal, known in closed form) is added by the solver.
+    """
+
+    def __init__(self, robot: RobotKinematics, weights: ObjectiveWeights) -> None:
+        self.robot = robot
+        self.weights = weights
+        self.kinematics = BatchKinematics(robot)
+        self.shoulder_width = robot.shoulder_width
+
+    def evaluate(
+        self,
+        q_arms: FloatArray,
+        rt: RowTargets,
+        terms: tuple[str, ...],
+        jacobians: bool = True,
+    ) -> tuple[FloatArray, FloatArray | None]:
+        """Residuals r (N, m) and, if asked, Jacobians (N, m, A); rows of weight 0 are 0."""
+        poses = self.kinematics.poses(q_arms, jacobians)
+        pos, rot, jac = poses.position, poses.rotation, poses.jacobian
+        N, A = q_arms.shape
+        r_blocks: list[FloatArray] = []
+        J_blocks: list[FloatArray] = []
+        zero = np.zeros((N, 3, A))
+
+        def add(r: FloatArray, J: FloatArray | None, weight: FloatArray) -> None:
+            s = np.sqrt(weight)
+            on = s > 0.0
+            r_blocks.append(np.where(on[:, None], s[:, None] * r, 0.0))
+            if jacobians:
+                assert J is not None
+                J_blocks.append(np.where(on[:, None, None], s[:, None, None] * J, 0.0))
+
+        def lin(k: int) -> FloatArray:
+            return zero if jac is None else jac[:, k, :3]
+
+        wrists: list[tuple[FloatArray, FloatArray]] = []
+        for side in (LEFT, RIGHT):
+            kS, kE = frame_index("shoulder", side), frame_index("elbow", side)
+            kW, kP = frame_index("wrist", side), frame_index("palm", side)
+            pS, pE, pW = pos[:, kS], pos[:, kE], pos[:, kW]
+            JS, JE, JW = lin(kS), lin(kE), lin(kW)
+            wrists.append((pW, JW))
+            u, Ju, _ = _unit_jacobian(pE - pS, JE - JS)
+            f, Jf, _ = _unit_jacobian(pW - pE, JW - JE)
+            if "upper_arm" in terms:
+                add(u - rt.upper_arm[:, side], Ju, rt.w_upper_arm[:, side])
+            if "forearm" in terms:
+                add(f - rt.forearm[:, side], Jf, rt.w_forearm[:, side])
+            c = np.clip(np.sum(u * f, axis=-1), -1.0, 1.0)
+            dc = np.einsum("ni,nia->na", f, Ju) + np.einsum("ni,nia->na", u, Jf)  # (N, A)
+            if "flexion" in terms:
+                sin_t = np.sqrt(np.maximum(0.0, 1.0 - c * c))
+                ok = sin_t > MIN_SIN_FLEXION
+                Jtheta = -dc / np.where(ok, sin_t, 1.0)[:, None]
+                theta = np.arccos(c) - rt.flexion[:, side]
+                add(theta[:, None], Jtheta[:, None, :], np.where(ok, rt.w_flexion[:, side], 0.0))
+            if "bend" in terms:
+                g = f - c[:, None] * u
+                Jg = Jf - u[:, :, None] * dc[:, None, :] - c[:, None, None] * Ju
+                b, Jb, g_norm = _unit_jacobian(g, Jg)
+                ok = g_norm > MIN_SIN_FLEXION
+                add(b - rt.bend_dir[:, side], Jb, np.where(ok, rt.w_bend[:, side], 0.0))
+            if "position" in terms:
+                add(pW - rt.wrist_position[:, side], JW, rt.w_position_wrist[:, side])
+                add(pE - rt.elbow_position[:, side], JE, rt.w_position_elbow[:, side])
+            if "palm" in terms:
+                R = rot[:, kP]
+                rel = np.swapaxes(rt.palm_rotation[:, side], -1, -2) @ R
+                e = log3(rel)
+                Je = None
+                if jac is not None:
+                    Je = jlog3(e) @ (np.swapaxes(R, -1, -2) @ jac[:, kP, 3:])
+                add(e, Je, rt.w_palm[:, side])
+        if "bilateral" in terms:
+            (pL, JL), (pR, JR) = wrists
+            d = self.shoulder_width
+            dy, dz = pR[:, 1] - pL[:, 1], pR[:, 2] - pL[:, 2]
+            sign = np.where(dy >= 0.0, 1.0, -1.0)
+            Jx = Jz = None
+            if jacobians:
+                Jx = (sign[:, None] * (JR[:, 1] - JL[:, 1]) / d)[:, None, :]
+                Jz = ((JR[:, 2] - JL[:, 2]) / d)[:, None, :]
+            add((np.abs(dy) / d - rt.relation[:, 0])[:, None], Jx, rt.w_bilateral_x)
+            add((dz / d - rt.relation[:, 1])[:, None], Jz, rt.w_bilateral_y)
+        r = np.concatenate(r_blocks, axis=1) if r_blocks else np.zeros((N, 0))
+        if not jacobians:
+            return r, None
+        J = np.concatenate(J_blocks, axis=1) if J_blocks else np.zeros((N, 0, A))
+        return r, J
+
+    def cost(
+        self, q_arms: FloatArray, rt: RowTargets, terms: tuple[str, ...] = ALL_TERMS
+    ) -> FloatArray:
+        """(N,) full-objective values without regularization, as ``FrameObjective.cost``."""
+        r, _ = self.evaluate(q_arms, rt, terms, jacobians=False)
+        return np.einsum("nm,nm->n", r, r)
+
+
+# -- the solver --------------------------------------------------------------------------
+class BatchedSolver(ChunkedIKSolver):
+    """Every frame × candidate of a sequence solved together (see the module docstring).
+
+    Attributes:
+        config: the :class:`BatchedSolverConfig`.
+    """
+
+    min_frames_per_worker = 512  # below this a second process costs more than it saves
+
+    def __init__(self, **config: object) -> None:
+        config.pop("_target_", None)
+        super().__init__(BatchedSolverConfig(), **config)
+        self._cache: tuple[object, BatchObjective, StartLibrary] | None = None
+
+    def _prepared(self, robot: RobotKinematics) -> tuple[BatchObjective, StartLibrary]:
+        """The batched objective and the start library, built once per robot and setting."""
+        c = self.config
+        key = (robot, c.library_size, c.seed, repr(c.weights))
+        if self._cache is None or self._cache[0] != key:
+            frame_objective = FrameObjective(robot, c.weights)
+            library = StartLibrary(frame_objective, c.library_size, c.seed)
+            self._cache = (key, BatchObjective(robot, c.weights), library)
+        return self._cache[1], self._cache[2]
+
+    def setup(self, robot: RobotKinematics) -> None:
+        self._prepared(robot)
+
+    def solve_range(
+        self, targets: GeometricTargets, robot: RobotKinematics, start: int, stop: int
+    ) -> IKResult:
+        objective, library = self._prepared(robot)
+        parts = [
+            self._solve_chunk(objective, library, targets, a, min(a + CHUNK_FRAMES, stop))
+            for a in range(start, stop, CHUNK_FRAMES)
+        ]
+        return IKResult(
+            q_arms=np.concatenate([p.q_arms for p in parts]),
+            residual=np.concatenate([p.residual for p in parts]),
+            converged=np.concatenate([p.converged for p in parts]),
+            stage_residuals=np.concatenate([p.stage_residuals for p in parts]),  # type: ignore[misc]
+        )
+
+    def _solve_chunk(
+        self,
+        objective: BatchObjective,
+        library: StartLibrary,
+        targets: GeometricTargets,
+        start: int,
+        stop: int,
+    ) -> IKResult:
+        robot = objective.robot
+        frame_rt = RowTargets.from_targets(targets, self.config.weights).take(
+            np.arange(start, stop)
+        )
+        T = stop - start
+        starts = library.proximal_starts_batch(targets, self.config.candidates, start, stop)
+        C = starts.shape[1]
+        A = robot.arm_dof
+        rows_frame = np.repeat(np.arange(T), C)
+        q, per_stage, converged = self._run_candidates(
+            objective, library, frame_rt, starts.reshape(T * C, A), rows_frame
+        )
+        q = q.reshape(T, C, A)
+        per_stage = per_stage.reshape(T, C, len(STAGE_NAMES))
+        converged = converged.reshape(T, C)
+        lo, hi = robot.arm_lower, robot.arm_upper
+        valid = (
+            np.all(np.isfinite(q), axis=-1)
+            & np.all(q >= lo - LIMIT_SLACK_RAD, axis=-1)
+            & np.all(q <= hi + LIMIT_SLACK_RAD, axis=-1)
+        )
+        cost = per_stage[..., STAGE_NAMES.index("full")]  # the final q's cost
+        # The "per-arm best" start: each arm from the valid final that fits it best.
+        q_ref = robot.reference_commands[:A]
+        both = frame_rt.active.all(axis=1) & (valid.sum(axis=1) > 1)
+        mixed = np.broadcast_to(q_ref, (T, A)).copy()
+        for side in range(N_HANDS):
+            side_cost = objective.cost(
+                np.nan_to_num(q.reshape(T * C, A)), _single_side(frame_rt, side).take(rows_frame)
+            ).reshape(T, C)
+            side_cost = np.where(valid, side_cost, np.inf)
+            pick = np.argmin(side_cost, axis=1)
+            mask = library.side_mask[side]
+            mixed[:, mask] = q[np.arange(T), pick][:, mask]
+        duplicate = np.any(np.all((q == mixed[:, None]) & valid[..., None], axis=-1), axis=1)
+        extra = np.flatnonzero(both & ~duplicate)
+        q_all, per_all, conv_all, valid_all, cost_all = q, per_stage, converged, valid, cost
+        if extra.size:
+            qm, pm, cm = self._run_candidates(objective, library, frame_rt, mixed[extra], extra)
+            vm = (
+                np.all(np.isfinite(qm), axis=-1)
+                & np.all(qm >= lo - LIMIT_SLACK_RAD, axis=-1)
+                & np.all(qm <= hi + LIMIT_SLACK_RAD, axis=-1)
+            )
+            km = pm[:, STAGE_NAMES.index("full")]
+
+            def grow(a: np.ndarray, fill: object) -> np.ndarray:
+                return np.full((T, 1, *a.shape[1:]), fill, dtype=a.dtype)
+
+            q_all = np.concatenate([q, grow(qm, np.nan)], axis=1)
+            q_all[extra, C] = qm
+            per_all = np.concatenate([per_stage, grow(pm, np.nan)], axis=1)
+            per_all[extra, C] = pm
+            conv_all = np.concatenate([converged, grow(cm, False)], axis=1)
+            conv_all[extra, C] = cm
+            valid_all = np.concatenate([valid, np.zeros((T, 1), dtype=bool)], axis=1)
+            valid_all[extra, C] = vm
+            cost_all = np.concatenate([cost, np.full((T, 1), np.inf)], axis=1)
+            cost_all[extra, C] = km
+        # Sequential selection over candidates, as the per-frame template does.
+        best = np.full(T, -1)
+        best_cost = np.full(T, np.inf)
+        best_dist = np.full(T, np.inf)
+        for k in range(q_all.shape[1]):
+            key0 = cost_all[:, k]
+            key1 = np.sum((np.nan_to_num(q_all[:, k]) - q_ref) ** 2, axis=-1)
+            better = valid_all[:, k] & (
+                (best < 0)
+                | (key0 < best_cost - COST_TIE)
+                | ((key0 <= best_cost + COST_TIE) & (key1 < best_dist))
+            )
+            best = np.where(better, k, best)
+            best_cost = np.where(better, key0, best_cost)
+            best_dist = np.where(better, key1, best_dist)
+        if np.any(best < 0):
+            t = int(np.flatnonzero(best < 0)[0]) + start
+            raise SolverError(
+                f"BatchedSolver: sequence {targets.sequence!r}, frame {t}: no initialization "
+                "candidate gave a finite configuration inside the joint limits"
+            )
+        idx = np.arange(T)
+        return IKResult(
+            q_arms=np.clip(q_all[idx, best], lo, hi),
+            residual=best_cost,
+            converged=conv_all[idx, best],
+            stage_residuals=per_all[idx, best],
+        )
+
+    def _run_candidates(
+        self,
+        objective: BatchObjective,
+        library: StartLibrary,
+        frame_rt: RowTargets,
+        q0: FloatArray,
+        rows_frame: np.ndarray,
+    ) -> tuple[FloatArray, FloatArray, np.ndarray]:
+        """The stage schedule from starts q0 (N, A) of frames ``rows_frame`` (N,)."""
+        rt = frame_rt.take(rows_frame)
+        q = q0.copy()
+        N = q.shape[0]
+        per_stage = np.full((N, len(STAGE_NAMES)), np.nan)
+        converged = np.zeros(N, dtype=bool)
+        active_joints = (rt.active[:, :, None] & library.side_mask[None]).any(axis=1)  # (N, A)
+        proximal = library.proximal
+        bilateral_rows = (rt.w_bilateral_x > 0.0) | (rt.w_bilateral_y > 0.0)
+        if not self.config.bilateral:
+            bilateral_rows = np.zeros(N, dtype=bool)
+        # plan_stages: bilateral frames have stage 2 when the bilateral weight is positive.
+        bil_frames = np.asarray(rt.active.all(axis=1)) & bilateral_rows
+        for k, name in enumerate(STAGE_NAMES):
+            if name == "arm" or name == "bilateral":
+                free = active_joints & proximal
+            elif name == "palm":
+                free = active_joints & ~proximal
+            else:
+                free = active_joints
+            rows = np.flatnonzero(bil_frames) if name == "bilateral" else np.arange(N)
+            if rows.size == 0:
+                continue
+            if name == "palm":
+                q[rows] = self._best_distal(objective, library, q[rows], rt.take(rows))
+            q[rows], converged[rows] = _lm_stage(
+                objective, q[rows], rt.take(rows), STAGE_TERMS[name], free[rows], self.config
+            )
+            per_stage[rows, k] = objective.cost(q[rows], rt.take(rows))
+        return q, per_stage, converged
+
+    @staticmethod
+    def _best_distal(
+        objective: BatchObjective, library: StartLibrary, q: FloatArray, rt: RowTargets
+    ) -> FloatArray:
+        """:meth:`StartLibrary.best_distal` for rows (N, A)."""
+        poses = objective.kinematics.poses(q)
+        out = q.copy()
+        for side in range(N_HANDS):
+            rows = np.flatnonzero(rt.active[:, side] & (rt.w_palm[:, side] > 0.0))
+            if rows.size == 0:
+                continue
+            wrist_rot = poses.rotation[rows, frame_index("wrist", side)]
+            needed = np.swapaxes(wrist_rot, -1, -2) @ rt.palm_rotation[rows, side]  # (n, 3, 3)
+            library_rot = library.wrist_to_palm[:, side].reshape(-1, 9)  # (S, 9)
+            score = -(needed.reshape(-1, 9) @ library_rot.T) + library.ref_distance
+            cols = library.side_mask[side] & ~library.proximal
+            candidate = out[rows].copy()
+            candidate[:, cols] = library.q[np.argmin(score, axis=1)][:, cols]
+            sub = rt.take(rows)
+            keep = objective.cost(out[rows], sub, ("palm",))
+            better = objective.cost(candidate, sub, ("palm",)) < keep
+            out[rows[better]] = candidate[better]
+        return out
+
+    def __repr__(self) -> str:
+        c = self.config
+        return (
+            f"BatchedSolver(candidates={c.candidates}, max_iterations={c.max_iterations}, "
+            f"bilateral={c.bilateral}, workers={c.workers}, weights={c.weights})"
+        )
+
+
+def _single_side(rt: RowTargets, side: int) -> RowTargets:
+    """Targets of one arm only (the other arm's and the bilateral terms weigh 0)."""
+    keep = (np.arange(N_HANDS) == side).astype(np.float64)
+    scaled = {
+        name: getattr(rt, name) * keep
+        for name in RowTargets._fields
+        if name.startswith("w_") and name not in ("w_bilateral_x", "w_bilateral_y")
+    }
+    zero = np.zeros_like(rt.w_bilateral_x)
+    return rt._replace(**scaled, w_bilateral_x=zero, w_bilateral_y=zero)
+
+
+def _lm_stage(
+    objective: BatchObjective,
+    q: FloatArray,
+    rt: RowTargets,
+    terms: tuple[str, ...],
+    stage_free: np.ndarray,
+    config: SolverConfig,
+) -> tuple[FloatArray, np.ndarray]:
+    """Projected LM of ``PinocchioSolver.run_stage`` on rows q (N, A); (q, converged).
+
+    The normal equations are formed only over the joints some row of the stage may move
+    (``c`` of the A columns); every other column of J is zero for every row.
+    """
+    robot = objective.robot
+    N = q.shape[0]
+    q = q.copy()
+    converged = np.ones(N, dtype=bool)
+    cols = np.flatnonzero(stage_free.any(axis=0))
+    live = np.flatnonzero(stage_free.any(axis=1))
+    if live.size == 0:
+        return q, converged
+    lo, hi = robot.arm_lower[cols], robot.arm_upper[cols]
+    anchor = q[:, cols].copy()  # (N, c): the stage's regularization anchor
+    free_c = stage_free[:, cols]
+    freef = free_c.astype(np.float64)
+    w_reg = max(objective.weights.regularization, 0.0)
+    eye = np.eye(cols.size)
+
+    def evaluate(
+        q_full: FloatArray, sub: RowTargets, rows: np.ndarray, jac: bool
+    ) -> tuple[FloatArray, FloatArray | None, FloatArray, FloatArray]:
+        r, J = objective.evaluate(q_full, sub, terms, jacobians=jac)
+        reg = (q_full[:, cols] - anchor[rows]) * freef[rows]
+        cost = np.einsum("nm,nm->n", r, r) + w_reg * np.einsum("na,na->n", reg, reg)
+        Jc = None if J is None else J[:, :, cols] * freef[rows, None, :]
+        return r, Jc, cost, reg
+
+    sub = rt.take(live)
+    r, J, cost, reg = evaluate(q[live], sub, live, True)
+    mu = np.full(live.size, DAMPING_INITIAL)
+    for _ in range(config.max_iterations):
+        assert J is not None
+        q_live = q[live]
+        qc, fl = q_live[:, cols], freef[live]
+        Jt = np.swapaxes(J, 1, 2)  # (n, c, m)
+        g = (Jt @ r[:, :, None])[:, :, 0] + w_reg * reg * fl
+        at_lower = (qc <= lo + AT_LIMIT_RAD) & (g > 0)
+        at_upper = (qc >= hi - AT_LIMIT_RAD) & (g < 0)
+        free = free_c[live] & ~at_lower & ~at_upper
+        stop = ~free.any(axis=1)
+        H = Jt @ J + w_reg * (fl[:, :, None] * eye)
+        fixed = ~free
+        # A joint that may not move gets an identity row and column: its step is exactly 0
+        # and the free block is the system the per-frame solver solves.
+        H = np.where(fixed[:, :, None] | fixed[:, None, :], 0.0, H) + fixed[:, :, None] * eye
+        g_free = np.where(free, g, 0.0)
+        q_new = q_live.copy()
+        cost_new = np.full(live.size, np.inf)
+        pending = np.flatnonzero(~stop)
+        while pending.size:
+            step = -_solve(H[pending] + mu[pending, None, None] * eye, g_free[pending])
+            q_try = q_live[pending]
+            q_try[:, cols] = np.clip(qc[pending] + step, lo, hi)
+            _, _, c_try, _ = evaluate(q_try, sub.take(pending), live[pending], False)
+            q_new[pending], cost_new[pending] = q_try, c_try
+            accept = (c_try < cost[pending]) | (mu[pending] >= DAMPING_MAX)
+            grow = pending[~accept]
+            mu[grow] = np.minimum(mu[grow] * 10.0, DAMPING_MAX)
+            pending = grow
+        no_descent = ~stop & (cost_new >= cost)
+        step_rows = ~stop & ~no_descent
+        decrease = cost - cost_new
+        moved = np.max(np.abs(q_new - q_live), axis=1)
+        q[live[step_rows]] = q_new[step_rows]
+        mu = np.maximum(mu / 10.0, DAMPING_MIN)
+        finished = (
+            stop
+            | no_descent
+            | (step_rows & ((decrease < config.tolerance) | (moved < STEP_TOLERANCE_RAD)))
+        )
+        keep = np.flatnonzero(~finished)
+        live, mu, sub = live[keep], mu[keep], sub.take(keep)
+        if live.size == 0:
+            break
+        r, J, cost, reg = evaluate(q[live], sub, live, True)
+    converged[live] = False
+    return q, converged
+
+
+def _solve(system: FloatArray, rhs: FloatArray) -> FloatArray:
+    """Batched solve of (n, A, A) x = (n, A), falling back row-wise on singular systems."""
+    try:
+        return np.linalg.solve(system, rhs[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        out = np.zeros_like(rhs)
+        for i in range(rhs.shape[0]):
+            try:
+                out[i] = np.linalg.solve(system[i], rhs[i])
+            except np.linalg.LinAlgError:
+                out[i] = np.linalg.lstsq(system[i], rhs[i], rcond=None)[0]
+        return out

@@ -1,0 +1,264 @@
+"""The ``batched`` solver and batched kinematics: agreement with Pinocchio and with the
+per-frame ``pinocchio`` solver, limits, determinism, and the worker pool."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+from scipy.spatial.transform import Rotation
+from solver_cases import (
+    ROUND_TRIP_SEED,
+    assert_round_trip,
+    assert_within_limits,
+    round_trip_targets,
+    unreachable_targets,
+)
+from test_pinocchio_solver import random_frame_targets, well_conditioned
+
+from retarget_framework.batch_kinematics import FRAME_ROLES, frame_index
+from retarget_framework.geometry import angle_between_deg, arm_geometry, rotation_angle_deg
+from retarget_framework.ik import ChunkedIKSolver
+from retarget_framework.objective import ALL_TERMS, FrameObjective, ObjectiveWeights
+from retarget_framework.types import N_HANDS, RIGHT, GeometricTargets
+from retarget_plugins.solvers import retarget_framework_register
+from retarget_plugins.solvers.batched import (
+    BatchedSolver,
+    BatchedSolverConfig,
+    BatchObjective,
+    RowTargets,
+    jlog3,
+    log3,
+)
+from retarget_plugins.solvers.pinocchio_solver import PinocchioSolver
+
+FK_TOLERANCE = 1e-9  # batched vs Pinocchio placements and Jacobians
+FD_STEP_RAD = 1e-6
+FD_TOLERANCE = 1e-6
+AGREEMENT_DEG = 0.5  # batched vs pinocchio, per frame, directions and palm [deg]
+AGREEMENT_FRAMES = 40
+DEMO_SEQUENCES = ("i", "grasp_right_mid")
+
+
+def _frame_targets_as_sequence(ft_list) -> GeometricTargets:
+    """Stack FrameTargets into a GeometricTargets (for the batched objective)."""
+
+    def stack(name):
+        return np.stack([getattr(ft, name) for ft in ft_list])
+
+    return GeometricTargets(
+        sequence="random",
+        fps=30.0,
+        active=stack("active"),
+        palm_rotation_robot=stack("palm_rotation"),
+        palm_weight=stack("palm_weight"),
+        upper_arm_dir_robot=stack("upper_arm"),
+        forearm_dir_robot=stack("forearm"),
+        elbow_flexion_rad=stack("flexion"),
+        elbow_bend_dir_robot=stack("bend_dir"),
+        elbow_bend_weight=stack("bend_weight"),
+        elbow_position_robot=stack("elbow_position"),
+        wrist_position_robot=stack("wrist_position"),
+        wrist_relation=stack("relation"),
+        bilateral_weight=np.array([ft.bilateral_weight for ft in ft_list]),
+    )
+
+
+def test_batched_fk_and_jacobians_match_pinocchio(haier, rng):
+    q = rng.uniform(haier.arm_lower, haier.arm_upper, size=(30, haier.arm_dof))
+    poses = haier.batch.poses(q, jacobians=True)
+    assert poses.jacobian is not None
+    model, data = haier.model, haier.model.createData()
+    for n in range(q.shape[0]):
+        pin.computeJointJacobians(model, data, haier.configuration_from_arms(q[n]))
+        pin.updateFramePlacements(model, data)
+        for role in FRAME_ROLES:
+            for side in range(N_HANDS):
+                fid, k = haier.frame_ids[role][side], frame_index(role, side)
+                np.testing.assert_allclose(
+                    poses.position[n, k], data.oMf[fid].translation, atol=FK_TOLERANCE
+                )
+                np.testing.assert_allclose(
+                    poses.rotation[n, k], data.oMf[fid].rotation, atol=FK_TOLERANCE
+                )
+                J = pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+                np.testing.assert_allclose(
+                    poses.jacobian[n, k], J[:, haier.arm_v_index], atol=FK_TOLERANCE
+                )
+
+
+def test_batched_jacobians_match_finite_differences(haier, rng):
+    q = rng.uniform(haier.arm_lower, haier.arm_upper, size=(10, haier.arm_dof))
+    J = haier.batch.poses(q, jacobians=True).jacobian
+    assert J is not None
+    for a in range(haier.arm_dof):
+        step = np.zeros(haier.arm_dof)
+        step[a] = FD_STEP_RAD
+        plus, minus = haier.batch.poses(q + step), haier.batch.poses(q - step)
+        dp = (plus.position - minus.position) / (2 * FD_STEP_RAD)
+        np.testing.assert_allclose(J[:, :, :3, a], dp, atol=FD_TOLERANCE)
+        # Angular velocity in world axes: vee(dR Rᵀ).
+        dR = (plus.rotation - minus.rotation) / (2 * FD_STEP_RAD)
+        W = dR @ np.swapaxes(haier.batch.poses(q).rotation, -1, -2)
+        w = np.stack([W[..., 2, 1], W[..., 0, 2], W[..., 1, 0]], axis=-1)
+        np.testing.assert_allclose(J[:, :, 3:, a], w, atol=FD_TOLERANCE)
+
+
+def test_features_batch_matches_per_configuration_features(haier, rng):
+    q = rng.uniform(haier.arm_lower, haier.arm_upper, size=(12, haier.arm_dof))
+    batch = haier.features_batch(q)
+    for n in range(q.shape[0]):
+        one = haier.features(haier.configuration_from_arms(q[n]))
+        for field in one._fields:
+            np.testing.assert_allclose(getattr(batch, field)[n], getattr(one, field), atol=1e-12)
+
+
+def test_log3_and_jlog3_match_pinocchio():
+    rotations = list(Rotation.random(200, random_state=7).as_matrix())
+    axis = np.array([0.3, -0.5, 0.81])
+    axis /= np.linalg.norm(axis)
+    for angle in (0.0, 1e-8, 1e-3, np.pi - 1e-3, np.pi - 1e-8, np.pi):
+        rotations.append(Rotation.from_rotvec(angle * axis).as_matrix())
+    R = np.array(rotations)
+    w = log3(R)
+    want = np.array([pin.log3(r) for r in R])
+    # At exactly π the sign of the axis is arbitrary; both give the same rotation.
+    np.testing.assert_allclose(Rotation.from_rotvec(w).as_matrix(), R, atol=1e-9)
+    np.testing.assert_allclose(w[:-1], want[:-1], atol=1e-7)
+    away = np.linalg.norm(want, axis=1) < np.pi - 1e-2
+    np.testing.assert_allclose(jlog3(w[away]), np.array([pin.Jlog3(r) for r in R[away]]), atol=1e-9)
+
+
+def test_batched_objective_matches_frame_objective(haier, rng):
+    """Same cost, gradient and Gauss-Newton matrix as FrameObjective, term by term."""
+    weights = ObjectiveWeights()
+    frame = FrameObjective(haier, weights)
+    batch = BatchObjective(haier, weights)
+    qs, fts = [], []
+    while len(qs) < 20:
+        q, ft = rng.uniform(haier.arm_lower, haier.arm_upper), random_frame_targets(rng)
+        if well_conditioned(frame, q, ft):
+            qs.append(q)
+            fts.append(ft)
+    rt = RowTargets.from_targets(_frame_targets_as_sequence(fts), weights)
+    free = np.ones(haier.arm_dof, dtype=bool)
+    for term in ALL_TERMS:
+        r, J = batch.evaluate(np.array(qs), rt, (term,))
+        assert J is not None
+        for n, (q, ft) in enumerate(zip(qs, fts, strict=True)):
+            rf, Jf = frame.evaluate(q, ft, (term,), free, q, regularize=False)
+            assert Jf is not None
+            np.testing.assert_allclose(r[n] @ r[n], rf @ rf, rtol=1e-12, atol=1e-14, err_msg=term)
+            np.testing.assert_allclose(J[n].T @ r[n], Jf.T @ rf, atol=1e-10, err_msg=term)
+            np.testing.assert_allclose(J[n].T @ J[n], Jf.T @ Jf, atol=1e-10, err_msg=term)
+
+
+def _direction_and_palm_gap_deg(robot, a, b) -> dict[str, np.ndarray]:
+    fa, fb = robot.features_batch(a), robot.features_batch(b)
+    ga = arm_geometry(fa.shoulder, fa.elbow, fa.wrist)
+    gb = arm_geometry(fb.shoulder, fb.elbow, fb.wrist)
+    return {
+        "upper_arm": angle_between_deg(ga.upper_arm, gb.upper_arm),
+        "forearm": angle_between_deg(ga.forearm, gb.forearm),
+        "palm": rotation_angle_deg(fa.palm_rotation, fb.palm_rotation),
+    }
+
+
+def _assert_agree(robot, targets: GeometricTargets) -> None:
+    batched = BatchedSolver(workers=1).solve(targets, robot)
+    frame = PinocchioSolver(workers=1).solve(targets, robot)
+    active = targets.active
+    for name, gap in _direction_and_palm_gap_deg(robot, batched.q_arms, frame.q_arms).items():
+        worst = float(np.nanmax(np.where(active, gap, 0.0)))
+        assert worst <= AGREEMENT_DEG, f"{targets.sequence}: {name} differs by {worst:.3f} deg"
+    np.testing.assert_allclose(batched.residual, frame.residual, atol=1e-6)
+    assert np.array_equal(batched.converged, frame.converged)
+
+
+def test_agrees_with_pinocchio_on_round_trip_configurations(haier):
+    case = round_trip_targets(haier, AGREEMENT_FRAMES, ROUND_TRIP_SEED + 7)
+    _assert_agree(haier, case.targets)
+
+
+@pytest.fixture(scope="module")
+def demo_targets(haier):
+    from retarget_plugins.observers.demo import DemoObserver
+    from retarget_plugins.stages.reconstruction import Framewise
+    from retarget_plugins.stages.targets import RelativeGeometry
+
+    observer, extractor = DemoObserver(), RelativeGeometry()
+    return {
+        name: extractor.extract(Framewise().reconstruct(observer.observe(name)), haier)
+        for name in DEMO_SEQUENCES
+    }
+
+
+@pytest.mark.parametrize("sequence", DEMO_SEQUENCES)
+def test_agrees_with_pinocchio_on_demo_sequences(haier, demo_targets, sequence):
+    _assert_agree(haier, demo_targets[sequence])
+
+
+def test_round_trip_recovers_directions_and_palm(haier):
+    case = round_trip_targets(haier, 100, ROUND_TRIP_SEED)
+    result = BatchedSolver().solve(case.targets, haier)
+    assert_round_trip(haier, case, result)
+    assert_within_limits(haier, result)
+
+
+def test_unreachable_targets_respect_limits(haier):
+    result = BatchedSolver(candidates=2).solve(unreachable_targets(haier, 20, 3), haier)
+    assert_within_limits(haier, result)
+    assert np.all(np.isfinite(result.residual))
+
+
+def test_unilateral_targets_hold_the_inactive_arm_at_the_reference(haier):
+    case = round_trip_targets(haier, 10, ROUND_TRIP_SEED + 1, active=(True, False))
+    result = BatchedSolver().solve(case.targets, haier)
+    q_ref = haier.reference_commands[: haier.arm_dof]
+    right = haier.arm_slice(RIGHT)
+    assert np.array_equal(result.q_arms[:, right], np.broadcast_to(q_ref[right], (10, 7)))
+
+
+def test_same_input_gives_identical_output_whatever_the_chunking(haier, monkeypatch):
+    import retarget_plugins.solvers.batched as batched
+
+    targets = round_trip_targets(haier, 24, ROUND_TRIP_SEED + 2).targets
+    first = BatchedSolver().solve(targets, haier)
+    again = BatchedSolver().solve(targets, haier)
+    monkeypatch.setattr(batched, "CHUNK_FRAMES", 5)
+    chunked = BatchedSolver().solve(targets, haier)
+    for other in (again, chunked):
+        assert np.array_equal(first.q_arms, other.q_arms)
+        assert np.array_equal(first.residual, other.residual)
+
+
+@pytest.mark.parametrize("solver_cls", [PinocchioSolver, BatchedSolver])
+def test_two_workers_give_the_same_result_as_one(haier, solver_cls):
+    targets = round_trip_targets(haier, 12, ROUND_TRIP_SEED + 4).targets
+    one = solver_cls(workers=1, candidates=3).solve(targets, haier)
+    two = solver_cls(workers=2, candidates=3).solve(targets, haier)
+    assert np.array_equal(one.q_arms, two.q_arms)
+    assert np.array_equal(one.residual, two.residual)
+    assert np.array_equal(one.converged, two.converged)
+    assert np.array_equal(one.stage_residuals, two.stage_residuals, equal_nan=True)
+
+
+def test_automatic_workers_use_one_process_for_short_sequences():
+    solver = PinocchioSolver()
+    assert solver.config.workers == 0
+    assert solver.workers_for(solver.min_frames_per_worker - 1) == 1
+    assert PinocchioSolver(workers=2).workers_for(1) == 1
+    assert isinstance(solver, ChunkedIKSolver)
+
+
+def test_config_is_registered_and_validated():
+    from retarget_framework.errors import ConfigError
+
+    entries = {e.name: e for e in retarget_framework_register()}
+    assert entries["batched"].node is BatchedSolverConfig
+    assert BatchedSolverConfig()._target_ == "retarget_plugins.solvers.batched.BatchedSolver"
+    assert "BatchedSolver(" in repr(BatchedSolver(max_iterations=3))
+    with pytest.raises(ConfigError, match="workers"):
+        BatchedSolver(workers=-1)
+    with pytest.raises(ConfigError, match="unknown solver option"):
+        BatchedSolver(nonsense=1)
