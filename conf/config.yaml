@@ -13,6 +13,10 @@ defaults:
   - validator: mujoco_playback
   - sink@sinks.trajectory: trajectory
   - sink@sinks.metrics: metrics
+  # plots, recording and video before the report, which embeds and links them
+  - sink@sinks.plots: plots
+  - sink@sinks.rerun: rerun
+  - sink@sinks.video: video
   - sink@sinks.report: report
   - sink@sinks.frame_errors: frame_errors
   - _self_

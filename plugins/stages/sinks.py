@@ -31,6 +31,11 @@ TRAJECTORY_NPZ = "trajectory.npz"
 TRAJECTORY_CSV = "trajectory.csv"
 METRICS_JSON = "metrics.json"
 REPORT_MD = "report.md"
+# Files other sinks may write beside the report, linked from it when present.
+VIEWABLE_FILES: dict[str, str] = {
+    "recording.rrd": "rerun recording (open with `rerun recording.rrd`)",
+    "side_by_side.mp4": "source and robot side by side",
+}
 CSV_FORMAT = "%.9g"  # 9 significant digits: 1e-9 relative, far below any joint's precision
 
 # Report sections, in this order; other prefixes follow alphabetically, undotted keys last.
@@ -181,9 +186,35 @@ class ReportSink(Sink):
                 *self._header(result),
                 *self._what_ran(result, context),
                 *self._metrics(result),
+                *self._figures(context),
                 *self._warnings(result),
             ]
         )
+
+    @staticmethod
+    def _figures(context: RunContext) -> list[str]:
+        """Embed the PNG plots and link the recording/video that earlier sinks wrote.
+
+        The files are found in the sequence directory rather than named here, so the
+        report embeds whatever the configured plot sinks produced (a run directory is
+        never reused, so no file is stale).
+        """
+        directory = context.sequence_dir
+        if not directory.is_dir():
+            return []
+        pngs = sorted(directory.glob("*.png"))
+        media = [directory / name for name in VIEWABLE_FILES if (directory / name).is_file()]
+        if not pngs and not media:
+            return []
+        lines = ["## Plots", ""]
+        for png in pngs:
+            lines += [f"![{png.stem.replace('_', ' ')}]({png.name})", ""]
+        if media:
+            lines += [
+                f"- [{path.name}]({path.name}): {VIEWABLE_FILES[path.name]}" for path in media
+            ]
+            lines.append("")
+        return lines
 
     @staticmethod
     def _header(result: SequenceResult) -> list[str]:
