@@ -61,9 +61,9 @@ class PinocchioSolver(FrameIKSolver):
                     mu = min(mu * 10.0, DAMPING_MAX)
                     continue
                 q_new = np.clip(q + step, lo, hi)
-                r_new, _ = objective.evaluate(
-                    q_new, ft, stage.terms, stage.free, anchor, jacobians=False
-                )
+                # The trial carries its Jacobian: most trials are accepted, and the next
+                # iteration needs J there (one kinematics pass instead of two).
+                r_new, J_new = objective.evaluate(q_new, ft, stage.terms, stage.free, anchor)
                 cost_new = float(r_new @ r_new)
                 if cost_new < cost or mu >= DAMPING_MAX:
                     break
@@ -74,9 +74,8 @@ class PinocchioSolver(FrameIKSolver):
             moved = float(np.max(np.abs(q_new - q)))
             q = q_new
             mu = max(mu / 10.0, DAMPING_MIN)
-            r, J = objective.evaluate(q, ft, stage.terms, stage.free, anchor)
+            r, J, cost = r_new, J_new, cost_new
             assert J is not None
-            cost = float(r @ r)
             if decrease < self.config.tolerance or moved < STEP_TOLERANCE_RAD:
                 return q, True
         return q, False

@@ -1,0 +1,393 @@
+"""Throughput and scaling benchmark of every pipeline stage (a measurement, not a test).
+
+Runs the product's own per-sequence engine path (``engine.run_sequence``) with a clock
+that records each stage, on fixed workloads:
+
+- ``demo``: the 16 built-in demo sequences (1,5xx frames), once per registered solver
+  and once per registered option of the other swappable stages (reconstruction, repair,
+  hands, filter), so every installed plugin is measured;
+- ``scaling``: one demo sequence stretched in time (``observer.frames_scale``) to about
+  1,000 and 10,000 frames, every stage timed and its peak traced memory recorded;
+- ``video``: end to end from a video file (``observer=video``) when that observer is
+  registered: perception's time against everything after it.
+
+Each configuration gets ``--warmup`` untimed runs, then ``--repeats`` timed ones; a
+stage's figure is the median over repeats of its total time on the workload, with the
+interquartile range. Frames/s = workload frames / median seconds. Results go to a JSON
+file and a markdown table beside it::
+
+    python benchmarks/run.py --out benchmarks/results/latest.json
+    python benchmarks/run.py --workloads demo --solvers batched,pinocchio --repeats 5
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import platform
+import subprocess
+import tempfile
+import time
+import tracemalloc
+from collections import defaultdict
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from retarget_framework.engine import TIMED_STAGES
+
+STAGES = tuple(TIMED_STAGES)  # whatever stages the engine times today
+# The "retargeting stage": targets → IK → hands (with their clearance pass) → filters.
+RETARGETING = tuple(s for s in STAGES if s in ("targets", "ik", "hands", "clearance", "filter"))
+AFTER_PERCEPTION = STAGES[1:]
+DEFAULT_ROBOT = "haier_s01"
+FAST_SOLVER = "batched"
+SCALING_SEQUENCE = "person"
+SCALING_FRAMES = (1_000, 10_000)
+DEFAULT_VIDEO = Path("/work/shared/data/videos/asl_house.mp4")
+BASE_SINKS = ("trajectory", "metrics", "report", "frame_errors")  # the default sinks
+
+
+class StageClock:
+    """Duck-types the engine's clock: seconds per stage, optionally peak traced memory."""
+
+    def __init__(self, trace_memory: bool = False) -> None:
+        self.seconds: dict[str, float] = defaultdict(float)
+        self.peak_bytes: dict[str, int] = defaultdict(int)
+        self.trace_memory = trace_memory
+
+    @contextlib.contextmanager
+    def stage(self, name: str) -> Iterator[None]:
+        if self.trace_memory:
+            tracemalloc.reset_peak()
+            base = tracemalloc.get_traced_memory()[0]
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[name] += time.perf_counter() - start
+            if self.trace_memory:
+                peak = tracemalloc.get_traced_memory()[1] - base
+                self.peak_bytes[name] = max(self.peak_bytes[name], peak)
+
+
+def registered(group: str) -> list[str]:
+    from retarget_framework.plugins import options
+
+    return sorted(options(group))
+
+
+def build(overrides: list[str]) -> Any:
+    from hydra import compose, initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+
+    from retarget_framework.cli import _instantiate_all
+    from retarget_framework.plugins import register_configs
+
+    register_configs()
+    GlobalHydra.instance().clear()
+    with initialize_config_module("retarget_conf", version_base="1.3"):
+        cfg = compose("config", overrides=["progress=false", *overrides])
+    from retarget_framework import progress
+
+    progress.set_enabled(False)
+    pipe, settings = _instantiate_all(cfg)
+    # Only the default sinks: optional ones (video, rerun) are measured when selected.
+    pipe.sinks = {k: v for k, v in pipe.sinks.items() if k in BASE_SINKS}
+    return pipe, settings
+
+
+def run_once(pipe: Any, settings: dict, trace_memory: bool = False) -> tuple[StageClock, int]:
+    """One pass over every sequence of the pipeline's observer; (clock, frames)."""
+    from retarget_framework.engine import run_sequence
+
+    clock = StageClock(trace_memory)
+    frames = 0
+    with tempfile.TemporaryDirectory(prefix="retarget-bench-") as tmp:
+        for name in pipe.observer.sequences():
+            with clock.stage("observe"):
+                observations = pipe.observer.observe(name)
+            frames += observations.frames
+            run_sequence(pipe, observations, clock, Path(tmp), settings)  # type: ignore[arg-type]
+    return clock, frames
+
+
+def measure(overrides: list[str], warmup: int, repeats: int, memory: bool = False) -> dict:
+    pipe, settings = build(overrides)
+    for _ in range(warmup):
+        run_once(pipe, settings)
+    runs = []
+    frames = 0
+    cpu_start = time.process_time()
+    for _ in range(repeats):
+        clock, frames = run_once(pipe, settings)
+        runs.append(clock.seconds)
+    cpu = time.process_time() - cpu_start
+    stages = {}
+    for stage in STAGES:
+        seconds = np.array([r[stage] for r in runs])
+        median = float(np.median(seconds))
+        q1, q3 = (float(x) for x in np.percentile(seconds, [25, 75]))
+        stages[stage] = {
+            "median_s": median,
+            "iqr_s": q3 - q1,
+            "frames_per_s": frames / median if median > 0 else float("inf"),
+        }
+    retarget = np.array([sum(r[s] for s in RETARGETING) for r in runs])
+    after = np.array([sum(r[s] for s in AFTER_PERCEPTION) for r in runs])
+    result: dict[str, Any] = {
+        "overrides": overrides,
+        "frames": frames,
+        "repeats": repeats,
+        "stages": stages,
+        "retargeting": {
+            "median_s": float(np.median(retarget)),
+            "iqr_s": float(np.subtract(*np.percentile(retarget, [75, 25]))),
+            "frames_per_s": frames / float(np.median(retarget)),
+        },
+        "after_perception_s": float(np.median(after)),
+        "main_process_cpu_s_per_repeat": cpu / repeats,
+    }
+    if memory:
+        tracemalloc.start()
+        clock, _ = run_once(pipe, settings, trace_memory=True)
+        tracemalloc.stop()
+        result["peak_traced_bytes"] = clock.peak_bytes
+    return result
+
+
+def machine() -> dict:
+    cpu = platform.processor() or ""
+    with contextlib.suppress(OSError):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    commit = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False
+    ).stdout.strip()
+    return {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "load_average_at_start": load,
+        "commit": commit,
+        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+    }
+
+
+def demo_workload(args: argparse.Namespace) -> dict:
+    robot = [f"+robot={args.robot}"]
+    out: dict[str, Any] = {"solvers": {}, "options": {}, "skipped": []}
+    solvers = args.solvers.split(",") if args.solvers else registered("solver")
+    for solver in solvers:
+        print(f"[demo] solver={solver}", flush=True)
+        out["solvers"][solver] = measure([*robot, f"+solver={solver}"], args.warmup, args.repeats)
+    fast = FAST_SOLVER if FAST_SOLVER in registered("solver") else solvers[0]
+    defaults = {
+        "reconstruction": "framewise",
+        "repair": "none",
+        "hands": "none",
+        "filter": "gaussian",
+    }
+    for group, default in defaults.items():
+        for option in registered(group):
+            if option == default:
+                continue
+            print(f"[demo] {group}={option}", flush=True)
+            try:
+                out["options"][f"{group}={option}"] = measure(
+                    [*robot, f"+solver={fast}", f"{group}={option}"], args.warmup, args.repeats
+                )
+            except Exception as exc:  # a plugin that cannot run on the demo input
+                out["skipped"].append(f"{group}={option}: {type(exc).__name__}: {exc}")
+    return out
+
+
+def scaling_workload(args: argparse.Namespace) -> dict:
+    from retarget_plugins.observers.demo import DemoObserver
+
+    base = DemoObserver(sequence=SCALING_SEQUENCE).observe(SCALING_SEQUENCE).frames
+    out: dict[str, Any] = {"sequence": SCALING_SEQUENCE, "runs": {}}
+    solvers = args.scaling_solvers.split(",")
+    for solver in solvers:
+        for frames in SCALING_FRAMES:
+            scale = frames / base
+            print(f"[scaling] solver={solver} frames~{frames}", flush=True)
+            out["runs"][f"{solver}@{frames}"] = measure(
+                [
+                    f"+robot={args.robot}",
+                    f"+solver={solver}",
+                    f"observer.sequence={SCALING_SEQUENCE}",
+                    f"observer.frames_scale={scale}",
+                ],
+                warmup=1 if frames == SCALING_FRAMES[0] else 0,
+                repeats=args.scaling_repeats,
+                memory=True,
+            )
+        small, large = (out["runs"][f"{solver}@{n}"] for n in SCALING_FRAMES)
+        ratios = {}
+        for stage in STAGES:
+            per_frame_small = small["stages"][stage]["median_s"] / small["frames"]
+            per_frame_large = large["stages"][stage]["median_s"] / large["frames"]
+            mem_small = small["peak_traced_bytes"][stage] / small["frames"]
+            mem_large = large["peak_traced_bytes"][stage] / large["frames"]
+            ratios[stage] = {
+                "time_per_frame_ratio": per_frame_large / per_frame_small
+                if per_frame_small
+                else None,
+                "memory_per_frame_ratio": mem_large / mem_small if mem_small else None,
+            }
+        out[f"ratios_{solver}"] = ratios
+    return out
+
+
+def video_workload(args: argparse.Namespace) -> dict:
+    if "video" not in registered("observer"):
+        return {"skipped": "observer=video is not registered"}
+    path = Path(args.video)
+    if not path.is_file():
+        return {"skipped": f"no video at {path}"}
+    print(f"[video] {path.name}", flush=True)
+    r = measure(
+        [
+            f"+robot={args.robot}",
+            f"+solver={FAST_SOLVER}",
+            "observer=video",
+            f"observer.path={path}",
+        ],
+        args.warmup,
+        args.repeats,
+    )
+    observe = r["stages"]["observe"]["median_s"]
+    r["after_perception_fraction"] = r["after_perception_s"] / observe if observe else None
+    return r
+
+
+def fmt(x: float) -> str:
+    return "—" if x is None or not np.isfinite(x) else (f"{x:,.0f}" if x >= 100 else f"{x:.1f}")
+
+
+def ratio(x: float | None) -> str:
+    return "—" if x is None else f"{x:.2f}"
+
+
+def markdown(results: dict) -> str:
+    m = results["machine"]
+    lines = [
+        "# Benchmark results",
+        "",
+        f"{m['date']}, commit {m['commit']}, {m['cpu']} ({m['cores']} cores), Python "
+        f"{m['python']}, numpy {m['numpy']}; load average at start "
+        f"{', '.join(f'{x:.1f}' for x in m['load_average_at_start'])}.",
+        "",
+    ]
+    demo = results.get("demo")
+    if demo:
+        any_run = next(iter(demo["solvers"].values()))
+        lines += [
+            f"## Demo workload: 16 sequences, {any_run['frames']} frames — frames/s (median over "
+            f"{any_run['repeats']} repeats; IQR in seconds)",
+            "",
+            "| configuration | "
+            + " | ".join(STAGES)
+            + " | retargeting (targets+ik+hands+filter) |",
+            "|---" * (len(STAGES) + 2) + "|",
+        ]
+        rows = [(f"solver={k}", v) for k, v in demo["solvers"].items()]
+        rows += [(f"{k} (solver={FAST_SOLVER})", v) for k, v in demo["options"].items()]
+        for name, r in rows:
+            cells = [
+                f"{fmt(r['stages'][s]['frames_per_s'])} ±{r['stages'][s]['iqr_s']:.2f}s"
+                for s in STAGES
+            ]
+            rt = r["retargeting"]
+            lines.append(
+                f"| {name} | "
+                + " | ".join(cells)
+                + f" | **{fmt(rt['frames_per_s'])}** ±{rt['iqr_s']:.2f}s |"
+            )
+        for note in demo["skipped"]:
+            lines.append(f"\nSkipped: {note}")
+        lines.append("")
+    scaling = results.get("scaling")
+    if scaling:
+        for key, ratios in scaling.items():
+            if not key.startswith("ratios_"):
+                continue
+            solver = key.removeprefix("ratios_")
+            small, large = (scaling["runs"][f"{solver}@{n}"] for n in SCALING_FRAMES)
+            lines += [
+                f"## Scaling ({solver}): {small['frames']} vs {large['frames']} frames of "
+                f"`{scaling['sequence']}` stretched in time",
+                "",
+                "| stage | s (small) | s (large) | time/frame ratio (≤ 1.15 = linear) "
+                "| peak MiB (small) | peak MiB (large) | memory/frame ratio |",
+                "|---|---|---|---|---|---|---|",
+            ]
+            for stage in STAGES:
+                time_ratio = ratios[stage]["time_per_frame_ratio"]
+                memory_ratio = ratios[stage]["memory_per_frame_ratio"]
+                lines.append(
+                    f"| {stage} | {small['stages'][stage]['median_s']:.3f} | "
+                    f"{large['stages'][stage]['median_s']:.3f} | {ratio(time_ratio)} | "
+                    f"{small['peak_traced_bytes'][stage] / 2**20:.1f} | "
+                    f"{large['peak_traced_bytes'][stage] / 2**20:.1f} | {ratio(memory_ratio)} |"
+                )
+            lines.append("")
+    video = results.get("video")
+    if video:
+        lines.append("## Video end to end")
+        lines.append("")
+        if "skipped" in video:
+            lines.append(f"Skipped: {video['skipped']}")
+        else:
+            obs = video["stages"]["observe"]["median_s"]
+            share = 100 * video["after_perception_fraction"]
+            lines.append(
+                f"{video['frames']} frames: perception (observe) {obs:.2f} s, every stage after "
+                f"it {video['after_perception_s']:.2f} s = {share:.1f}% of perception."
+            )
+        lines.append("")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", type=Path, default=Path("benchmarks/results/latest.json"))
+    parser.add_argument(
+        "--workloads", default="demo,scaling,video", help="comma list of demo,scaling,video"
+    )
+    parser.add_argument(
+        "--solvers", default="", help="comma list (default: every registered solver)"
+    )
+    parser.add_argument("--scaling-solvers", default=FAST_SOLVER)
+    parser.add_argument("--robot", default=DEFAULT_ROBOT)
+    parser.add_argument("--warmup", type=int, default=1)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--scaling-repeats", type=int, default=1)
+    parser.add_argument("--video", default=str(DEFAULT_VIDEO))
+    args = parser.parse_args(argv)
+    workloads = [w for w in args.workloads.split(",") if w]
+    unknown = set(workloads) - {"demo", "scaling", "video"}
+    if unknown:
+        parser.error(f"unknown workloads {sorted(unknown)}; valid: demo, scaling, video")
+    results: dict[str, Any] = {"machine": machine()}
+    runners = {"demo": demo_workload, "scaling": scaling_workload, "video": video_workload}
+    for w in workloads:
+        results[w] = runners[w](args)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(results, indent=2, sort_keys=True))
+    table = markdown(results)
+    args.out.with_suffix(".md").write_text(table + "\n")
+    print(table)
+
+
+if __name__ == "__main__":
+    main()
