@@ -260,30 +260,61 @@ def run_sequence(
     return metrics
 
 
-def resolve_output_dir(requested: Path) -> Path:
-    """The directory results go to; a directory holding an earlier run is never reused."""
+def resolve_output_dir(requested: Path) -> tuple[Path, bool]:
+    """The directory results go to, and whether this run created it.
+
+    A directory holding an earlier run is never reused: the run goes to ``<dir>-N``.
+    """
     requested = requested.resolve()
     if (requested / "summary.json").exists() or any(requested.glob("*/trajectory.npz")):
-        return unique_run_dir(requested)
+        return unique_run_dir(requested), True
+    created = not requested.exists()
     requested.mkdir(parents=True, exist_ok=True)
-    return requested
+    return requested, created
+
+
+def _discard_if_empty(out_dir: Path, marker: Path, created: bool) -> None:
+    """After a failure before any sequence was written, leave no output behind."""
+    marker.unlink(missing_ok=True)
+    if created and out_dir.is_dir() and not any(out_dir.iterdir()):
+        out_dir.rmdir()
 
 
 def run(pipe: Pipeline, out_dir: Path, settings: dict[str, Any]) -> dict[str, Any]:
-    """Run every sequence of the observer; write ``summary.json``; return the summary."""
-    out_dir = resolve_output_dir(out_dir)
-    marker = out_dir / INCOMPLETE_MARKER
-    atomic_write_text(marker, "this run has not finished; its results may be partial\n")
-    summary: dict[str, Any] = {"sequences": {}}
+    """Run every sequence of the observer; write ``summary.json``; return the summary.
+
+    While it runs the directory holds an ``INCOMPLETE`` marker. If the run fails before
+    any sequence is written, the marker (and a directory the run created) is removed; if
+    it fails later, the marker stays beside the sequences already written, naming them.
+    """
     names = pipe.observer.sequences()
     if not names:
         raise ConfigError("the observer selected no sequence")
-    for name in names:
-        clock = _Clock()
-        with clock.stage("observe"):
-            observations = pipe.observer.observe(name)
-        log.info("sequence %s: %d frames at %.1f fps", name, observations.frames, observations.fps)
-        summary["sequences"][name] = run_sequence(pipe, observations, clock, out_dir, settings)
+    out_dir, created = resolve_output_dir(out_dir)
+    marker = out_dir / INCOMPLETE_MARKER
+    atomic_write_text(marker, "this run has not finished; its results may be partial\n")
+    summary: dict[str, Any] = {"sequences": {}}
+    try:
+        for name in names:
+            clock = _Clock()
+            with clock.stage("observe"):
+                observations = pipe.observer.observe(name)
+            log.info(
+                "sequence %s: %d frames at %.1f fps", name, observations.frames, observations.fps
+            )
+            summary["sequences"][name] = run_sequence(pipe, observations, clock, out_dir, settings)
+    except BaseException:
+        done = list(summary["sequences"])
+        if not done and not any(p.name != INCOMPLETE_MARKER for p in out_dir.iterdir()):
+            _discard_if_empty(out_dir, marker, created)
+        else:
+            atomic_write_text(
+                marker,
+                "this run stopped before it finished; complete sequences: "
+                + (", ".join(done) if done else "none")
+                + "\n",
+            )
+        raise
     atomic_write_text(out_dir / "summary.json", json.dumps(summary, indent=2, sort_keys=True))
     marker.unlink()
     summary["output_dir"] = str(out_dir)
