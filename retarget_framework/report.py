@@ -102,6 +102,7 @@ METRIC_LABELS = {
     "reconstruction.local_3d_mean": "Local 3-D residual",
     "reconstruction.accel_mm_mean": "2nd-order displacement (mm/frame²)",
     "reconstruction.roundtrip_outliers_after": "Round-trip outliers",
+    **{key: label for label, key in TEMPORAL_METRICS},
 }
 
 
@@ -821,7 +822,9 @@ def _frame_series(sequence_dir: Path) -> dict[str, np.ndarray] | None:
         return {k: np.asarray(npz[k]) for k in npz.files}
 
 
-def plot_trace(comparison: Comparison, sequence: str, path: Path) -> Path | None:
+def plot_trace(
+    comparison: Comparison, sequence: str, path: Path, keys: Sequence[str] = ()
+) -> Path | None:
     """Per-frame retargeting errors of one sequence, baseline vs variant (mean over arms)."""
     from matplotlib.figure import Figure
 
@@ -834,7 +837,11 @@ def plot_trace(comparison: Comparison, sequence: str, path: Path) -> Path | None
     fig = Figure(figsize=(7.0, 2.2 * len(TRACE_METRICS)), layout="constrained")
     axes = fig.subplots(len(TRACE_METRICS), 1, squeeze=False, sharex=True)[:, 0]
     for ax, metric in zip(axes, TRACE_METRICS, strict=True):
-        for label, s in zip(("baseline", "variant"), series, strict=True):
+        labels = (
+            f"baseline ({comparison.baseline.label(keys)})",
+            f"variant ({comparison.variant.label(keys)})",
+        )
+        for label, s in zip(labels, series, strict=True):
             assert s is not None
             values = s.get(metric)
             if values is None:
@@ -958,7 +965,9 @@ def write_report(
                 )
             sequence = trace_sequence or (common[0] if common else None)
             if sequence is not None:
-                path = plot_trace(c, sequence, out_dir / f"trace_{c.slug}_{sequence}.png")
+                path = plot_trace(
+                    c, sequence, out_dir / f"trace_{c.slug}_{sequence}.png", report.keys
+                )
                 if path is not None:
                     written.append(path)
     md = render_markdown(report, sweep_dir, settings, written)
