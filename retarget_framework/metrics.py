@@ -62,7 +62,10 @@ def retarget_errors(
     palm_ref = palm_targets(motion.hands, robot.reference_features.palm_rotation, calibration_frame)
     palm_err = rotation_angle_deg(palm_ref, feats.palm_rotation)
     rel_h = bilateral_relation(camera_to_robot(motion.shoulders), camera_to_robot(motion.wrists))
-    rel_r = bilateral_relation(feats.shoulder, feats.wrist)
+    # The robot relation is normalised by the reference shoulder width, as in the solver's
+    # objective (a robot's shoulder frames may move with its arms).
+    ref_shoulders = np.broadcast_to(robot.reference_features.shoulder, feats.shoulder.shape)
+    rel_r = bilateral_relation(ref_shoulders, feats.wrist)
     return RetargetErrors(
         upper_arm_deg=masked(angle_between_deg(achieved.upper_arm, human.upper_arm), scored),
         forearm_deg=masked(angle_between_deg(achieved.forearm, human.forearm), scored),

@@ -37,7 +37,9 @@ def round_trip_targets(
     q = rng.uniform(robot.arm_lower, robot.arm_upper, size=(frames, robot.arm_dof))
     feats = robot.features_batch(q)
     geo = arm_geometry(feats.shoulder, feats.elbow, feats.wrist)
-    relation = bilateral_relation(feats.shoulder, feats.wrist).relation
+    # Normalised by the reference shoulder width, as the solver's objective is.
+    shoulders = np.broadcast_to(robot.reference_features.shoulder, feats.shoulder.shape)
+    relation = bilateral_relation(shoulders, feats.wrist).relation
     bilateral = all(active)
     targets = GeometricTargets(
         sequence="round_trip",
