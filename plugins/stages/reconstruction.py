@@ -35,7 +35,7 @@ class Framewise(Reconstructor):
             )
         body = obs.init_body_3d.copy()
         body[~obs.valid] = np.nan
-        notes: list[str] = list(obs.notes)
+        notes: list[str] = []  # observation notes reach the report on their own
 
         def joints(kind: str) -> np.ndarray:
             return np.stack([body[:, _KP[f"left_{kind}"]], body[:, _KP[f"right_{kind}"]]], axis=1)
@@ -43,11 +43,23 @@ class Framewise(Reconstructor):
         arms = np.concatenate([joints("shoulder"), joints("elbow"), joints("wrist")], axis=1)
         arms, arm_bridged = bridge_gaps(arms.reshape(obs.frames, -1))
         arms = arms.reshape(obs.frames, 6, 3)
-        if arm_bridged is None:
-            raise InputError(
-                f"sequence {obs.sequence!r}: no frame has shoulders, elbows and wrists in 3D"
-            )
         valid = obs.valid & np.all(np.isfinite(joints("wrist")), axis=(1, 2))
+        if arm_bridged is None:
+            if obs.init_hand_3d is None or not np.isfinite(obs.init_hand_3d).any():
+                raise InputError(
+                    f"sequence {obs.sequence!r}: no frame has shoulders, elbows and wrists in "
+                    "3D, and no hand was seen either: nothing to retarget"
+                    + (f" ({'; '.join(obs.notes)})" if obs.notes else "")
+                )
+            # Hands without a body (a hand close-up): the arms are held in a relaxed
+            # posture, so they stay at the robot's reference, and the hands are retargeted.
+            arms = np.broadcast_to(_relaxed_arms(obs.init_hand_3d), arms.shape).copy()
+            arm_bridged = []
+            valid = obs.valid.copy()
+            notes.append(
+                "no body in any frame: arms held at the reference posture, hands retargeted "
+                "from the hand observations only"
+            )
         notes += [f"arms bridged over frames {a}-{b}" for a, b in arm_bridged]
         shoulders, elbows, wrists = arms[:, 0:2], arms[:, 2:4], arms[:, 4:6]
         if obs.init_hand_3d is not None:
@@ -85,6 +97,27 @@ class Framewise(Reconstructor):
             neck=neck,
             notes=tuple(notes),
         )
+
+
+RELAXED_ARM_BODY = np.array(
+    # Shoulders, elbows, wrists (left, right) of a relaxed person facing the camera, relative
+    # to the shoulder midpoint, camera axes [m]: the person's left is the image's right (+x),
+    # down is +y; elbows flexed ~10° forward (toward the camera, -z).
+    [
+        [0.19, 0.0, 0.0],
+        [-0.19, 0.0, 0.0],
+        [0.20, 0.30, 0.0],
+        [-0.20, 0.30, 0.0],
+        [0.21, 0.545, -0.045],
+        [-0.21, 0.545, -0.045],
+    ]
+)
+
+
+def _relaxed_arms(hands_3d: np.ndarray) -> np.ndarray:
+    """(6, 3) relaxed arms placed at the hands' median depth, for hand-only input."""
+    depth = float(np.nanmedian(hands_3d[..., 2])) if np.isfinite(hands_3d).any() else 2.5
+    return RELAXED_ARM_BODY + np.array([0.0, -0.3, depth])
 
 
 def config_entries() -> list[ConfigEntry]:
