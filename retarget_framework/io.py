@@ -15,6 +15,7 @@ import functools
 import io
 import os
 import tempfile
+import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -137,9 +138,26 @@ def atomic_save_npz(path: str | os.PathLike[str], **arrays: ArrayLike) -> Path:
             f"cannot save {target}: arrays {objects} have object dtype, which needs pickle "
             "to load; convert strings to a unicode array (dtype=str)"
         )
+    return atomic_write_bytes(target, npz_bytes(converted))
+
+
+ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)  # fixed member time stamps: identical inputs, identical bytes
+
+
+def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    """An uncompressed ``.npz`` archive of ``arrays``, byte-for-byte reproducible.
+
+    ``np.savez`` stamps every member with the current time, so two runs with identical
+    results would differ; this writer fixes the stamps and the member order.
+    """
     buffer = io.BytesIO()
-    np.savez(buffer, allow_pickle=False, **converted)
-    return atomic_write_bytes(target, buffer.getvalue())
+    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_STORED) as archive:
+        for name, value in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=ZIP_EPOCH)
+            info.external_attr = 0o644 << 16
+            with archive.open(info, "w", force_zip64=True) as member:
+                np.lib.format.write_array(member, np.asanyarray(value), allow_pickle=False)
+    return buffer.getvalue()
 
 
 def unique_run_dir(base: str | os.PathLike[str]) -> Path:

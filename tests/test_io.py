@@ -65,7 +65,7 @@ def test_interrupt_inside_numpy_writer_keeps_old_npz(
     def interrupted(*args: object, **kwargs: object) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(np, "savez", interrupted)
+    monkeypatch.setattr(np.lib.format, "write_array", interrupted)
     with pytest.raises(KeyboardInterrupt):
         atomic_save_npz(path, q=np.ones((3, 3)))
     with np.load(path, allow_pickle=False) as data:
@@ -144,3 +144,12 @@ def test_unwritable_directory_raises_output_error(tmp_path: Path) -> None:
             atomic_write_text(locked / "a.txt", "x")
     finally:
         locked.chmod(0o700)
+
+
+def test_npz_is_byte_reproducible(tmp_path: Path) -> None:
+    import time
+
+    a = atomic_save_npz(tmp_path / "a.npz", q=np.arange(6.0).reshape(2, 3), names=np.array(["x"]))
+    time.sleep(2.1)  # zip time stamps have a 2 s resolution
+    b = atomic_save_npz(tmp_path / "b.npz", q=np.arange(6.0).reshape(2, 3), names=np.array(["x"]))
+    assert a.read_bytes() == b.read_bytes()
