@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from retarget_framework.errors import ConfigError, RetargetError
-from retarget_framework.io import atomic_write_text, unique_run_dir
+from retarget_framework.io import atomic_write_text, safe_child, unique_run_dir
 from retarget_framework.metrics import retarget_errors, retarget_metrics
 from retarget_framework.metrics_hands import hand_metrics
 from retarget_framework.metrics_task import task_metrics
@@ -222,7 +222,7 @@ def run_sequence(
     unconverged = int((~ik.converged).sum())
     if unconverged:
         warnings.append(f"IK stopped at its iteration budget on {unconverged} frame(s)")
-    seq_dir = out_dir / seq
+    seq_dir = safe_child(out_dir, seq)
     seq_dir.mkdir(parents=True, exist_ok=True)
     for key in TIMED_STAGES:
         metrics[f"timing.{key}_s"] = clock.seconds[key]

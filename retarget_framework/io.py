@@ -14,6 +14,7 @@ import errno
 import functools
 import io
 import os
+import re
 import tempfile
 import zipfile
 from collections.abc import Iterator
@@ -191,3 +192,22 @@ def unique_run_dir(base: str | os.PathLike[str]) -> Path:
         f"no free output directory: {base} and {base.name}-1 ... {base.name}-"
         f"{MAX_RUN_DIR_SUFFIX} all exist and are not empty"
     )
+
+
+_UNSAFE_NAME = re.compile(r"[^A-Za-z0-9._-]+")
+
+
+def safe_child(parent: str | os.PathLike[str], name: str) -> Path:
+    """``parent / name`` for an untrusted name (a sequence name from a file or directory).
+
+    Characters outside ``[A-Za-z0-9._-]`` become ``_`` and leading dots are dropped, so the
+    result is one path component strictly inside ``parent``, never ``..`` or absolute.
+    """
+    cleaned = _UNSAFE_NAME.sub("_", name).lstrip(".")
+    if not cleaned:
+        raise OutputError(f"sequence name {name!r} has no usable characters for a directory")
+    base = Path(parent).resolve()
+    child = (base / cleaned).resolve()
+    if child.parent != base:
+        raise OutputError(f"sequence name {name!r} would write outside {base}")
+    return child

@@ -153,3 +153,21 @@ def test_npz_is_byte_reproducible(tmp_path: Path) -> None:
     time.sleep(2.1)  # zip time stamps have a 2 s resolution
     b = atomic_save_npz(tmp_path / "b.npz", q=np.arange(6.0).reshape(2, 3), names=np.array(["x"]))
     assert a.read_bytes() == b.read_bytes()
+
+
+@pytest.mark.parametrize(
+    ("name", "expected"),
+    [("person", "person"), ("../../etc", "_.._etc"), ("/abs/path", "_abs_path"), ("a b?c", "a_b_c")],
+)
+def test_safe_child_stays_inside(tmp_path: Path, name: str, expected: str) -> None:
+    from retarget_framework.io import safe_child
+
+    child = safe_child(tmp_path, name)
+    assert child.parent == tmp_path.resolve() and child.name == expected
+
+
+def test_safe_child_rejects_empty_names(tmp_path: Path) -> None:
+    from retarget_framework.io import OutputError, safe_child
+
+    with pytest.raises(OutputError, match="no usable characters"):
+        safe_child(tmp_path, "...")
