@@ -51,6 +51,52 @@ def check_arguments(argv: list[str]) -> None:
                 raise ConfigError(f"unknown {group} {name!r}; installed {group}s: {choices(valid)}")
 
 
+_FULL_KEY = re.compile(r"full_key: (?P<key>[\w.\[\]]+)")
+
+
+def check_overrides(argv: list[str]) -> None:
+    """Compose the config once before Hydra runs, so a misspelt option or a wrong type
+    fails with the option's path and the valid options of its node.
+
+    Sweeps (``-m``) are left to Hydra: their values are lists, not single values.
+    """
+    if any(a in ("-m", "--multirun") for a in argv) or any(a.startswith("-") for a in argv):
+        return
+    from hydra import compose, initialize_config_module
+    from hydra.errors import HydraException
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    overrides = [a for a in argv if not a.lstrip("+~").startswith(("hydra.", "hydra/"))]
+    try:
+        with initialize_config_module(config_module="retarget_conf", version_base="1.3"):
+            compose("config", overrides=overrides)
+    except (HydraException, OmegaConfBaseException) as exc:
+        cause = exc.__cause__
+        text = str(exc) + ("\n" + str(cause) if cause is not None else "")
+        m = _FULL_KEY.search(text)
+        hint = ""
+        if m:
+            parent, _, leaf = m.group("key").rpartition(".")
+            rest = [o for o in overrides if not o.lstrip("+~").startswith(m.group("key"))]
+            try:
+                with initialize_config_module(config_module="retarget_conf", version_base="1.3"):
+                    cfg = compose("config", overrides=rest)
+                node = OmegaConf.select(cfg, parent) if parent else cfg
+                if node is not None and OmegaConf.is_dict(node):
+                    keys = [k for k in node if not str(k).startswith("_")]
+                    hint = f"; valid options of {parent or 'the run'}: {choices(map(str, keys))}"
+            except (HydraException, OmegaConfBaseException):
+                hint = ""
+        lines = [line.strip() for line in text.strip().splitlines()]
+        detail = " ".join(
+            line
+            for line in lines
+            if line and not line.startswith(("full_key:", "object_type=", "To append"))
+        )
+        raise ConfigError(f"invalid option: {detail}{hint}") from exc
+
+
 def _instantiate_all(cfg: Any) -> tuple[Any, dict[str, Any]]:
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
@@ -139,6 +185,7 @@ def main() -> None:
     try:
         register_configs()
         check_arguments(sys.argv[1:])
+        check_overrides(sys.argv[1:])
     except RetargetError as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
