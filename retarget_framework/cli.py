@@ -77,7 +77,7 @@ def check_overrides(argv: list[str]) -> None:
         m = _FULL_KEY.search(text)
         hint = ""
         if m:
-            parent, _, leaf = m.group("key").rpartition(".")
+            parent = m.group("key").rpartition(".")[0]
             rest = [o for o in overrides if not o.lstrip("+~").startswith(m.group("key"))]
             try:
                 with initialize_config_module(config_module="retarget_conf", version_base="1.3"):
