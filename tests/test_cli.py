@@ -85,3 +85,19 @@ def test_main_job_writes_the_output_contract(solver: str, tmp_path: Path) -> Non
     assert again.returncode == 0, again.stderr
     assert (seq / "trajectory.npz").read_bytes() == first
     assert (tmp_path.parent / f"{tmp_path.name}-1" / "person" / "trajectory.npz").is_file()
+
+
+@pytest.mark.parametrize(
+    ("override", "expected"),
+    [
+        ("solver.candidatez=3", "'candidatez' not in"),
+        ("solver.candidates=many", "could not be converted to Integer"),
+        ("filter.sigma_frames=abc", "could not be converted"),
+    ],
+)
+def test_bad_option_names_the_path_and_the_valid_options(override: str, expected: str) -> None:
+    out = _run(*RETARGET, "+robot=haier_s01", "+solver=pinocchio", override)
+    assert out.returncode != 0
+    assert expected in out.stderr
+    group = override.split(".")[0]
+    assert f"valid options of {group}:" in out.stderr
