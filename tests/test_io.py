@@ -157,7 +157,12 @@ def test_npz_is_byte_reproducible(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(
     ("name", "expected"),
-    [("person", "person"), ("../../etc", "_.._etc"), ("/abs/path", "_abs_path"), ("a b?c", "a_b_c")],
+    [
+        ("person", "person"),
+        ("../../etc", "_.._etc"),
+        ("/abs/path", "_abs_path"),
+        ("a b?c", "a_b_c"),
+    ],
 )
 def test_safe_child_stays_inside(tmp_path: Path, name: str, expected: str) -> None:
     from retarget_framework.io import safe_child
