@@ -182,31 +182,34 @@ def machine() -> dict:
     }
 
 
+def _try(out: dict, key: str, overrides: list[str], args: argparse.Namespace) -> None:
+    """Measure one configuration; a plugin that cannot run here is recorded as skipped."""
+    print(f"[{key}] {' '.join(overrides)}", flush=True)
+    try:
+        out[key] = measure(overrides, args.warmup, args.repeats)
+    except Exception as exc:
+        out.setdefault("skipped", []).append(f"{key}: {type(exc).__name__}: {exc}")
+
+
 def demo_workload(args: argparse.Namespace) -> dict:
+    """Every solver on a fixed upstream; every option of the other stages with ``batched``."""
     robot = [f"+robot={args.robot}"]
-    out: dict[str, Any] = {"solvers": {}, "options": {}, "skipped": []}
+    upstream = args.solver_upstream.split()
+    out: dict[str, Any] = {"solvers": {}, "options": {}, "skipped": [], "upstream": upstream}
     solvers = args.solvers.split(",") if args.solvers else registered("solver")
     for solver in solvers:
-        print(f"[demo] solver={solver}", flush=True)
-        out["solvers"][solver] = measure([*robot, f"+solver={solver}"], args.warmup, args.repeats)
+        _try(out["solvers"], solver, [*robot, f"+solver={solver}", *upstream], args)
+    out["skipped"] += out["solvers"].pop("skipped", [])
     fast = FAST_SOLVER if FAST_SOLVER in registered("solver") else solvers[0]
-    defaults = {
-        "reconstruction": "framewise",
-        "repair": "none",
-        "hands": "none",
-        "filter": "gaussian",
-    }
-    for group, default in defaults.items():
+    for group in args.option_groups.split(","):
         for option in registered(group):
-            if option == default:
-                continue
-            print(f"[demo] {group}={option}", flush=True)
-            try:
-                out["options"][f"{group}={option}"] = measure(
-                    [*robot, f"+solver={fast}", f"{group}={option}"], args.warmup, args.repeats
-                )
-            except Exception as exc:  # a plugin that cannot run on the demo input
-                out["skipped"].append(f"{group}={option}: {type(exc).__name__}: {exc}")
+            _try(
+                out["options"],
+                f"{group}={option}",
+                [*robot, f"+solver={fast}", f"{group}={option}"],
+                args,
+            )
+    out["skipped"] += out["options"].pop("skipped", [])
     return out
 
 
@@ -288,9 +291,12 @@ def markdown(results: dict) -> str:
         f"{', '.join(f'{x:.1f}' for x in m['load_average_at_start'])}.",
         "",
     ]
+    for name in ("demo", "scaling"):
+        if isinstance(results.get(name), dict) and isinstance(results[name].get("skipped"), str):
+            lines += [f"## {name}", "", f"Skipped: {results[name]['skipped']}", ""]
     demo = results.get("demo")
-    if demo:
-        any_run = next(iter(demo["solvers"].values()))
+    if demo and "solvers" in demo:
+        any_run = next(iter([*demo["solvers"].values(), *demo["options"].values()]))
         lines += [
             f"## Demo workload: 16 sequences, {any_run['frames']} frames — frames/s (median over "
             f"{any_run['repeats']} repeats; IQR in seconds)",
@@ -300,7 +306,8 @@ def markdown(results: dict) -> str:
             + " | retargeting (targets+ik+hands+filter) |",
             "|---" * (len(STAGES) + 2) + "|",
         ]
-        rows = [(f"solver={k}", v) for k, v in demo["solvers"].items()]
+        upstream = " ".join(demo["upstream"])
+        rows = [(f"solver={k} ({upstream})", v) for k, v in demo["solvers"].items()]
         rows += [(f"{k} (solver={FAST_SOLVER})", v) for k, v in demo["options"].items()]
         for name, r in rows:
             cells = [
@@ -315,9 +322,13 @@ def markdown(results: dict) -> str:
             )
         for note in demo["skipped"]:
             lines.append(f"\nSkipped: {note}")
+        lines.append(
+            "\nCells: frames/s of the stage over the workload, ± the IQR of its seconds. Rows "
+            "other than the solver comparison run the default pipeline with that one option."
+        )
         lines.append("")
     scaling = results.get("scaling")
-    if scaling:
+    if scaling and "runs" in scaling:
         for key, ratios in scaling.items():
             if not key.startswith("ratios_"):
                 continue
@@ -373,6 +384,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--scaling-repeats", type=int, default=1)
     parser.add_argument("--video", default=str(DEFAULT_VIDEO))
+    parser.add_argument(
+        "--solver-upstream",
+        default="reconstruction=framewise repair=none",
+        help="overrides that fix the stages before the solver when solvers are compared",
+    )
+    parser.add_argument(
+        "--option-groups",
+        default="reconstruction,repair,hands,filter",
+        help="groups whose every registered option is measured (with the batched solver)",
+    )
     args = parser.parse_args(argv)
     workloads = [w for w in args.workloads.split(",") if w]
     unknown = set(workloads) - {"demo", "scaling", "video"}
@@ -380,12 +401,16 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"unknown workloads {sorted(unknown)}; valid: demo, scaling, video")
     results: dict[str, Any] = {"machine": machine()}
     runners = {"demo": demo_workload, "scaling": scaling_workload, "video": video_workload}
-    for w in workloads:
-        results[w] = runners[w](args)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(results, indent=2, sort_keys=True))
-    table = markdown(results)
-    args.out.with_suffix(".md").write_text(table + "\n")
+    for w in workloads:
+        try:
+            results[w] = runners[w](args)
+        except Exception as exc:
+            results[w] = {"skipped": f"{type(exc).__name__}: {exc}"}
+        # Written after every workload, so a late failure keeps the earlier numbers.
+        args.out.write_text(json.dumps(results, indent=2, sort_keys=True))
+        table = markdown(results)
+        args.out.with_suffix(".md").write_text(table + "\n")
     print(table)
 
 

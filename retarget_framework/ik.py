@@ -252,7 +252,6 @@ def _unit(v: FloatArray) -> FloatArray:
     return v / np.maximum(n, 1e-12)
 
 
-CHUNKS_PER_WORKER = 4  # frame chunks per process: balances frames of unequal cost
 _POOL_TASK: tuple[ChunkedIKSolver, GeometricTargets, RobotKinematics] | None = None
 
 
@@ -296,9 +295,12 @@ class ChunkedIKSolver(IKSolver):
         config: the :class:`SolverConfig` (or a subclass).
         min_frames_per_worker: frames a worker must get before a second process pays for
             its start-up (fork, result transfer) under ``workers=0``.
+        chunks_per_worker: frame chunks handed to each process; more chunks balance
+            frames of unequal cost, fewer keep a vectorised solver's batches large.
     """
 
     min_frames_per_worker = 48
+    chunks_per_worker = 4
 
     def __init__(self, config: SolverConfig | None = None, **overrides: object) -> None:
         self.config = config if config is not None else SolverConfig()
@@ -352,7 +354,7 @@ class ChunkedIKSolver(IKSolver):
         workers = self.workers_for(T)
         if workers <= 1:
             return self.solve_range(targets, robot, 0, T)
-        edges = np.linspace(0, T, min(T, workers * CHUNKS_PER_WORKER) + 1).round().astype(int)
+        edges = np.linspace(0, T, min(T, workers * self.chunks_per_worker) + 1).round().astype(int)
         bounds = [(int(a), int(b)) for a, b in itertools.pairwise(edges) if b > a]
         _POOL_TASK = (self, targets, robot)
         try:

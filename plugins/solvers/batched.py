@@ -340,6 +340,7 @@ class BatchedSolver(ChunkedIKSolver):
     """
 
     min_frames_per_worker = 512  # below this a second process costs more than it saves
+    chunks_per_worker = 1  # whole halves: per-iteration overhead is per batch, not per row
 
     def __init__(self, **config: object) -> None:
         config.pop("_target_", None)
