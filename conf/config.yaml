@@ -3,8 +3,9 @@
 defaults:
   - run_schema
   - observer: demo
-  - reconstruction: framewise
-  - repair: none
+  - human: rig
+  - reconstruction: unified
+  - repair: roundtrip
   - targets: relative_geometry
   - hands: handshape
   - clearance: bilateral

@@ -28,6 +28,7 @@ from retarget_framework.errors import ConfigError, RetargetError
 from retarget_framework.io import atomic_write_text, safe_child, unique_run_dir
 from retarget_framework.metrics import retarget_errors, retarget_metrics
 from retarget_framework.metrics_hands import hand_metrics
+from retarget_framework.metrics_reconstruction import reconstruction_metrics, truth_metrics
 from retarget_framework.metrics_task import task_metrics
 from retarget_framework.metrics_temporal import (
     temporal_metrics,
@@ -214,6 +215,12 @@ def run_sequence(
     nan_reasons.update(reasons)
     metrics["reconstruction.roundtrip_outliers_before"] = repaired.outliers_before
     metrics["reconstruction.roundtrip_outliers_after"] = repaired.outliers_after
+    for m, reasons in (
+        reconstruction_metrics(motion, observations),
+        truth_metrics(motion, observations.truth),
+    ):
+        metrics.update(m)
+        nan_reasons.update(reasons)
     with clock.stage("validate"):
         metrics.update(validation_basic(final.q, robot.lower, robot.upper))
         for validator in pipe.validators:

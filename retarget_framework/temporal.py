@@ -5,10 +5,24 @@ from __future__ import annotations
 import numpy as np
 
 from retarget_framework.geometry import unit
-from retarget_framework.types import HAND_MCP, HAND_WRIST, BoolArray, FloatArray, HumanMotion
+from retarget_framework.types import HAND_MCP, HAND_WRIST, BoolArray, FloatArray
 
-ROUNDTRIP_JUMP = 0.35  # a hand frame this far (palm-scale units) from both neighbours...
-ROUNDTRIP_AGREE = 0.5  # ...while the neighbours are within this fraction of the jump
+# Round-trip detection (section IV-A). Distances are mean landmark displacements of the
+# palm-normalised local hand (eq. 3), in palm scales (one palm scale ≈ 8 cm).
+ROUNDTRIP_JUMP = 0.35  # a span this far from both neighbouring states...
+ROUNDTRIP_AGREE = 0.5  # ...while the neighbours are within this fraction of that distance
+# A step into the span and the step out of it that point the same way are a fast motion
+# passing through, not a round trip: the two steps must be this opposed (cosine below).
+ROUNDTRIP_REVERSAL_COS = -0.3
+# Weak evidence makes a departure more suspect: below this hand confidence the jump
+# threshold is scaled by LOW_CONFIDENCE_JUMP_FACTOR.
+LOW_CONFIDENCE = 0.5
+LOW_CONFIDENCE_JUMP_FACTOR = 0.6
+# Longest transient departure [frames] the detector looks for: a one-frame tracker
+# artifact that a temporally regularised reconstruction partly followed spreads to its
+# two neighbours.
+ROUNDTRIP_MAX_SPAN = 3
+MIN_DEPTH_M = 0.05  # a hand with a landmark closer to the camera than this is invalid [m]
 
 
 def bridge_gaps(values: FloatArray) -> tuple[FloatArray, list[tuple[int, int]] | None]:
@@ -60,18 +74,81 @@ def normalised_local_hands(hands: FloatArray) -> FloatArray:
     return local / np.maximum(scale, 1e-9)[..., None, None]
 
 
-def roundtrip_outliers(motion: HumanMotion) -> BoolArray:
-    """(T, H) frames far from both neighbours while the neighbours agree (section IV-A).
+def hand_depth_valid(hands: FloatArray, min_depth_m: float = MIN_DEPTH_M) -> BoolArray:
+    """(T, H) hands whose landmarks (T, H, 21, 3) are finite and in front of the camera."""
+    finite = np.all(np.isfinite(hands), axis=(-1, -2))
+    with np.errstate(invalid="ignore"):
+        return finite & np.all(np.nan_to_num(hands[..., 2], nan=-1.0) > min_depth_m, axis=-1)
 
-    Distances are mean landmark displacements of the palm-normalised local hand.
+
+def roundtrip_outliers(
+    hands: FloatArray,
+    confidence: FloatArray | None = None,
+    *,
+    jump: float = ROUNDTRIP_JUMP,
+    agree: float = ROUNDTRIP_AGREE,
+    reversal_cos: float = ROUNDTRIP_REVERSAL_COS,
+    low_confidence: float = LOW_CONFIDENCE,
+    low_confidence_factor: float = LOW_CONFIDENCE_JUMP_FACTOR,
+    max_span: int = ROUNDTRIP_MAX_SPAN,
+    min_depth_m: float = MIN_DEPTH_M,
+) -> BoolArray:
+    """(T, H) transient hand departures: round trips of section IV-A.
+
+    A span of 1..``max_span`` frames is an outlier when its anchors, the frames just
+    before and after it, are depth-valid and not themselves outliers, and
+
+    - every frame of the span is further than ``jump`` from both anchors (``jump`` ×
+      ``low_confidence_factor`` for frames whose ``confidence`` is below
+      ``low_confidence``: a weakly observed departure is more suspect),
+    - the anchors agree: their distance is below ``agree`` × the smallest departure,
+    - the motion reverses: the step into the span and the step out of it are opposed
+      (cosine below ``reversal_cos``), unlike a fast motion passing through;
+
+    and every frame whose hand is not depth-valid (non-finite, or a landmark nearer than
+    ``min_depth_m``) is one: no real hand is there. Distances are mean
+    landmark displacements of the palm-normalised local hand (eq. 3).
+
+    Args:
+        hands: (T, H, 21, 3) camera-frame hand landmarks [m].
+        confidence: (T, H) hand evidence in [0, 1] (default: all 1).
     """
-    local = normalised_local_hands(motion.hands)  # (T, H, 21, 3)
-    out = np.zeros(motion.hand_valid.shape, dtype=bool)
-    if motion.frames < 3:
+    hands = np.asarray(hands, dtype=np.float64)
+    T, H = hands.shape[:2]
+    depth_ok = hand_depth_valid(hands, min_depth_m)
+    out = ~depth_ok
+    if T < 3:
         return out
-    prev_d = np.linalg.norm(local[1:-1] - local[:-2], axis=-1).mean(axis=-1)
-    next_d = np.linalg.norm(local[1:-1] - local[2:], axis=-1).mean(axis=-1)
-    span_d = np.linalg.norm(local[2:] - local[:-2], axis=-1).mean(axis=-1)
-    jump = np.minimum(prev_d, next_d)
-    out[1:-1] = (jump > ROUNDTRIP_JUMP) & (span_d < ROUNDTRIP_AGREE * jump)
+    conf = np.ones((T, H)) if confidence is None else np.asarray(confidence, dtype=np.float64)
+    local = normalised_local_hands(np.where(depth_ok[..., None, None], hands, 0.0))
+    flat = local.reshape(T, H, -1)
+    thresholds = np.where(conf < low_confidence, jump * low_confidence_factor, jump)
+
+    def dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(a - b, axis=-1).mean(axis=-1)
+
+    for span in range(1, max_span + 1):
+        if span + 2 > T:
+            break
+        n = T - span - 1  # spans starting at frames 1 .. T - span - 1
+        before = np.arange(n)  # anchor frame index before each span
+        after = before + span + 1
+        anchors_ok = depth_ok[before] & depth_ok[after] & ~out[before] & ~out[after]  # (n, H)
+        far = np.ones((n, H), dtype=bool)
+        smallest = np.full((n, H), np.inf)
+        for k in range(1, span + 1):
+            frame = before + k
+            d_prev = dist(local[frame], local[before])
+            d_next = dist(local[frame], local[after])
+            d = np.minimum(d_prev, d_next)
+            far &= (d > thresholds[frame]) & depth_ok[frame]
+            smallest = np.minimum(smallest, np.where(depth_ok[frame], d, np.inf))
+        agreeing = dist(local[before], local[after]) < agree * smallest
+        step_in = flat[before + 1] - flat[before]
+        step_out = flat[after] - flat[after - 1]
+        norms = np.linalg.norm(step_in, axis=-1) * np.linalg.norm(step_out, axis=-1)
+        cos = np.sum(step_in * step_out, axis=-1) / np.maximum(norms, 1e-12)
+        found = anchors_ok & far & agreeing & (cos < reversal_cos)
+        for k in range(1, span + 1):
+            out[before + k] |= found
     return out

@@ -8,6 +8,7 @@ from retarget_framework.plugins import ConfigEntry, hookimpl
 @hookimpl
 def retarget_framework_register() -> list[ConfigEntry]:
     from retarget_plugins.stages import (
+        baselines,
         clearance,
         filters,
         frame_series,
@@ -15,11 +16,14 @@ def retarget_framework_register() -> list[ConfigEntry]:
         repair,
         sink_entries,
         targets,
+        unified,
         validators,
     )
 
     return [
         *reconstruction.config_entries(),
+        *unified.config_entries(),
+        *baselines.config_entries(),
         *repair.config_entries(),
         *targets.config_entries(),
         *filters.config_entries(),

@@ -1,0 +1,77 @@
+"""Unified reconstruction throughput and scaling (a measurement, not a test).
+
+Times ``reconstruction=unified`` (model initialisation + both optimisation stages) on
+the ``person`` demo sequence with realistic perception, stretched in time
+(``frames_scale``) to about 100, 300 and 1,000 frames, and reports frames/s and the time
+per frame relative to the shortest run (1.00 = linear). Each length gets ``--warmup``
+untimed passes and ``--repeats`` timed ones; the figure is the median::
+
+    python benchmarks/reconstruction.py
+    python benchmarks/reconstruction.py --frames 100,300,1000 --repeats 3 --out x.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from retarget_plugins.human.rig import RigHumanModel
+from retarget_plugins.observers.demo import DemoObserver
+from retarget_plugins.stages.repair import RoundTrip
+from retarget_plugins.stages.unified import Unified
+
+SEQUENCE = "person"
+BASE_FRAMES = 106  # the sequence's length at 30 frames/s
+
+
+def measure(frames: int, warmup: int, repeats: int) -> dict[str, float]:
+    scale = (frames - 1) / (BASE_FRAMES - 1)
+    obs = DemoObserver(sequence=SEQUENCE, frames_scale=scale).observe(SEQUENCE)
+    seconds, repair_seconds = [], []
+    for i in range(warmup + repeats):
+        start = time.perf_counter()
+        motion = Unified(RigHumanModel()).reconstruct(obs)
+        mid = time.perf_counter()
+        RoundTrip(RigHumanModel()).repair(motion)
+        end = time.perf_counter()
+        if i >= warmup:
+            seconds.append(mid - start)
+            repair_seconds.append(end - mid)
+    s = float(np.median(seconds))
+    return {
+        "frames": obs.frames,
+        "reconstruct_s": s,
+        "reconstruct_fps": obs.frames / s,
+        "repair_s": float(np.median(repair_seconds)),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", default="100,300,1000", help="comma-separated lengths")
+    parser.add_argument("--warmup", type=int, default=1)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--out", type=Path, default=None, help="write the results as JSON")
+    args = parser.parse_args()
+    rows = [measure(int(n), args.warmup, args.repeats) for n in args.frames.split(",")]
+    per_frame0 = rows[0]["reconstruct_s"] / rows[0]["frames"]
+    print(f"unified reconstruction, {SEQUENCE!r}, realistic perception, {os.cpu_count()} cores")
+    print("| frames | reconstruct s | frames/s | time/frame vs shortest | repair s |")
+    print("|---:|---:|---:|---:|---:|")
+    for r in rows:
+        r["per_frame_ratio"] = r["reconstruct_s"] / r["frames"] / per_frame0
+        print(
+            f"| {r['frames']} | {r['reconstruct_s']:.2f} | {r['reconstruct_fps']:.1f} "
+            f"| {r['per_frame_ratio']:.2f} | {r['repair_s']:.3f} |"
+        )
+    if args.out is not None:
+        args.out.write_text(json.dumps({"sequence": SEQUENCE, "runs": rows}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

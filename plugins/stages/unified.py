@@ -1,0 +1,579 @@
+"""``unified``: the paper's joint body--hand optimisation of one human-model state (eq. 4).
+
+One differentiable human model (``human=rig`` or ``human=mhr``) is fitted to every
+observation of a sequence at once. The optimised variables are exactly the paper's: the
+20 bilateral clavicle-to-wrist parameters (``arms`` (T, 2, 10)), the two 54-dim hand
+blocks (``hands`` (T, 2, 54)) and per-frame camera-translation increments
+(``cam_increments`` (T, 3) [m], added to every landmark in camera coordinates); every
+other model input (root orientation and translation, shape) stays at the model's
+frame-wise initialisation (:meth:`HumanModel.initialise`).
+
+Objective (per frame, averaged over the sequence so weights do not depend on its length)::
+
+    L = λ_b Σ c^b ρ(|Π(J^b) − û^b|² / σ_b²)            body 2D reprojection
+      + λ_2D Σ c^h ρ(|Π(J^h) − û^h|² / σ_h²)           21-point hand 2D reprojection
+      + λ_3D Σ c^l ρ(|J̄^h − X̄^h|² / σ_3D²)            palm-normalised local hand (eq. 3)
+      + λ_p (|Δarms|²/σ_arm² + |Δhands|²/σ_hand² + |Δcam|²/σ_cam²)     priors
+      + λ_t (|D²arm joints|²/σ_a² + |D²hand|²/σ_ah² + |D²cam|²/σ_ac²)  temporal
+
+with ρ a robust loss on the normalised squared residual (Cauchy ``log(1 + s)`` by
+default) and D² the second difference ``P_{t+1} − 2 P_t + P_{t−1}``. Every σ is the
+residual's expected size, so ``s = 1`` is "one typical error" and the λ are relative
+trust. Two stages, as in the paper: (1) arms and camera only, on body 2D and the hand
+tracker's wrist, so the wrist evidence positions the whole shoulder--elbow--wrist chain;
+(2) the hand blocks released, with the complete 21-point 2D and local 3D hand terms.
+
+Each stage is L-BFGS with a fixed iteration budget over all frames at once: one
+evaluation is one batched forward/backward of the model (linear in T), the temporal
+terms couple only neighbouring frames, and a fixed budget keeps the run time linear in
+the sequence length. Torch runs single-threaded (:attr:`UnifiedConfig.threads`): the
+model's many small batched ops are faster on one thread than on two here.
+
+``HumanMotion.params`` of the result carries the model inputs (``arms``, ``hands``,
+``cam_increments`` and the fixed ones, e.g. ``root_rotation``, ``root_translation``),
+the per-frame hand-tracker confidence ``hand_confidence`` (T, 2), and, for a model whose
+per-sequence shape lives in the model (the rig), that shape as ``shape.<field>`` arrays,
+so that a repairer can regenerate the landmarks through the same model
+(:func:`regenerate`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+from omegaconf import MISSING
+
+from retarget_framework.errors import ConfigError, InputError, choices
+from retarget_framework.plugins import ConfigEntry
+from retarget_framework.stages.human_model import BODY_LANDMARKS, HumanLandmarks, HumanModel
+from retarget_framework.stages.reconstructor import Reconstructor
+from retarget_framework.types import (
+    BODY_KEYPOINTS,
+    HAND_MCP,
+    HAND_WRIST,
+    HumanMotion,
+    Observations,
+)
+
+CAM_INCREMENTS = "cam_increments"  # (T, 3) [m] per-frame camera-translation increments
+HAND_CONFIDENCE = "hand_confidence"  # (T, 2) hand-tracker confidence per frame in [0, 1]
+SHAPE_PREFIX = "shape."  # per-sequence model constants stored in params (see regenerate)
+NON_MODEL_KEYS = (CAM_INCREMENTS, HAND_CONFIDENCE)
+
+MIN_DEPTH_M = 0.05  # projection clamps depths below this [m]: a point at or behind the
+# camera must not produce an infinite residual (the robust loss then caps it)
+PALM_SCALE_EPS_M = 1e-4  # palm scale floor [m] of the eq. 3 normalisation
+LBFGS_HISTORY = 20
+# Model rows of BODY_LANDMARKS -> the observers' BODY_KEYPOINTS columns.
+_BODY_OBS = tuple(BODY_KEYPOINTS.index(name) for name in BODY_LANDMARKS)
+_KP = {name: i for i, name in enumerate(BODY_KEYPOINTS)}
+_ARM_ROWS = tuple(range(1, len(BODY_LANDMARKS)))  # shoulders, elbows, wrists (not the neck)
+
+
+def _cauchy(s: torch.Tensor) -> torch.Tensor:
+    return torch.log1p(s)
+
+
+def _huber(s: torch.Tensor) -> torch.Tensor:
+    # Huber on the residual norm r = sqrt(s) with threshold 1, written in s.
+    return torch.where(s <= 1.0, s, 2.0 * torch.sqrt(s.clamp_min(1.0)) - 1.0)
+
+
+def _l2(s: torch.Tensor) -> torch.Tensor:
+    return s
+
+
+ROBUST_LOSSES: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
+    "cauchy": _cauchy,
+    "huber": _huber,
+    "l2": _l2,
+}
+
+
+@dataclass
+class UnifiedWeights:
+    """The λ of eq. 4 (relative trust of each term; 0 switches a term off)."""
+
+    body: float = 1.0
+    hand_2d: float = 1.0
+    hand_3d: float = 1.0
+    prior: float = 1.0
+    temporal: float = 1.0
+
+
+@dataclass
+class UnifiedScales:
+    """Expected residual sizes σ (what one "typical error" of each term is).
+
+    Attributes:
+        body_px: body 2D keypoint error [px] (video-level body trackers: a few px).
+        hand_px: hand 2D landmark error [px] (dedicated hand trackers are sharper).
+        local_3d: palm-normalised local hand error [palm scales] (~0.1 ≈ 8 mm).
+        arm_rad: prior spread of the arm parameters around the initialisation [rad].
+        hand_block: prior spread of the hand-block entries around the initialisation
+            (6D columns and sin/cos pairs, unit scale: ~0.5 ≈ 30°).
+        cam_m: prior spread of the camera-translation increments [m] (a frame-wise
+            monocular depth is off by centimetres).
+        accel_arm_m: second difference of the arm landmarks [m/frame²].
+        accel_hand_m: second difference of the hand landmarks [m/frame²].
+        accel_cam_m: second difference of the camera translation [m/frame²].
+    """
+
+    body_px: float = 6.0
+    hand_px: float = 3.0
+    local_3d: float = 0.1
+    arm_rad: float = 0.5
+    hand_block: float = 0.5
+    cam_m: float = 0.1
+    accel_arm_m: float = 0.01
+    accel_hand_m: float = 0.015
+    accel_cam_m: float = 0.003
+
+
+@dataclass
+class UnifiedConfig:
+    """``reconstruction=unified``: joint body--hand optimisation (module docstring).
+
+    Attributes:
+        human: the human model (``${human}``: the run's ``human=`` choice).
+        weights: λ of each term.
+        scales: σ of each term.
+        robust: robust loss ρ on the normalised squared residuals: cauchy, huber or l2.
+        arm_iterations: L-BFGS iterations of stage 1 (arms and camera).
+        hand_iterations: L-BFGS iterations of stage 2 (hands released).
+        threads: torch intra-op threads while optimising.
+        hand_init: what the hand blocks start from (and the model's hand dimensions are
+            aggregated over): ``tracker`` (the hand tracker's wrist-local geometry at
+            the frame-wise wrist, where seen) or ``framewise`` (the frame-wise hands).
+    """
+
+    _target_: str = "retarget_plugins.stages.unified.Unified"
+    human: Any = MISSING  # conf/<group>/<name>.yaml sets ${human}
+    weights: UnifiedWeights = field(default_factory=UnifiedWeights)
+    scales: UnifiedScales = field(default_factory=UnifiedScales)
+    robust: str = "cauchy"
+    arm_iterations: int = 30
+    hand_iterations: int = 60
+    threads: int = 1
+    hand_init: str = "tracker"
+
+
+HAND_INITS = ("tracker", "framewise")
+
+
+class _Evidence(NamedTuple):
+    """Observations as tensors; missing entries have zero weight (and zero values)."""
+
+    K: torch.Tensor  # (3, 3) intrinsics [px]
+    body_2d: torch.Tensor  # (T, 7, 2) BODY_LANDMARKS rows [px]
+    body_w: torch.Tensor  # (T, 7) confidence × validity
+    hand_2d: torch.Tensor  # (T, 2, 21, 2) [px]
+    hand_w: torch.Tensor  # (T, 2, 21)
+    local: torch.Tensor  # (T, 2, 21, 3) palm-normalised observed local hand
+    local_w: torch.Tensor  # (T, 2)
+    hand_conf: np.ndarray  # (T, 2) per-frame hand-tracker confidence
+
+
+def _finite_or_zero(x: np.ndarray) -> np.ndarray:
+    return np.where(np.isfinite(x), x, 0.0)
+
+
+def normalise_local(hands: torch.Tensor) -> torch.Tensor:
+    """Eq. 3: wrist-centred hand landmarks (..., 21, 3) divided by the palm scale."""
+    local = hands - hands[..., HAND_WRIST : HAND_WRIST + 1, :]
+    scale = torch.linalg.vector_norm(local[..., list(HAND_MCP), :], dim=-1).mean(-1)
+    return local / scale.clamp_min(PALM_SCALE_EPS_M)[..., None, None]
+
+
+def project(points: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
+    """(..., 2) pixels of (..., 3) camera points [m]; depth clamped at :data:`MIN_DEPTH_M`."""
+    z = points[..., 2:3].clamp_min(MIN_DEPTH_M)
+    xy = points[..., :2] / z
+    return xy * torch.stack([K[0, 0], K[1, 1]]) + torch.stack([K[0, 2], K[1, 2]])
+
+
+def second_difference(x: torch.Tensor) -> torch.Tensor:
+    """(T−2, ...) P_{t+1} − 2 P_t + P_{t−1} along the first axis."""
+    return x[2:] - 2.0 * x[1:-1] + x[:-2]
+
+
+def evidence(obs: Observations, dtype: torch.dtype) -> _Evidence:
+    """The observations' tensors and weights (zero where absent, invalid or non-finite)."""
+    T = obs.frames
+    valid = obs.valid.astype(np.float64)
+
+    def t(a: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(np.asarray(a, dtype=np.float64), dtype=dtype)
+
+    if obs.body_2d is not None:
+        b2 = obs.body_2d[:, list(_BODY_OBS)]
+        bc = np.ones(b2.shape[:2]) if obs.body_2d_conf is None else obs.body_2d_conf
+        bc = bc[:, list(_BODY_OBS)] if bc.shape[1] != b2.shape[1] else bc
+        bw = bc * np.all(np.isfinite(b2), axis=-1) * valid[:, None]
+    else:
+        b2, bw = np.zeros((T, len(BODY_LANDMARKS), 2)), np.zeros((T, len(BODY_LANDMARKS)))
+    if obs.hand_2d is not None:
+        h2 = obs.hand_2d
+        hc = np.ones(h2.shape[:3]) if obs.hand_2d_conf is None else obs.hand_2d_conf
+        hw = hc * np.all(np.isfinite(h2), axis=-1) * valid[:, None, None]
+    else:
+        h2, hw = np.zeros((T, 2, 21, 2)), np.zeros((T, 2, 21))
+    if obs.hand_local_3d is not None:
+        local_np = obs.hand_local_3d
+        lc = np.ones((T, 2)) if obs.hand_local_conf is None else obs.hand_local_conf
+        finite = np.all(np.isfinite(local_np), axis=(2, 3))
+        lw = lc * finite * valid[:, None]
+        local = normalise_local(t(_finite_or_zero(local_np)))
+        local = torch.where(t(finite)[..., None, None] > 0, local, 0.0)
+    else:
+        local, lw = torch.zeros(T, 2, 21, 3, dtype=dtype), np.zeros((T, 2))
+    # One confidence per hand and frame for the repairer: the tracker's best evidence.
+    hand_conf = np.maximum(hw.mean(axis=-1), lw)
+    return _Evidence(
+        K=t(obs.intrinsics),
+        body_2d=t(_finite_or_zero(b2)),
+        body_w=t(bw),
+        hand_2d=t(_finite_or_zero(h2)),
+        hand_w=t(hw),
+        local=local,
+        local_w=t(lw),
+        hand_conf=np.clip(hand_conf, 0.0, 1.0),
+    )
+
+
+@contextmanager
+def _torch_threads(n: int) -> Iterator[None]:
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+class Unified(Reconstructor):
+    """Joint optimisation of arms, hands and camera increments (module docstring)."""
+
+    def __init__(
+        self,
+        human: HumanModel,
+        weights: Mapping[str, float] | UnifiedWeights | None = None,
+        scales: Mapping[str, float] | UnifiedScales | None = None,
+        robust: str = "cauchy",
+        arm_iterations: int = 30,
+        hand_iterations: int = 60,
+        threads: int = 1,
+        hand_init: str = "tracker",
+    ) -> None:
+        if not isinstance(human, HumanModel):
+            raise ConfigError(
+                f"reconstruction.human must be a human model (human=rig or human=mhr), got "
+                f"{type(human).__name__}; add `- human: rig` to the defaults or human=rig"
+            )
+        if robust not in ROBUST_LOSSES:
+            raise ConfigError(
+                f"reconstruction.robust={robust!r} is not a robust loss; valid: "
+                f"{choices(ROBUST_LOSSES)}"
+            )
+        self.human = human
+        self.weights = _options(UnifiedWeights, weights, "weights")
+        self.scales = _options(UnifiedScales, scales, "scales")
+        for name, value in dataclasses.asdict(self.weights).items():
+            if not (np.isfinite(value) and value >= 0):
+                raise ConfigError(f"reconstruction.weights.{name} must be >= 0, got {value}")
+        for name, value in dataclasses.asdict(self.scales).items():
+            if not (np.isfinite(value) and value > 0):
+                raise ConfigError(f"reconstruction.scales.{name} must be > 0, got {value}")
+        for name, value in (
+            ("arm_iterations", arm_iterations),
+            ("hand_iterations", hand_iterations),
+        ):
+            if value < 0:
+                raise ConfigError(f"reconstruction.{name} must be >= 0, got {value}")
+        if threads < 1:
+            raise ConfigError(f"reconstruction.threads must be >= 1, got {threads}")
+        if hand_init not in HAND_INITS:
+            raise ConfigError(
+                f"reconstruction.hand_init={hand_init!r} is not valid; valid: {choices(HAND_INITS)}"
+            )
+        self.hand_init = hand_init
+        self.rho = ROBUST_LOSSES[robust]
+        self.robust = robust
+        self.arm_iterations = int(arm_iterations)
+        self.hand_iterations = int(hand_iterations)
+        self.threads = int(threads)
+
+    # The name the error messages use; the baselines built on this class override it.
+    option = "unified"
+
+    def reconstruct(self, observations: Observations) -> HumanMotion:
+        obs = observations
+        if obs.body_2d is None and obs.hand_2d is None:
+            raise InputError(
+                f"sequence {obs.sequence!r}: reconstruction={self.option} needs image-space "
+                f"observations (body_2d or hand_2d), which sources {list(obs.sources)} do "
+                "not give; use reconstruction=framewise for 3D-only sources"
+            )
+        with _torch_threads(self.threads):
+            init = self.human.initialise(self._initialisation(obs))
+            inputs, cam, summary = self._optimise(obs, init)
+            with torch.no_grad():
+                landmarks = self.human.forward(inputs)
+        return motion_from_landmarks(
+            obs,
+            landmarks,
+            cam,
+            params=_store_params(self.human, inputs, cam, evidence_conf(obs)),
+            notes=(*obs.notes, f"{self.option}: {summary}"),
+        )
+
+    def _initialisation(self, obs: Observations) -> Observations:
+        """What the model is initialised from: with ``hand_init=tracker``, the hand
+        tracker's wrist-local geometry placed at the frame-wise wrist where it saw the
+        hand. A frame-wise body model's hands are its weakest part (orientation and
+        finger noise); the per-sequence hand dimensions aggregated from them come out
+        too long (noise inflates every measured phalanx), which the 2D terms would then
+        explain by pushing the whole body away from the camera."""
+        if self.hand_init == "framewise" or obs.hand_local_3d is None:
+            return obs
+        if obs.init_body_3d is None:
+            return obs
+        wrists = obs.init_body_3d[:, [_KP["left_wrist"], _KP["right_wrist"]]]  # (T, 2, 3)
+        conf = np.ones((obs.frames, 2)) if obs.hand_local_conf is None else obs.hand_local_conf
+        seen = (conf > 0) & np.all(np.isfinite(obs.hand_local_3d), axis=(2, 3))
+        grafted = wrists[:, :, None] + obs.hand_local_3d
+        if obs.init_hand_3d is not None:
+            grafted = np.where(seen[..., None, None], grafted, obs.init_hand_3d)
+        else:
+            grafted = np.where(seen[..., None, None], grafted, np.nan)
+        return dataclasses.replace(obs, init_hand_3d=grafted)
+
+    # -- the optimisation ----------------------------------------------------------------
+
+    def _optimise(
+        self, obs: Observations, init: dict[str, torch.Tensor]
+    ) -> tuple[dict[str, torch.Tensor], torch.Tensor, str]:
+        """Optimised model inputs, camera increments (T, 3) [m] and a one-line summary."""
+        if "arms" not in init or "hands" not in init:
+            raise InputError(
+                f"human model {self.human!r} gives no 'arms'/'hands' blocks; "
+                f"reconstruction={self.option} optimises exactly those"
+            )
+        dtype = init["arms"].dtype
+        ev = evidence(obs, dtype)
+        T = obs.frames
+        arms0 = init["arms"].detach().reshape(T, 2, -1)
+        hands0 = init["hands"].detach().reshape(T, 2, -1)
+        fixed = {k: v.detach() for k, v in init.items() if k not in ("arms", "hands")}
+        arms = arms0.clone().requires_grad_(True)
+        hands = hands0.clone()
+        # Optimised in units of the prior spread so L-BFGS's scalar initial Hessian fits.
+        cam_scaled = torch.zeros(T, 3, dtype=dtype, requires_grad=True)
+        sc, w = self.scales, self.weights
+
+        def objective(hand_stage: bool) -> torch.Tensor:
+            cam = cam_scaled * sc.cam_m
+            lm = self.human.forward({**fixed, "arms": arms, "hands": hands})
+            body = lm.body + cam[:, None]
+            hand = lm.hands + cam[:, None, None]
+            total = torch.zeros((), dtype=dtype)
+            if w.body > 0:
+                r = ((project(body, ev.K) - ev.body_2d) ** 2).sum(-1) / sc.body_px**2
+                total = total + w.body * (ev.body_w * self.rho(r)).sum()
+            if w.hand_2d > 0:
+                pts = hand if hand_stage else hand[:, :, :1]
+                r = ((project(pts, ev.K) - ev.hand_2d[:, :, : pts.shape[2]]) ** 2).sum(-1)
+                weight = ev.hand_w[:, :, : pts.shape[2]]
+                total = total + w.hand_2d * (weight * self.rho(r / sc.hand_px**2)).sum()
+            if hand_stage and w.hand_3d > 0:
+                r = ((normalise_local(lm.hands) - ev.local) ** 2).sum(-1) / sc.local_3d**2
+                total = total + w.hand_3d * (ev.local_w[..., None] * self.rho(r)).sum()
+            if w.prior > 0:
+                prior = ((arms - arms0) ** 2).sum() / sc.arm_rad**2 + (cam_scaled**2).sum()
+                if hand_stage:
+                    prior = prior + ((hands - hands0) ** 2).sum() / sc.hand_block**2
+                total = total + w.prior * prior
+            if w.temporal > 0 and T >= 3:
+                temporal = (second_difference(body[:, _ARM_ROWS]) ** 2).sum() / sc.accel_arm_m**2
+                temporal = temporal + (second_difference(cam) ** 2).sum() / sc.accel_cam_m**2
+                if hand_stage:
+                    temporal = temporal + (second_difference(hand) ** 2).sum() / sc.accel_hand_m**2
+                total = total + w.temporal * temporal
+            # Invalid frames keep only priors and temporal terms (their observation weights
+            # are zero); dividing by T keeps the λ independent of the length.
+            return total / T
+
+        stages = [(False, [arms, cam_scaled], self.arm_iterations)]
+        if self._hands_released:
+            stages.append((True, [arms, hands, cam_scaled], self.hand_iterations))
+        values = []
+        for hand_stage, variables, iterations in stages:
+            if iterations == 0:
+                continue
+            for v in variables:
+                v.requires_grad_(True)
+            values.append(_lbfgs(lambda h=hand_stage: objective(h), variables, iterations))
+        summary = (
+            "objective " + " -> ".join(f"{v[0]:.4g}/{v[1]:.4g}" for v in values)
+            if values
+            else "no optimisation (zero iterations)"
+        )
+        out = {**fixed, "arms": arms.detach(), "hands": hands.detach()}
+        return out, (cam_scaled * sc.cam_m).detach(), summary
+
+    # Stage 2 (hands released) runs for the full objective; the video-level baseline
+    # keeps the hands at their initialisation.
+    _hands_released = True
+
+
+def _lbfgs(
+    objective: Callable[[], torch.Tensor], variables: list[torch.Tensor], iterations: int
+) -> tuple[float, float]:
+    """Minimise with L-BFGS (strong Wolfe) for a fixed budget; (start, end) values."""
+    opt = torch.optim.LBFGS(
+        variables,
+        max_iter=iterations,
+        max_eval=int(iterations * 1.5) + 5,
+        history_size=LBFGS_HISTORY,
+        line_search_fn="strong_wolfe",
+        tolerance_grad=1e-10,
+        tolerance_change=1e-14,
+    )
+    with torch.no_grad():
+        start = float(objective())
+
+    def closure() -> torch.Tensor:
+        opt.zero_grad()
+        value = objective()
+        value.backward()
+        return value
+
+    opt.step(closure)
+    with torch.no_grad():
+        end = float(objective())
+    for v in variables:
+        v.requires_grad_(False)
+    return start, end
+
+
+def _options(cls: Any, value: Any, name: str) -> Any:
+    if value is None:
+        return cls()
+    if isinstance(value, cls):
+        return value
+    if not isinstance(value, Mapping):
+        raise ConfigError(f"reconstruction.{name} must be a mapping, got {value!r}")
+    valid = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(value) - valid
+    if unknown:
+        raise ConfigError(
+            f"reconstruction.{name} has unknown keys {sorted(unknown)}; valid: {choices(valid)}"
+        )
+    return cls(**{k: float(v) for k, v in value.items()})
+
+
+def evidence_conf(obs: Observations) -> np.ndarray:
+    """(T, 2) per-frame hand confidence: the tracker's mean 2D confidence or its local-3D
+    confidence, whichever is higher (0 where the hand was not seen)."""
+    return evidence(obs, torch.float64).hand_conf
+
+
+# -- results and model state ------------------------------------------------------------
+
+
+def motion_from_landmarks(
+    obs: Observations,
+    landmarks: HumanLandmarks,
+    cam: torch.Tensor,
+    *,
+    params: dict[str, np.ndarray],
+    notes: tuple[str, ...],
+) -> HumanMotion:
+    """A :class:`HumanMotion` from model landmarks (camera [m]) shifted by ``cam`` (T, 3)."""
+    body = (landmarks.body + cam[:, None]).detach().cpu().numpy().astype(np.float64)
+    hands = (landmarks.hands + cam[:, None, None]).detach().cpu().numpy().astype(np.float64)
+    rows = {name: i for i, name in enumerate(BODY_LANDMARKS)}
+
+    def pair(joint: str) -> np.ndarray:
+        return np.stack([body[:, rows[f"left_{joint}"]], body[:, rows[f"right_{joint}"]]], 1)
+
+    seen = params[HAND_CONFIDENCE] > 0
+    if obs.init_hand_3d is not None:
+        seen = seen | np.all(np.isfinite(obs.init_hand_3d), axis=(2, 3))
+    return HumanMotion(
+        sequence=obs.sequence,
+        fps=obs.fps,
+        shoulders=pair("shoulder"),
+        elbows=pair("elbow"),
+        wrists=pair("wrist"),
+        hands=hands,
+        valid=obs.valid.copy(),
+        hand_valid=seen & obs.valid[:, None],
+        neck=body[:, rows["neck"]],
+        params=params,
+        notes=notes,
+    )
+
+
+def _store_params(
+    model: HumanModel, inputs: dict[str, torch.Tensor], cam: torch.Tensor, conf: np.ndarray
+) -> dict[str, np.ndarray]:
+    T = cam.shape[0]
+    out = {k: v.detach().cpu().numpy().astype(np.float64) for k, v in inputs.items()}
+    out[CAM_INCREMENTS] = cam.detach().cpu().numpy().astype(np.float64)
+    out[HAND_CONFIDENCE] = conf
+    # A model holding its per-sequence shape as state (the rig) travels with it, per
+    # frame like every other entry, so the motion alone reproduces its landmarks.
+    shape = getattr(model, "shape", None)
+    if dataclasses.is_dataclass(shape) and not isinstance(shape, type):
+        for f in dataclasses.fields(shape):
+            value = np.asarray(getattr(shape, f.name), dtype=np.float64)
+            out[SHAPE_PREFIX + f.name] = np.broadcast_to(value, (T, *value.shape)).copy()
+    return out
+
+
+def regenerate(model: HumanModel, params: Mapping[str, np.ndarray]) -> HumanLandmarks:
+    """Landmarks (camera [m], camera increments applied) of a motion's stored params.
+
+    The inverse of what :class:`Unified` stores: the model inputs, the camera increments
+    added to every landmark, and (for a model with a ``shape`` state and ``with_shape``)
+    the stored per-sequence shape.
+    """
+    stored_shape = {
+        k.removeprefix(SHAPE_PREFIX): v[0] for k, v in params.items() if k.startswith(SHAPE_PREFIX)
+    }
+    if stored_shape:
+        current = getattr(model, "shape", None)
+        with_shape = getattr(model, "with_shape", None)
+        if current is None or with_shape is None:
+            raise InputError(
+                f"the motion stores a model shape {sorted(stored_shape)} but {model!r} takes none"
+            )
+        model = with_shape(type(current)(**stored_shape))
+    dtype = getattr(model, "dtype", torch.float64)
+    inputs = {
+        k: torch.as_tensor(v, dtype=dtype)
+        for k, v in params.items()
+        if k not in NON_MODEL_KEYS and not k.startswith(SHAPE_PREFIX)
+    }
+    with torch.no_grad():
+        lm = model.forward(inputs)
+    cam = torch.as_tensor(params.get(CAM_INCREMENTS, np.zeros((lm.body.shape[0], 3))), dtype=dtype)
+    return HumanLandmarks(body=lm.body + cam[:, None], hands=lm.hands + cam[:, None, None])
+
+
+def config_entries() -> list[ConfigEntry]:
+    return [
+        ConfigEntry(
+            "reconstruction",
+            "unified",
+            UnifiedConfig,
+            "joint body-hand optimisation of one human-model state (the paper's eq. 4)",
+        )
+    ]

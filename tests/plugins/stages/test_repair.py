@@ -1,0 +1,117 @@
+"""``roundtrip`` repair: injected parameter-space artifacts are found and undone through
+the human model; motions without parameters are repaired in landmark space."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from retarget_framework.errors import ConfigError
+from retarget_framework.types import HumanMotion
+from retarget_plugins.human.rig import RigHumanModel
+from retarget_plugins.observers.demo import DemoObserver
+from retarget_plugins.stages.reconstruction import Framewise
+from retarget_plugins.stages.repair import (
+    DISTAL_ARM_DOFS,
+    NoRepair,
+    RoundTrip,
+    detect,
+    interpolation_anchors,
+)
+from retarget_plugins.stages.unified import Unified, regenerate
+
+SEQUENCE = "thank_you"
+ARTIFACTS = ((20, 0), (41, 1), (42, 1))  # (frame, side): one single and one 2-frame span
+REPAIR_TOL_M = 0.01  # [m] repaired hand vs the clean one (interpolated across 1-2 frames)
+
+
+@pytest.fixture(scope="module")
+def clean() -> HumanMotion:
+    obs = DemoObserver(sequence=SEQUENCE, fps=15.0, perception="exact").observe(SEQUENCE)
+    return Unified(RigHumanModel()).reconstruct(obs)
+
+
+def _with_artifacts(motion: HumanMotion) -> HumanMotion:
+    """The clean motion with hand blocks and wrist angles thrown off at ARTIFACTS."""
+    params = {k: v.copy() for k, v in motion.params.items()}
+    for t, side in ARTIFACTS:
+        params["hands"][t, side] = -params["hands"][t, side]  # every joint turned round
+        params["arms"][t, side, 8] += 1.2  # wrist extension
+        params["arms"][t, side, 7] -= 1.0  # forearm twist
+    lm = regenerate(RigHumanModel(), params)
+    return dataclasses.replace(motion, hands=lm.hands.numpy(), params=params)
+
+
+def test_interpolation_anchors() -> None:
+    flagged = np.array([True, False, False, True, True, False, True])
+    before, after, weight = interpolation_anchors(flagged)
+    np.testing.assert_array_equal(before, [1, 1, 2, 2, 2, 5, 5])
+    np.testing.assert_array_equal(after, [1, 1, 2, 5, 5, 5, 5])
+    np.testing.assert_allclose(weight, [0, 0, 0, 1 / 3, 2 / 3, 0, 0])
+
+
+def test_clean_reconstruction_has_no_outliers(clean: HumanMotion) -> None:
+    assert not detect(clean).any()
+
+
+def test_parameter_space_artifacts_are_found_and_undone(clean: HumanMotion) -> None:
+    broken = _with_artifacts(clean)
+    expected = np.zeros(broken.hand_valid.shape, dtype=bool)
+    for t, side in ARTIFACTS:
+        expected[t, side] = True
+    np.testing.assert_array_equal(detect(broken), expected)
+    result = RoundTrip(RigHumanModel()).repair(broken)
+    assert (result.outliers_before, result.outliers_after) == (len(ARTIFACTS), 0)
+    repaired = result.motion
+    # Parameters: the interpolation of the trusted neighbours, in parameter space.
+    t, side = ARTIFACTS[0]
+    np.testing.assert_allclose(
+        repaired.params["hands"][t, side],
+        0.5 * (clean.params["hands"][t - 1, side] + clean.params["hands"][t + 1, side]),
+    )
+    distal = list(DISTAL_ARM_DOFS)
+    np.testing.assert_allclose(
+        repaired.params["arms"][t, side, distal],
+        0.5
+        * (clean.params["arms"][t - 1, side, distal] + clean.params["arms"][t + 1, side, distal]),
+    )
+    # Landmarks: regenerated through the model, back near the clean hands.
+    err = np.linalg.norm(repaired.hands - clean.hands, axis=-1).max()
+    assert err < REPAIR_TOL_M
+    np.testing.assert_allclose(regenerate(RigHumanModel(), repaired.params).hands, repaired.hands)
+    untouched = ~expected
+    np.testing.assert_array_equal(repaired.hands[untouched], broken.hands[untouched])
+
+
+def test_landmark_space_repair_without_parameters() -> None:
+    obs = DemoObserver(sequence=SEQUENCE, fps=15.0, perception="exact").observe(SEQUENCE)
+    clean = Framewise().reconstruct(obs)
+    assert not clean.params
+    t, side = 25, 1
+    R = Rotation.from_rotvec([0.0, 1.6, 0.0]).as_matrix()
+    hands = clean.hands.copy()
+    hands[t, side] = hands[t, side, :1] + (hands[t, side] - hands[t, side, :1]) @ R.T
+    broken = dataclasses.replace(clean, hands=hands)
+    result = RoundTrip(RigHumanModel()).repair(broken)
+    assert (result.outliers_before, result.outliers_after) == (1, 0)
+    local = clean.hands - clean.wrists[:, :, None]
+    expected = clean.wrists[t, side] + 0.5 * (local[t - 1, side] + local[t + 1, side])
+    np.testing.assert_allclose(result.motion.hands[t, side], expected)
+    assert "landmark space" in result.motion.notes[-1]
+
+
+def test_no_repair_counts_but_keeps(clean: HumanMotion) -> None:
+    broken = _with_artifacts(clean)
+    result = NoRepair().repair(broken)
+    assert result.motion is broken
+    assert result.outliers_before == result.outliers_after == len(ARTIFACTS)
+
+
+def test_bad_detector_options_are_named() -> None:
+    with pytest.raises(ConfigError, match="unknown keys"):
+        RoundTrip(RigHumanModel(), detector={"threshold": 1.0})
+    with pytest.raises(ConfigError, match="max_span"):
+        NoRepair(detector={"max_span": 0})

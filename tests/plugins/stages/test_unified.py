@@ -1,0 +1,143 @@
+"""``unified``: the joint optimisation recovers exact observations, beats the frame-wise
+initialisation on realistic ones, stores a state that reproduces its landmarks, and is
+selected and built by Hydra with the run's human model."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from retarget_framework.errors import ConfigError, InputError
+from retarget_framework.metrics_reconstruction import reconstruction_metrics, truth_metrics
+from retarget_framework.types import HumanMotion, Observations
+from retarget_plugins.human.rig import RigHumanModel
+from retarget_plugins.observers.demo import DemoObserver
+from retarget_plugins.stages.reconstruction import Framewise
+from retarget_plugins.stages.unified import (
+    CAM_INCREMENTS,
+    HAND_CONFIDENCE,
+    Unified,
+    normalise_local,
+    project,
+    regenerate,
+    second_difference,
+)
+
+SEQUENCE = "good"
+FPS = 15.0  # half the demo rate: the same motion in half the frames (fast tests)
+EXACT_HAND_PX = 1.0  # [px] exact observations: the rig differs from the demo skeleton
+EXACT_FINGERTIP_MM = 20.0  # [mm] (its hand is another hand model; depth is from 2D scale)
+REGENERATE_TOL_M = 1e-9
+
+
+def _observe(perception: str) -> Observations:
+    return DemoObserver(sequence=SEQUENCE, fps=FPS, perception=perception).observe(SEQUENCE)
+
+
+@pytest.fixture(scope="module")
+def exact() -> tuple[Observations, HumanMotion]:
+    obs = _observe("exact")
+    return obs, Unified(RigHumanModel()).reconstruct(obs)
+
+
+@pytest.fixture(scope="module")
+def realistic() -> tuple[Observations, HumanMotion]:
+    obs = _observe("realistic")
+    return obs, Unified(RigHumanModel()).reconstruct(obs)
+
+
+def test_exact_observations_are_explained(exact: tuple[Observations, HumanMotion]) -> None:
+    obs, motion = exact
+    m, _ = reconstruction_metrics(motion, obs)
+    t, _ = truth_metrics(motion, obs.truth)
+    assert m["reconstruction.hand_2d_px_mean"] < EXACT_HAND_PX
+    assert t["truth.fingertip_mm_mean"] < EXACT_FINGERTIP_MM
+
+
+def test_params_are_the_papers_variables_and_reproduce_the_landmarks(
+    exact: tuple[Observations, HumanMotion],
+) -> None:
+    obs, motion = exact
+    T = obs.frames
+    p = motion.params
+    assert p["arms"].shape == (T, 2, 10)
+    assert p["hands"].shape == (T, 2, 54)
+    assert p[CAM_INCREMENTS].shape == (T, 3)
+    assert p[HAND_CONFIDENCE].shape == (T, 2)
+    # A fresh model (default shape) regenerates the same landmarks from the params alone.
+    lm = regenerate(RigHumanModel(), p)
+    np.testing.assert_allclose(lm.hands.numpy(), motion.hands, atol=REGENERATE_TOL_M)
+    np.testing.assert_allclose(lm.body[:, 5:7].numpy(), motion.wrists, atol=REGENERATE_TOL_M)
+
+
+def test_realistic_observations_beat_the_framewise_initialisation(
+    realistic: tuple[Observations, HumanMotion],
+) -> None:
+    obs, motion = realistic
+    base = Framewise().reconstruct(obs)
+    mu, _ = reconstruction_metrics(motion, obs)
+    mb, _ = reconstruction_metrics(base, obs)
+    for key in ("reconstruction.hand_2d_px_mean", "reconstruction.hand_2d_px_p95"):
+        assert mu[key] < 0.6 * mb[key]
+    assert mu["reconstruction.accel_mm_p95"] < mb["reconstruction.accel_mm_p95"]
+    tu, _ = truth_metrics(motion, obs.truth)
+    tb, _ = truth_metrics(base, obs.truth)
+    assert tu["truth.fingertip_mm_mean"] < tb["truth.fingertip_mm_mean"]
+
+
+def test_more_iterations_lower_the_objective() -> None:
+    obs = _observe("realistic")
+    notes = []
+    for budget in (5, 40):
+        motion = Unified(RigHumanModel(), arm_iterations=budget, hand_iterations=budget)
+        notes.append(motion.reconstruct(obs).notes[-1])
+    # "unified: objective a/b -> c/d": d is the final value of the hand stage.
+    final = [float(n.rsplit("/", 1)[1]) for n in notes]
+    assert final[1] < final[0]
+
+
+def test_building_blocks() -> None:
+    K = torch.tensor([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]], dtype=torch.float64)
+    uv = project(torch.tensor([[0.2, -0.1, 2.0]], dtype=torch.float64), K)
+    np.testing.assert_allclose(uv.numpy(), [[370.0, 215.0]])
+    x = torch.arange(6, dtype=torch.float64) ** 2
+    np.testing.assert_allclose(second_difference(x).numpy(), 2.0)
+    hands = torch.randn(3, 21, 3, dtype=torch.float64)
+    np.testing.assert_allclose(normalise_local(2.5 * hands + 1.0), normalise_local(hands))
+
+
+def test_bad_options_and_inputs_are_named() -> None:
+    with pytest.raises(ConfigError, match="robust"):
+        Unified(RigHumanModel(), robust="tukey")
+    with pytest.raises(ConfigError, match="human model"):
+        Unified("${human}")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match=r"weights\.body"):
+        Unified(RigHumanModel(), weights={"body": -1.0})
+    with pytest.raises(ConfigError, match="valid"):
+        Unified(RigHumanModel(), scales={"hand_mm": 1.0})
+    import dataclasses
+
+    obs = dataclasses.replace(_observe("exact"), body_2d=None, hand_2d=None)
+    with pytest.raises(InputError, match="image-space"):
+        Unified(RigHumanModel()).reconstruct(obs)
+
+
+def test_hydra_builds_unified_with_the_runs_human_model() -> None:
+    from hydra import compose, initialize_config_module
+    from hydra.utils import instantiate
+
+    from retarget_framework.plugins import register_configs
+
+    register_configs()
+    with initialize_config_module("retarget_conf", version_base="1.3"):
+        cfg = compose(
+            "config",
+            overrides=["+robot=haier_s01", "+solver=pinocchio", "human.dtype=float32"],
+        )
+    assert cfg.reconstruction._target_.endswith("Unified")
+    assert cfg.repair._target_.endswith("RoundTrip")
+    reconstructor = instantiate(cfg.reconstruction, _convert_="all")
+    repairer = instantiate(cfg.repair, _convert_="all")
+    for stage in (reconstructor, repairer):
+        assert isinstance(stage.human, RigHumanModel) and stage.human.dtype == torch.float32
