@@ -8,9 +8,13 @@ seeded Gaussian noise on every finger DoF and on the hand's proportions, turned 
 The calibration runs once per process (:func:`calibrated_prototypes` is cached) and is
 deterministic for its seed, so every run and test sees the same table.
 
-The hand model here is :func:`finger_angle_hand`, an explicit finger-angle hand written
-against the 21-landmark OpenPose layout; any forward with the same signature
-(``(N, N_DOF) angles -> (N, 21, 3) landmarks``) can be passed to :func:`calibrate`.
+The default table is calibrated on the pipeline's own human model, the ``rig``
+(:data:`RIG_CANONICAL_POSES` in its 27 MHR-named finger DoFs, landmarks from
+:meth:`RigHumanModel.hand_points` with perturbed phalanx lengths and hand size), so the
+prototypes describe the hands the reconstruction produces. :func:`finger_angle_hand`, an
+explicit finger-angle hand written against the 21-landmark OpenPose layout, is a second,
+independent hand model (:data:`CANONICAL_POSES`); any forward with the same signature
+(``(N, D) angles, rng -> (N, 21, 3) landmarks``) can be passed to :func:`calibrate`.
 
 The classifier (:class:`PrototypeClassifier`) is a Gaussian per state: per-frame state
 log-likelihoods that the temporal decoder (:mod:`.viterbi`) turns into a state sequence.
@@ -189,6 +193,101 @@ def _finger_angle_forward(angles: FloatArray, rng: np.random.Generator) -> Float
     return hands + LANDMARK_NOISE_M * rng.standard_normal(hands.shape)
 
 
+# -- the rig's canonical poses ---------------------------------------------------------
+# The rig's 27 finger DoFs (MHR order: pinky, ring, middle, index, each MCP (rx, ry, rz),
+# PIP rz, DIP rz; thumb0 (ry, rz), thumb1 (rx, ry, rz), thumb2 rz, thumb3 rz). Signs: rz > 0
+# flexes, a long finger's ry > 0 deviates it radially (toward the thumb), thumb1 rz > 0
+# swings the thumb across the palm. Values [deg] were fitted once to the finger-angle
+# hand's canonical landmarks (:data:`CANONICAL_POSES`, palm-scale normalised; the wrapped
+# and the "thumb" thumbs to that hand's thumb features, where a landmark fit of the
+# differently built rig thumb lands in a poor local minimum), the finger twists then set
+# to zero, and rounded.
+RIG_FINGERS = ("little", "ring", "middle", "index")  # MHR's order of the long fingers
+_RIG_EXTENDED = {"little": (0, -5, 7, -8, 0), "ring": (0, -3, 2, -3, 1),
+                 "middle": (0, 2, 0, 0, 0), "index": (0, 6, 0, 0, 0)}  # fmt: skip
+_RIG_CURLED = {"little": (0, 4, 85, 85, 75), "ring": (0, 2, 85, 96, 65),
+               "middle": (0, 2, 85, 99, 61), "index": (0, 1, 83, 98, 63)}  # fmt: skip
+_RIG_GRASP = {"little": (0, 2, 51, 39, 36), "ring": (0, 1, 45, 55, 26),
+              "middle": (0, 2, 44, 56, 26), "index": (0, 3, 45, 50, 28)}  # fmt: skip
+# One wrapped thumb for fist, one, two and three, as in CANONICAL_POSES.
+_RIG_THUMB_WRAPPED = (0, -1, 26, -13, 30, 44, 37)  # over the curled middle phalanges
+_RIG_THUMBS = {
+    "open": (-1, 1, 25, 2, -12, 6, 6),
+    "fist": _RIG_THUMB_WRAPPED,
+    "one": _RIG_THUMB_WRAPPED,
+    "two": _RIG_THUMB_WRAPPED,
+    "three": _RIG_THUMB_WRAPPED,
+    "four": (1, 0, 23, -26, 22, 50, 48),
+    "thumb": (25, -25, -40, 6, 32, -20, -5),  # abducted and extended, at the rig's limits
+    "grasp": (-5, 25, 7, 10, -15, 55, 2),
+}
+_RIG_EXTENDED_FINGERS = {
+    "open": ("little", "ring", "middle", "index"),
+    "fist": (),
+    "one": ("index",),
+    "two": ("index", "middle"),
+    "three": ("index", "middle", "ring"),
+    "four": ("little", "ring", "middle", "index"),
+    "thumb": (),
+}
+
+
+def _rig_pose(state: str) -> FloatArray:
+    fingers = []
+    for finger in RIG_FINGERS:
+        if state == GRASP_STATE:
+            fingers += _RIG_GRASP[finger]
+        elif finger in _RIG_EXTENDED_FINGERS[state]:
+            fingers += _RIG_EXTENDED[finger]
+        else:
+            fingers += _RIG_CURLED[finger]
+    return np.deg2rad(np.array([*fingers, *_RIG_THUMBS[state]], dtype=np.float64))
+
+
+RIG_CANONICAL_POSES: dict[str, FloatArray] = {state: _rig_pose(state) for state in STATES}
+RIG_SHAPE_VARIANTS = 16  # perturbed rig hands the calibration samples are spread over
+
+
+def rig_forward(angles: FloatArray, rng: np.random.Generator) -> FloatArray:
+    """Rig hand landmarks (N, 21, 3) [m] of (N, 27) finger DoFs [rad], with noise.
+
+    The samples are spread over :data:`RIG_SHAPE_VARIANTS` rig hands whose phalanx and
+    thumb lengths carry :data:`BONE_NOISE` relative noise; each sample gets its own hand
+    scale (:data:`SCALE_NOISE`) and landmark noise (:data:`LANDMARK_NOISE_M`). DoFs go
+    through the rig's anatomical limits first, as in the reconstruction.
+    """
+    import dataclasses
+
+    import torch
+
+    from retarget_plugins.human import hand_block
+    from retarget_plugins.human.rig import RigHumanModel, RigShape
+
+    angles = np.atleast_2d(np.asarray(angles, dtype=np.float64))
+    N = angles.shape[0]
+    base = RigShape.default()
+    variant = rng.integers(0, RIG_SHAPE_VARIANTS, size=N)
+    out = np.empty((N, N_HAND_LANDMARKS, 3))
+    dofs = hand_block.limit_dofs(torch.as_tensor(angles))
+    for k in range(RIG_SHAPE_VARIANTS):
+        shape = dataclasses.replace(
+            base,
+            finger_phalanges=base.finger_phalanges
+            * np.clip(1.0 + BONE_NOISE * rng.standard_normal((1, 4, 3)), 0.7, 1.3),
+            thumb_segments=base.thumb_segments
+            * np.clip(1.0 + BONE_NOISE * rng.standard_normal((1, 3)), 0.7, 1.3),
+        )
+        sel = np.flatnonzero(variant == k)
+        if sel.size == 0:
+            continue
+        d = dofs[sel]
+        with torch.no_grad():
+            points = RigHumanModel(shape=shape).hand_points(torch.stack([d, d], dim=1))
+        out[sel] = points[:, 0].numpy()  # the canonical (left) hand
+    scale = np.clip(1.0 + SCALE_NOISE * rng.standard_normal(N), 0.6, 1.5)
+    return out * scale[:, None, None] + LANDMARK_NOISE_M * rng.standard_normal(out.shape)
+
+
 # -- prototypes and the classifier -------------------------------------------------------
 @dataclass(frozen=True)
 class Prototype:
@@ -237,8 +336,9 @@ def calibrate(
 
 @functools.cache
 def calibrated_prototypes() -> dict[str, Prototype]:
-    """The default table, computed once per process (deterministic)."""
-    return calibrate()
+    """The default table, calibrated on the rig (:func:`rig_forward`), computed once per
+    process (deterministic)."""
+    return calibrate(rig_forward, RIG_CANONICAL_POSES)
 
 
 def apply_overrides(

@@ -216,9 +216,10 @@ class RoundTrip(Repairer):
             sel = flagged[:, side]
             blend = w[sel, None]
             hands[sel, side] = (1 - blend) * hands[a[sel], side] + blend * hands[b[sel], side]
-            arms[np.ix_(sel, [side], distal)] = (
-                (1 - blend) * arms[a[sel], side][:, distal] + blend * arms[b[sel], side][:, distal]
-            )[:, None, :]
+            for k in distal:
+                arms[sel, side, k] = (1 - w[sel]) * arms[a[sel], side, k] + w[sel] * arms[
+                    b[sel], side, k
+                ]
         params["hands"] = hands.reshape(motion.params["hands"].shape)
         params["arms"] = arms.reshape(motion.params["arms"].shape)
         landmarks = regenerate(self.human, params)

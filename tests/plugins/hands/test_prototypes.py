@@ -9,12 +9,14 @@ from retarget_framework.errors import ConfigError
 from retarget_plugins.hands.features import FEATURE_NAMES, hand_features
 from retarget_plugins.hands.prototypes import (
     CANONICAL_POSES,
+    RIG_CANONICAL_POSES,
     STATES,
     PrototypeClassifier,
     apply_overrides,
     calibrate,
     calibrated_prototypes,
     finger_angle_hand,
+    rig_forward,
 )
 from retarget_plugins.observers.demo.sequences import HANDSHAPES, STATE_OF_SHAPE
 from retarget_plugins.observers.demo.skeleton import HandDimensions, hand_landmarks_local
@@ -46,6 +48,15 @@ def test_calibration_hand_poses_are_classified_as_their_state(
     angles = pose + POSE_NOISE_RAD * rng.standard_normal((SAMPLES, pose.size))
     hands = finger_angle_hand(angles, scale=rng.uniform(0.8, 1.25, SAMPLES))
     assert _recall(hands, state) >= MIN_RECALL
+
+
+@pytest.mark.parametrize("state", STATES)
+def test_rig_hand_poses_are_classified_as_their_state(state: str, rng: np.random.Generator) -> None:
+    # Hands the human model (the rig) generates for the state, with DoF, size, bone-length
+    # and landmark noise (fresh draws, not the calibration's).
+    pose = RIG_CANONICAL_POSES[state]
+    angles = pose + POSE_NOISE_RAD * rng.standard_normal((SAMPLES, pose.size))
+    assert _recall(rig_forward(angles, rng), state) >= MIN_RECALL
 
 
 @pytest.mark.parametrize("shape", sorted(HANDSHAPES))
