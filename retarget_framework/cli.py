@@ -48,7 +48,8 @@ def check_arguments(argv: list[str]) -> None:
         valid = options(group)
         for name in chosen:
             if name not in valid and not Path(name).suffix:
-                raise ConfigError(f"unknown {group} {name!r}; installed {group}s: {choices(valid)}")
+                plural = group if group.endswith("s") else f"{group}s"
+                raise ConfigError(f"unknown {group} {name!r}; installed {plural}: {choices(valid)}")
 
 
 _FULL_KEY = re.compile(r"full_key: (?P<key>[\w.\[\]]+)")

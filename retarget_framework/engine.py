@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from retarget_framework.errors import ConfigError, RetargetError
+from retarget_framework.errors import ConfigError, InputError, RetargetError
 from retarget_framework.io import atomic_write_text, safe_child, unique_run_dir
 from retarget_framework.metrics import retarget_errors, retarget_metrics
 from retarget_framework.metrics_hands import hand_metrics
@@ -149,12 +149,28 @@ def _trajectory(
     )
 
 
+def frame_ranges(mask: np.ndarray) -> str:
+    """``"3-5, 9"`` for a (T,) mask true on frames 3, 4, 5 and 9 (first..last, inclusive)."""
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
+        return "none"
+    breaks = np.flatnonzero(np.diff(idx) > 1)
+    starts = np.concatenate([idx[:1], idx[breaks + 1]])
+    stops = np.concatenate([idx[breaks], idx[-1:]])
+    return ", ".join(str(a) if a == b else f"{a}-{b}" for a, b in zip(starts, stops, strict=True))
+
+
 def run_sequence(
     pipe: Pipeline, observations: Observations, clock: _Clock, out_dir: Path, settings: dict
 ) -> dict[str, Any]:
     """Run every stage after observation on one sequence and write its outputs."""
     robot = pipe.robot.kinematics
     seq = observations.sequence
+    if observations.frames == 0:
+        raise InputError(
+            f"sequence {seq!r} holds no frame (an empty file or directory, or a frame range "
+            "that selects nothing): nothing to retarget"
+        )
     with clock.stage("reconstruct"):
         motion = pipe.reconstructor.reconstruct(observations)
     with clock.stage("repair"):
@@ -227,8 +243,20 @@ def run_sequence(
             metrics.update(validator.validate(final, robot))
     warnings = [*robot.notes, *motion.notes, *targets.notes, *hands.notes, *clearance_notes]
     unconverged = int((~ik.converged).sum())
-    if unconverged:
-        warnings.append(f"IK stopped at its iteration budget on {unconverged} frame(s)")
+    fallback = ik.fallback if ik.fallback is not None else np.zeros(ik.converged.shape, bool)
+    metrics["ik.unconverged_frames"] = unconverged
+    metrics["ik.fallback_frames"] = int(fallback.sum())
+    if fallback.any():
+        warnings.append(
+            f"IK found no valid configuration on {int(fallback.sum())} frame(s) (frames "
+            f"{frame_ranges(fallback)}): they hold the reference configuration"
+        )
+    if unconverged > fallback.sum():
+        late = ~ik.converged & ~fallback
+        warnings.append(
+            f"IK stopped at its iteration budget on {int(late.sum())} frame(s) (frames "
+            f"{frame_ranges(late)}); the best candidate found is used"
+        )
     seq_dir = safe_child(out_dir, seq)
     seq_dir.mkdir(parents=True, exist_ok=True)
     for key in TIMED_STAGES:

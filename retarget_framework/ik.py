@@ -281,6 +281,12 @@ def _concatenate(parts: list[IKResult]) -> IKResult:
         stage_residuals=(
             None if any(s is None for s in stage) else np.concatenate(stage)  # type: ignore[arg-type]
         ),
+        fallback=np.concatenate(
+            [
+                p.fallback if p.fallback is not None else np.zeros(len(p.residual), bool)
+                for p in parts
+            ]
+        ),
     )
 
 
@@ -461,11 +467,11 @@ class FrameIKSolver(ChunkedIKSolver):
                 mixed[mask] = finals[int(np.argmin(side_costs))][mask]
             if not any(np.array_equal(mixed, q) for q in finals):
                 run(mixed)
-        if best is None:
-            raise SolverError(
-                f"{type(self).__name__}: no initialization candidate gave a finite "
-                "configuration inside the joint limits"
-            )
+        if best is None or not np.isfinite(best[1]):
+            # Every candidate failed, or the frame's targets are not finite: one bad frame
+            # must not abort the sequence. It holds the reference configuration, flagged
+            # (converged False, NaN residual); solve_range marks it as a fallback frame.
+            return q_ref.copy(), float("nan"), False, np.full(len(STAGE_NAMES), np.nan)
         return best[0], best[1], best[3], best[2]
 
     def solve_range(
@@ -486,4 +492,10 @@ class FrameIKSolver(ChunkedIKSolver):
                 )
             except SolverError as exc:
                 raise SolverError(f"sequence {targets.sequence!r}, frame {t}: {exc}") from exc
-        return IKResult(q_arms=q, residual=residual, converged=converged, stage_residuals=stage_res)
+        return IKResult(
+            q_arms=q,
+            residual=residual,
+            converged=converged,
+            stage_residuals=stage_res,
+            fallback=~np.isfinite(residual),
+        )

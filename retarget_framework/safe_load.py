@@ -19,7 +19,10 @@ from __future__ import annotations
 
 import io
 import pickle
+import struct
+import tokenize
 import zipfile
+import zlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -28,9 +31,29 @@ import numpy as np
 
 from retarget_framework.errors import InputError
 
-__all__ = ["RestrictedUnpickler", "check_plain", "load_npz", "npz_keys"]
+__all__ = ["RestrictedUnpickler", "as_float_array", "check_plain", "load_npz", "npz_keys"]
 
 NPY_SUFFIX = ".npy"
+# What numpy's header parser and zipfile raise on corrupt bytes: the header is a Python
+# literal parsed with ``tokenize``/``ast`` (TokenError, SyntaxError, MemoryError on absurd
+# nesting), zip headers are unpacked with ``struct``; all mean "not a valid .npy".
+CORRUPT_MEMBER_ERRORS: tuple[type[BaseException], ...] = (
+    ValueError,
+    OSError,
+    EOFError,
+    zipfile.BadZipFile,
+    SyntaxError,
+    tokenize.TokenError,
+    struct.error,
+    KeyError,
+    TypeError,
+    OverflowError,
+    MemoryError,
+    RecursionError,
+    NotImplementedError,  # an unsupported compression method
+    RuntimeError,  # an encrypted member
+    zlib.error,  # a corrupt deflate stream (np.savez_compressed)
+)
 MAX_NESTING = 16  # deepest container nesting check_plain accepts (SAM-Body4D uses 3)
 
 # The only globals a numpy object-array pickle needs (numpy writes ``pickle.dump(array,
@@ -99,14 +122,31 @@ def check_plain(value: Any, where: str, depth: int = 0) -> None:
     raise InputError(f"{where}: a {type(value).__name__} is not a plain container of arrays")
 
 
+def as_float_array(value: Any, where: str) -> np.ndarray:
+    """``value`` as a float64 array, or :class:`InputError` naming ``where`` when it holds
+    something that is not a real number (strings, complex numbers, objects)."""
+    array = np.asarray(value) if not isinstance(value, np.ndarray) else value
+    if array.dtype.kind not in "biuf":
+        raise InputError(f"{where} holds {array.dtype.name} values; expected real numbers")
+    return array.astype(np.float64, copy=False)
+
+
 def _read_header(fp: Any) -> tuple[tuple[int, ...], bool, np.dtype]:
     version = np.lib.format.read_magic(fp)
     if version == (1, 0):
         return np.lib.format.read_array_header_1_0(fp)
     if version == (2, 0):
         return np.lib.format.read_array_header_2_0(fp)
-    # Format 3.0 only changes the header encoding; numpy's private reader handles it.
-    return np.lib.format._read_array_header(fp, version)  # type: ignore[attr-defined]
+    if version == (3, 0):
+        # Format 3.0 only changes the header encoding; numpy's private reader handles it
+        # (``numpy.lib.format`` in numpy 1.x, ``numpy.lib._format_impl`` in 2.x).
+        reader = getattr(np.lib.format, "_read_array_header", None)
+        if reader is None:
+            from numpy.lib import _format_impl
+
+            reader = _format_impl._read_array_header  # type: ignore[attr-defined]
+        return reader(fp, version)
+    raise ValueError(f"unknown .npy format version {version[0]}.{version[1]}")
 
 
 def npz_keys(path: str | Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
@@ -119,7 +159,7 @@ def npz_keys(path: str | Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
             try:
                 with archive.open(member) as fp:
                     shape, _, dtype = _read_header(fp)
-            except (ValueError, OSError, zipfile.BadZipFile) as exc:
+            except CORRUPT_MEMBER_ERRORS as exc:
                 raise InputError(f"{source}: member {member!r} is not a valid .npy: {exc}") from exc
             out[key] = (shape, dtype)
     return out
@@ -130,7 +170,7 @@ def _open_zip(source: Path) -> zipfile.ZipFile:
         raise InputError(f"{source}: no such file")
     try:
         return zipfile.ZipFile(source)
-    except (zipfile.BadZipFile, OSError) as exc:
+    except CORRUPT_MEMBER_ERRORS as exc:
         raise InputError(f"{source}: not a readable .npz archive ({exc})") from exc
 
 
@@ -165,7 +205,7 @@ def load_npz(
                 with archive.open(member) as fp:
                     shape, fortran, dtype = _read_header(fp)
                     if not dtype.hasobject:
-                        out[key] = _read_plain(archive, member)
+                        out[key] = _read_plain(archive, member, shape, dtype)
                         continue
                     if not allow_pickle:
                         raise InputError(
@@ -177,12 +217,23 @@ def load_npz(
                     out[key] = _read_object(fp, shape, fortran, f"{source}[{key!r}]")
             except InputError:
                 raise
-            except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+            except CORRUPT_MEMBER_ERRORS as exc:
                 raise InputError(f"{source}: member {key!r} is not a valid .npy: {exc}") from exc
     return out
 
 
-def _read_plain(archive: zipfile.ZipFile, member: str) -> np.ndarray:
+def _read_plain(
+    archive: zipfile.ZipFile, member: str, shape: tuple[int, ...], dtype: np.dtype
+) -> np.ndarray:
+    # A corrupt header can promise any shape; numpy would allocate it before reading. The
+    # member's real size bounds what it can hold, so a lying header is refused up front.
+    promised = int(np.prod(shape, dtype=object)) * dtype.itemsize
+    stored = archive.getinfo(member).file_size
+    if promised > stored:
+        raise ValueError(
+            f"its header promises {shape} {dtype} ({promised} bytes) but the member holds "
+            f"{stored} bytes"
+        )
     # Re-open so numpy reads the header itself; it refuses pickles with allow_pickle=False.
     with archive.open(member) as fp:
         data = io.BytesIO(fp.read())

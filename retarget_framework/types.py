@@ -254,6 +254,10 @@ class IKResult:
     residual: FloatArray  # (T,) final objective value per frame [cost]
     converged: BoolArray  # (T,) solve met its tolerance within the iteration budget
     stage_residuals: FloatArray | None = None  # (T, 4) objective after each of the 4 stages
+    # (T,) no candidate gave a finite configuration inside the limits (or the frame's
+    # targets were not finite): the frame holds the reference configuration and is also
+    # marked not converged. None = the solver does not report it (no such frame).
+    fallback: BoolArray | None = None
 
     def __post_init__(self) -> None:
         _check("q_arms", self.q_arms, (None, None), owner="IKResult")
@@ -261,6 +265,7 @@ class IKResult:
         _check("residual", self.residual, (T,), owner="IKResult")
         _check("converged", self.converged, (T,), owner="IKResult")
         _check_optional("stage_residuals", self.stage_residuals, (T, 4), owner="IKResult")
+        _check_optional("fallback", self.fallback, (T,), owner="IKResult")
 
 
 @dataclass(frozen=True)

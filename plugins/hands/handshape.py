@@ -203,6 +203,13 @@ class Handshape(HandAdapter):
         raw = tuple(tuple(STATES[i] for i in result.raw[:, h]) for h in range(H))
         channels = np.empty((T, H, robot.hand_channels_per_side[0]))
         for h, spec in enumerate(robot.description.hands):
+            if T and not np.any(confidence[:, h] > 0):
+                # No evidence in any frame: every state scores alike and the decoder holds
+                # one preset throughout; the report says which.
+                notes.append(
+                    f"hands: the {SIDES[h]} hand is never seen: held at the "
+                    f"{states[h][0]!r} preset in every frame (0-{T - 1})"
+                )
             for state in sorted(set(states[h])):
                 if state in spec.substitutes:
                     notes.append(

@@ -35,7 +35,7 @@ import numpy as np
 
 from retarget_framework.errors import ConfigError, InputError, choices
 from retarget_framework.plugins import ConfigEntry
-from retarget_framework.safe_load import load_npz
+from retarget_framework.safe_load import as_float_array, load_npz
 from retarget_framework.stages.observer import Observer
 from retarget_framework.types import (
     LEFT,
@@ -209,7 +209,7 @@ def _array(
 ) -> FloatArray:
     if key not in members:
         raise InputError(f"{file}: missing key {key!r}; it has {sorted(members)}")
-    value = np.asarray(members[key], dtype=np.float64)
+    value = as_float_array(members[key], f"{file}[{key!r}]")
     if value.ndim != len(shape) or any(
         s is not None and s != v for s, v in zip(shape, value.shape, strict=True)
     ):
@@ -255,7 +255,7 @@ def _read_results(file: Path) -> _Results:
         ("trans", "mano_trans_world", (3,)),
     ):
         if key in members:
-            value = np.asarray(members[key], dtype=np.float64)
+            value = as_float_array(members[key], f"{file}[{key!r}]")
             if value.shape[:2] != (B, T) or int(np.prod(value.shape[2:])) != shape[0]:
                 raise InputError(
                     f"{file}[{key!r}] has shape {value.shape}, expected ({B}, {T}, {shape[0]})"

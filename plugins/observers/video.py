@@ -208,27 +208,38 @@ class Perception:
 
     @classmethod
     def from_arrays(cls, data: Any) -> Perception:
+        """Rebuild from :meth:`arrays` (a cache file).
+
+        Raises:
+            ValueError: an array is missing, not numeric or of the wrong shape (a damaged
+                or foreign cache entry; the caller recomputes it).
+        """
         width, height = (int(v) for v in data["size"])
-        return cls(
-            width=width,
-            height=height,
-            fps=float(data["fps"]),
-            seconds=float(data["seconds"]),
-            **{
-                name: np.asarray(data[name])
-                for name in (
-                    "pose_found",
-                    "pose_norm",
-                    "pose_visibility",
-                    "pose_world",
-                    "hand_found",
-                    "hand_norm",
-                    "hand_world",
-                    "hand_label",
-                    "hand_score",
-                )
-            },
-        )
+        fps, seconds = float(data["fps"]), float(data["seconds"])
+        if width <= 0 or height <= 0 or not (np.isfinite(fps) and fps > 0):
+            raise ValueError(f"invalid size {width}x{height} or frame rate {fps}")
+        arrays = {name: np.asarray(data[name]) for name in _CACHE_SHAPES}
+        T = arrays["pose_found"].shape[0] if arrays["pose_found"].ndim else -1
+        for name, shape in _CACHE_SHAPES.items():
+            value = arrays[name]
+            want = (T, *shape)
+            if value.shape != want or value.dtype.kind not in "biuf":
+                raise ValueError(f"{name} is {value.dtype} {value.shape}, expected {want}")
+        return cls(width=width, height=height, fps=fps, seconds=seconds, **arrays)
+
+
+# Per-frame shapes of the cached arrays (after the leading T axis).
+_CACHE_SHAPES: dict[str, tuple[int, ...]] = {
+    "pose_found": (),
+    "pose_norm": (33, 3),
+    "pose_visibility": (33,),
+    "pose_world": (33, 3),
+    "hand_found": (MAX_HANDS,),
+    "hand_norm": (MAX_HANDS, 21, 3),
+    "hand_world": (MAX_HANDS, 21, 3),
+    "hand_label": (MAX_HANDS,),
+    "hand_score": (MAX_HANDS,),
+}
 
 
 def _import_mediapipe() -> tuple[Any, Any]:
@@ -782,7 +793,7 @@ def place_in_camera(
     At = A[enough] * ww[enough, :, None]
     normal = np.einsum("tni,tnj->tij", At, A[enough])
     rhs = np.einsum("tni,tn->ti", At, b[enough])
-    sol = np.linalg.solve(normal + 1e-9 * np.eye(3), rhs[..., None])[..., 0]
+    sol = _solve_frames(normal + 1e-9 * np.eye(3), rhs)
     Xe, ue, we = X[enough], u[enough], w[enough]
     for _ in range(PLACE_GN_ITERATIONS):
         P = Xe + sol[:, None, :]
@@ -796,7 +807,7 @@ def place_in_camera(
         Jw = J * we[..., None, None]
         H = np.einsum("tpki,tpkj->tij", Jw, J)
         g = np.einsum("tpki,tpk->ti", Jw, r)
-        sol = sol - np.linalg.solve(H + 1e-9 * np.eye(3), g[..., None])[..., 0]
+        sol = sol - _solve_frames(H + 1e-9 * np.eye(3), g)
     P = Xe + sol[:, None, :]
     in_front = (P[..., 2] > MIN_DEPTH_M) | (we == 0)
     good = in_front.all(1)
@@ -807,6 +818,22 @@ def place_in_camera(
     err = np.full(T, np.nan)
     err[enough] = np.where(good, rms, np.nan)
     return t, err
+
+
+def _solve_frames(A: FloatArray, b: FloatArray) -> FloatArray:
+    """``A[t] x[t] = b[t]`` for (T, 3, 3) and (T, 3); NaN for a frame whose system is
+    singular or not finite (degenerate points, overflowing weights) instead of failing
+    every frame of the batch."""
+    try:
+        return np.linalg.solve(A, b[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        out = np.full(b.shape, np.nan)
+        for t in range(A.shape[0]):
+            try:
+                out[t] = np.linalg.solve(A[t], b[t])
+            except np.linalg.LinAlgError:
+                continue
+        return out
 
 
 def similarity_align(source: FloatArray, target: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -872,7 +899,8 @@ def assign_hands(
     T, D = det_present.shape
     side = np.full((T, D), -1, dtype=np.int64)
     for t in range(T):
-        dets = np.flatnonzero(det_present[t])
+        # A detection without a finite wrist cannot be placed (a damaged cache entry).
+        dets = np.flatnonzero(det_present[t] & np.isfinite(det_wrist_px[t]).all(axis=-1))
         if dets.size == 0:
             continue
         if body_present[t] and np.isfinite(body_wrist_px[t]).all():

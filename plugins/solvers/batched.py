@@ -31,7 +31,6 @@ from typing import NamedTuple
 import numpy as np
 
 from retarget_framework.batch_kinematics import BatchKinematics, frame_index
-from retarget_framework.errors import SolverError
 from retarget_framework.geometry import EPS_LENGTH
 from retarget_framework.ik import (
     COST_TIE,
@@ -74,6 +73,30 @@ class BatchedSolverConfig(SolverConfig):
     """``+solver=batched``: :class:`SolverConfig` (same stages, candidates, limits)."""
 
     _target_: str = "retarget_plugins.solvers.batched.BatchedSolver"
+
+
+def _finite_targets(targets: GeometricTargets, start: int, stop: int) -> np.ndarray:
+    """(stop - start,) frames whose active arms' targets are all finite. RowTargets zeroes
+    NaN (absent terms), so a frame with NaN targets is caught here, as the per-frame
+    solver's NaN cost catches it: both hold such a frame at the reference, flagged."""
+    active = np.asarray(targets.active[start:stop], dtype=bool)  # (T, H)
+    ok = np.ones(stop - start, dtype=bool)
+    for name in (
+        "palm_rotation_robot",
+        "upper_arm_dir_robot",
+        "forearm_dir_robot",
+        "elbow_flexion_rad",
+        "elbow_bend_dir_robot",
+        "elbow_position_robot",
+        "wrist_position_robot",
+    ):
+        values = getattr(targets, name)
+        if values is None:
+            continue
+        v = np.asarray(values[start:stop], dtype=np.float64)
+        finite = np.isfinite(v.reshape(*v.shape[:2], -1)).all(axis=-1)  # (T, H)
+        ok &= np.all(finite | ~active, axis=1)
+    return ok
 
 
 # -- SO(3) helpers, batched ------------------------------------------------------------------
@@ -373,6 +396,7 @@ class BatchedSolver(ChunkedIKSolver):
             residual=np.concatenate([p.residual for p in parts]),
             converged=np.concatenate([p.converged for p in parts]),
             stage_residuals=np.concatenate([p.stage_residuals for p in parts]),  # type: ignore[misc]
+            fallback=np.concatenate([p.fallback for p in parts]),  # type: ignore[misc]
         )
 
     def _solve_chunk(
@@ -457,18 +481,19 @@ class BatchedSolver(ChunkedIKSolver):
             best = np.where(better, k, best)
             best_cost = np.where(better, key0, best_cost)
             best_dist = np.where(better, key1, best_dist)
-        if np.any(best < 0):
-            t = int(np.flatnonzero(best < 0)[0]) + start
-            raise SolverError(
-                f"BatchedSolver: sequence {targets.sequence!r}, frame {t}: no initialization "
-                "candidate gave a finite configuration inside the joint limits"
-            )
+        # A frame without a valid candidate, or with non-finite targets (NaN cost), holds
+        # the reference configuration, flagged, as in FrameIKSolver.solve_frame: one bad
+        # frame must not abort the sequence.
+        fallback = (best < 0) | ~np.isfinite(best_cost) | ~_finite_targets(targets, start, stop)
         idx = np.arange(T)
+        pick = np.maximum(best, 0)
+        q_out = np.where(fallback[:, None], q_ref, np.clip(q_all[idx, pick], lo, hi))
         return IKResult(
-            q_arms=np.clip(q_all[idx, best], lo, hi),
-            residual=best_cost,
-            converged=conv_all[idx, best],
-            stage_residuals=per_all[idx, best],
+            q_arms=q_out,
+            residual=np.where(fallback, np.nan, best_cost),
+            converged=conv_all[idx, pick] & ~fallback,
+            stage_residuals=np.where(fallback[:, None], np.nan, per_all[idx, pick]),
+            fallback=fallback,
         )
 
     def _run_candidates(

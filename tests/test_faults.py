@@ -1,0 +1,300 @@
+"""Faults during a run: a frame the IK cannot solve, a crashing sink, an interrupt, a kill.
+
+- A frame whose targets are not finite, or on which every initialization candidate
+  fails, holds the reference configuration, is flagged (``IKResult.fallback``, not
+  converged) and counted in ``ik.fallback_frames``/``ik.unconverged_frames``; the run goes on.
+- A sink that crashes does not lose the trajectory, which the first sink wrote.
+- ``KeyboardInterrupt`` (in-process, and SIGINT to a real ``retarget`` process) and
+  SIGKILL leave the sequences finished before intact, no ``summary.json``, the
+  ``INCOMPLETE`` marker, and no visible partial file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from retarget_framework.engine import INCOMPLETE_MARKER, run
+from retarget_framework.errors import RetargetError
+from retarget_framework.stages import Sink
+from retarget_framework.types import IKResult
+
+FAST = [
+    "+robot=haier_s01",
+    "+solver=batched",
+    "solver.candidates=2",
+    "solver.library_size=256",
+    "solver.workers=1",
+    "reconstruction=framewise",
+    "repair=none",
+    "progress=false",
+    "~sinks.plots",
+    "~sinks.rerun",
+    "~sinks.video",
+    "~sinks.frame_errors",
+]
+RETARGET = [sys.executable, "-c", "from retarget_framework.cli import main; main()"]
+FIRST_RESULT_TIMEOUT_S = 240.0  # a loaded CI machine: start-up plus one demo sequence
+POLL_S = 0.05
+
+
+def _pipeline(*overrides: str) -> tuple[Any, dict[str, Any]]:
+    from hydra import compose, initialize_config_module
+
+    from retarget_framework import progress
+    from retarget_framework.cli import _instantiate_all
+    from retarget_framework.plugins import register_configs
+
+    register_configs()
+    progress.set_enabled(False)
+    with initialize_config_module(config_module="retarget_conf", version_base="1.3"):
+        cfg = compose("config", overrides=[*FAST, *overrides])
+    return _instantiate_all(cfg)
+
+
+def _targets(pipe: Any, sequence: str = "person", start: int = 40, frames: int = 6) -> Any:
+    """Real targets of frames ``start:start + frames`` of a demo sequence (both arms move)."""
+    obs = pipe.observer.observe(sequence)
+    cut = {
+        k: getattr(obs, k)[start : start + frames]
+        for k in (
+            *("valid", "body_2d", "body_2d_conf", "hand_2d", "hand_2d_conf"),
+            *("hand_local_3d", "hand_local_conf", "init_body_3d", "init_hand_3d"),
+        )
+    }
+    obs = dataclasses.replace(obs, truth=None, **cut)
+    motion = pipe.reconstructor.reconstruct(obs)
+    return pipe.targets.extract(motion, pipe.robot.kinematics)
+
+
+def _poison(targets: Any, frame: int) -> Any:
+    """Targets with frame ``frame``'s directions NaN (a degenerate frame)."""
+    upper = targets.upper_arm_dir_robot.copy()
+    upper[frame] = np.nan
+    return dataclasses.replace(targets, upper_arm_dir_robot=upper)
+
+
+@pytest.mark.parametrize("solver", ["batched", "pinocchio"])
+def test_non_finite_targets_fall_back_to_the_reference_and_are_flagged(solver: str) -> None:
+    pipe, _ = _pipeline()
+    if solver == "pinocchio":
+        from retarget_plugins.solvers.pinocchio_solver import PinocchioSolver
+
+        pipe = dataclasses.replace(pipe, solver=PinocchioSolver(candidates=2, library_size=256))
+    robot = pipe.robot.kinematics
+    targets = _targets(pipe)
+    assert targets.active.all()
+    clean = pipe.solver.solve(targets, robot)
+    result = pipe.solver.solve(_poison(targets, 2), robot)
+    assert isinstance(result, IKResult) and result.fallback is not None
+    assert result.fallback.tolist() == [False, False, True, False, False, False]
+    assert not result.converged[2] and np.isnan(result.residual[2])
+    np.testing.assert_array_equal(result.q_arms[2], robot.reference_commands[: robot.arm_dof])
+    # The other frames are solved exactly as without the bad frame (frames are independent).
+    keep = [0, 1, 3, 4, 5]
+    np.testing.assert_array_equal(result.q_arms[keep], clean.q_arms[keep])
+    assert clean.fallback is not None and not clean.fallback.any()
+
+
+def test_every_candidate_failing_does_not_abort_the_run(tmp_path: Path) -> None:
+    """A solver whose every candidate leaves the joint limits on every frame: the run
+    finishes, each frame holds the reference, and the metrics and report say so."""
+    from retarget_plugins.solvers.pinocchio_solver import PinocchioSolver
+
+    class _Diverging(PinocchioSolver):
+        def run_stage(self, objective, q, ft, stage):  # type: ignore[no-untyped-def]
+            return q + 100.0, False  # far outside every limit
+
+    pipe, run_settings = _pipeline("observer.sequence=person")
+    pipe = dataclasses.replace(pipe, solver=_Diverging(candidates=2, library_size=64))
+    summary = run(pipe, tmp_path / "run", run_settings)
+    metrics = summary["sequences"]["person"]
+    T = metrics["frames"]
+    assert metrics["ik.fallback_frames"] == T and metrics["ik.unconverged_frames"] == T
+    assert metrics["validation.joint_limit_violations"] == 0
+    report = (tmp_path / "run" / "person" / "report.md").read_text()
+    assert f"IK found no valid configuration on {T} frame(s) (frames 0-{T - 1})" in report
+    with np.load(tmp_path / "run" / "person" / "trajectory.npz", allow_pickle=False) as npz:
+        assert np.all(np.isfinite(npz["q"]))
+
+
+class _Crash(Sink):
+    def __init__(self, error: BaseException) -> None:
+        self.error = error
+
+    def write(self, result: Any, context: Any) -> list[Path]:
+        raise self.error
+
+
+def test_a_crashing_sink_keeps_the_trajectory(tmp_path: Path) -> None:
+    pipe, run_settings = _pipeline("observer.sequence=person")
+    sinks = {"trajectory": pipe.sinks["trajectory"], "boom": _Crash(RuntimeError("disk on fire"))}
+    pipe = dataclasses.replace(pipe, sinks=sinks)
+    out = tmp_path / "run"
+    with pytest.raises(
+        RetargetError, match=r"sink 'boom' failed on sequence 'person': disk on fire"
+    ):
+        run(pipe, out, run_settings)
+    with np.load(out / "person" / "trajectory.npz", allow_pickle=False) as npz:
+        assert np.all(np.isfinite(npz["q"])) and npz["q"].shape[1] == 26
+    assert not (out / "summary.json").exists()
+    assert "complete sequences: none" in (out / INCOMPLETE_MARKER).read_text()
+
+
+def test_keyboard_interrupt_while_writing_leaves_no_partial_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Ctrl-C inside the trajectory writer, on the second sequence: the first sequence's
+    files are intact, the second has no trajectory and no temporary file."""
+    pipe, run_settings = _pipeline("observer.sequence=all")
+    names = pipe.observer.sequences()[:2]
+    observer = pipe.observer
+    pipe = dataclasses.replace(pipe, observer=_Only(observer, names))
+    from retarget_framework import io as io_module
+
+    real = io_module.npz_bytes
+    calls = {"n": 0}
+
+    def interrupted(arrays: dict[str, np.ndarray]) -> bytes:
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise KeyboardInterrupt
+        return real(arrays)
+
+    monkeypatch.setattr(io_module, "npz_bytes", interrupted)
+    out = tmp_path / "run"
+    with pytest.raises(KeyboardInterrupt):
+        run(pipe, out, run_settings)
+    first, second = out / names[0], out / names[1]
+    with np.load(first / "trajectory.npz", allow_pickle=False) as npz:
+        assert np.all(np.isfinite(npz["q"]))
+    json.loads((first / "metrics.json").read_text())
+    assert not (second / "trajectory.npz").exists()
+    assert not list(out.rglob("*.tmp"))
+    assert not (out / "summary.json").exists()
+    assert f"complete sequences: {names[0]}" in (out / INCOMPLETE_MARKER).read_text()
+
+
+class _Only:
+    """The wrapped observer, restricted to ``names``."""
+
+    def __init__(self, observer: Any, names: list[str]) -> None:
+        self.observer, self.names = observer, names
+
+    def sequences(self) -> list[str]:
+        return list(self.names)
+
+    def observe(self, name: str) -> Any:
+        return self.observer.observe(name)
+
+
+def _start(out: Path) -> subprocess.Popen[bytes]:
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    return subprocess.Popen(
+        [*RETARGET, *FAST, "observer.sequence=all", f"output.dir={out}"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        env=env,
+    )
+
+
+def _wait_for_first_sequence(proc: subprocess.Popen[bytes], out: Path) -> None:
+    deadline = time.monotonic() + FIRST_RESULT_TIMEOUT_S
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            pytest.fail(
+                f"the run ended early: {proc.stderr.read().decode() if proc.stderr else ''}"
+            )
+        if any(out.glob("*/report.md")):
+            return
+        time.sleep(POLL_S)
+    proc.kill()
+    pytest.fail("no sequence finished in time")
+
+
+def _check_interrupted(out: Path) -> list[str]:
+    """Earlier results intact; nothing that parses as a complete run; marker present."""
+    assert not (out / "summary.json").exists()
+    assert (out / INCOMPLETE_MARKER).is_file()
+    done = []
+    for seq in sorted(p for p in out.iterdir() if p.is_dir()):
+        if (seq / "report.md").exists():  # the last sink: the sequence is complete
+            with np.load(seq / "trajectory.npz", allow_pickle=False) as npz:
+                assert np.all(np.isfinite(npz["q"])) and npz["q"].shape[1] == 26
+            metrics = json.loads((seq / "metrics.json").read_text())
+            assert metrics["sequence"] == seq.name
+            done.append(seq.name)
+        for name in ("trajectory.npz", "metrics.json"):
+            if (seq / name).exists():  # whatever exists is complete (atomic renames)
+                if name.endswith(".npz"):
+                    with np.load(seq / name, allow_pickle=False) as npz:
+                        assert npz["q"].ndim == 2
+                else:
+                    json.loads((seq / name).read_text())
+    assert done, "the sequence finished before the signal must survive it"
+    return done
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["SIGINT", "SIGKILL"])
+def test_a_killed_run_keeps_earlier_results(tmp_path: Path, sig: signal.Signals) -> None:
+    out = tmp_path / "run"
+    proc = _start(out)
+    try:
+        _wait_for_first_sequence(proc, out)
+        proc.send_signal(sig)
+        proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode != 0
+    done = _check_interrupted(out)
+    if sig == signal.SIGINT:
+        # Python unwinds: temporary files are removed and the marker names what finished.
+        assert not list(out.rglob("*.tmp"))
+        marker = (out / INCOMPLETE_MARKER).read_text()
+        assert "stopped before it finished" in marker
+        assert all(name in marker for name in done)
+
+
+def test_a_hand_never_seen_holds_its_preset_and_the_arms_are_retargeted(tmp_path: Path) -> None:
+    """The right hand is missing from every frame: the arms still follow the person, the
+    right hand's six channels hold one preset throughout, and the report says which."""
+    pipe, run_settings = _pipeline("observer.sequence=person")
+    obs = pipe.observer.observe("person")
+    hidden: dict[str, Any] = {}
+    for name in ("hand_2d", "hand_2d_conf", "hand_local_3d", "hand_local_conf", "init_hand_3d"):
+        value = getattr(obs, name).copy()
+        value[:, 1] = 0.0 if name.endswith("conf") else np.nan
+        hidden[name] = value
+    obs = dataclasses.replace(obs, truth=None, **hidden)
+    pipe = dataclasses.replace(pipe, observer=_Only(_Fixed(obs), ["person"]))
+    metrics = run(pipe, tmp_path / "run", run_settings)["sequences"]["person"]
+    robot = pipe.robot.kinematics
+    with np.load(tmp_path / "run" / "person" / "trajectory.npz", allow_pickle=False) as npz:
+        q = npz["q"]
+    right_hand = q[:, robot.hand_slice(1)]
+    assert np.all(right_hand == right_hand[0])  # one preset, held
+    arms = q[:, : robot.arm_dof]
+    assert np.ptp(arms, axis=0).max() > 0.3  # [rad] the arms move with the sign
+    assert metrics["retarget.upper_arm_deg_mean"] < 20.0
+    report = (tmp_path / "run" / "person" / "report.md").read_text()
+    assert "the right hand is never seen: held at the" in report
+    assert f"preset in every frame (0-{q.shape[0] - 1})" in report
+
+
+class _Fixed:
+    def __init__(self, observations: Any) -> None:
+        self.observations = observations
+
+    def observe(self, name: str) -> Any:
+        return self.observations
