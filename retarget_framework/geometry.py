@@ -154,6 +154,19 @@ def active_arms(forearm_robot: FloatArray, valid: np.ndarray, threshold_deg: flo
     return np.broadcast_to(per_side, (forearm_robot.shape[0], forearm_robot.shape[1])).copy()
 
 
+def raised_arms(forearm_robot: FloatArray, threshold_deg: float) -> np.ndarray:
+    """(T, H) bool: per frame, the forearm leaves the hanging direction by > threshold.
+
+    Bilateral wrist relations are evaluated where both arms are raised: between the
+    resting arms (hands at the thighs) the height order is noise, and a hanging arm can
+    barely change its wrist height (the vertical Jacobian vanishes at full extension).
+    """
+    deviation = angle_between_deg(
+        forearm_robot, np.broadcast_to(HANGING_DIRECTION_ROBOT, forearm_robot.shape)
+    )
+    return np.asarray(deviation > threshold_deg, dtype=bool)
+
+
 def palm_targets(
     hands_camera: FloatArray, robot_palm_reference: FloatArray, calibration_frame: int | None
 ) -> FloatArray:

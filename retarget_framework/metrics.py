@@ -18,12 +18,14 @@ from retarget_framework.geometry import (
     bilateral_relation,
     camera_to_robot,
     palm_targets,
+    raised_arms,
     rotation_angle_deg,
 )
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.types import FloatArray, HumanMotion
 
 HEIGHT_ORDER_MIN = 0.05  # |r_y| below this (shoulder widths) has no meaningful order
+BILATERAL_RAISED_DEG = 30.0  # both forearms this far from hanging: relation evaluable
 BEND_OBSERVABLE = 0.5  # bending direction is scored where its observability ≥ this
 
 
@@ -37,6 +39,7 @@ class RetargetErrors(NamedTuple):
     palm_deg: FloatArray
     relation_human: FloatArray  # (T, 2)
     relation_robot: FloatArray  # (T, 2)
+    both_raised: np.ndarray  # (T,) both human forearms raised: bilateral relations evaluable
 
 
 def retarget_errors(
@@ -77,6 +80,7 @@ def retarget_errors(
         palm_deg=masked(palm_err, scored & motion.hand_valid),
         relation_human=rel_h.relation,
         relation_robot=rel_r.relation,
+        both_raised=np.all(raised_arms(human.forearm, BILATERAL_RAISED_DEG), axis=1),
     )
 
 
@@ -97,7 +101,7 @@ def retarget_metrics(
         "retarget.palm_deg_mean": _nanmean(errors.palm_deg),
     }
     reasons: dict[str, str] = {}
-    bilateral = active.all(axis=1) & valid
+    bilateral = active.all(axis=1) & valid & errors.both_raised
     if bilateral.any():
         rh, rr = errors.relation_human[bilateral], errors.relation_robot[bilateral]
         m["retarget.wrist_sep_err"] = float(np.mean(np.abs(rr[:, 0] - rh[:, 0])))
@@ -114,7 +118,10 @@ def retarget_metrics(
     else:
         m["retarget.wrist_sep_err"] = float("nan")
         m["retarget.height_order_agreement"] = float("nan")
-        why = "unilateral sequence: bilateral relations are defined only when both arms move"
+        why = (
+            "no frame with both arms raised: bilateral relations are defined only where both "
+            "arms are active and out of the resting posture"
+        )
         reasons["retarget.wrist_sep_err"] = why
         reasons["retarget.height_order_agreement"] = why
     for key, value in m.items():

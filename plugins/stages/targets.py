@@ -14,6 +14,7 @@ from retarget_framework.geometry import (
     bilateral_relation,
     camera_to_robot,
     palm_targets,
+    raised_arms,
 )
 from retarget_framework.plugins import ConfigEntry
 from retarget_framework.robot import RobotKinematics
@@ -100,7 +101,8 @@ class RelativeGeometry(TargetExtractor):
         relation = weight = None
         if self.bilateral:
             relation = bilateral_relation(shoulder, wrist, height_bound=self.height_bound).relation
-            weight = (active.all(axis=1) & motion.valid).astype(np.float64)
+            raised = raised_arms(arm.forearm, self.active_threshold_deg).all(axis=1)
+            weight = (active.all(axis=1) & raised & motion.valid).astype(np.float64)
         return GeometricTargets(
             sequence=motion.sequence,
             fps=motion.fps,

@@ -62,7 +62,10 @@ def test_relative_geometry_recovers_robot_directions(haier, rng: np.random.Gener
     )  # arccos resolution near 0
     assert targets.active.all() and targets.bilateral
     assert targets.wrist_relation is not None and targets.bilateral_weight is not None
-    np.testing.assert_allclose(targets.bilateral_weight, 1.0)
+    # Relations are weighted where both forearms are raised (not at the reference pose).
+    raised = angle_between_deg(f.wrist - f.elbow, np.array([0.0, 0.0, -1.0])) > 30.0
+    np.testing.assert_array_equal(targets.bilateral_weight, raised.all(axis=1))
+    assert targets.bilateral_weight[0] == 0.0
 
 
 def test_inactive_arm_and_unilateral(haier) -> None:
