@@ -51,18 +51,31 @@ class ArmGeometry(NamedTuple):
     bend_weight: FloatArray  # (...,) observability of b in [0, 1]
 
 
-def bend_observability(flexion_rad: FloatArray, full_weight_deg: float) -> FloatArray:
-    """Weight of the bending direction: sin(theta)/sin(theta_full), clipped to [0, 1].
+def bend_observability(
+    flexion_rad: FloatArray, full_weight_deg: float, zero_weight_deg: float = 0.0
+) -> FloatArray:
+    """Weight of the bending direction in [0, 1]: 0 up to ``zero_weight_deg`` of flexion,
+    1 from ``full_weight_deg``, quadratic in sin(theta) between.
 
-    |f - (u.f)u| = sin(theta), so the direction's sensitivity to landmark noise grows as
-    1/sin(theta); the weight falls to zero smoothly as the arm straightens.
+    |f - (u.f)u| = sin(theta), so the direction's error from landmark noise grows as
+    1/sin(theta) and its variance as 1/sin²(theta): an inverse-variance weight falls
+    quadratically as the arm straightens. Below a resting arm's flexion (about 15°) a
+    centimetre of reconstruction noise turns the direction by tens of degrees, so it gets
+    no weight at all and the upper-arm twist is left to the regularization.
     """
+    s_zero = np.sin(np.deg2rad(zero_weight_deg))
     s_full = np.sin(np.deg2rad(full_weight_deg))
-    return np.clip(np.sin(flexion_rad) / s_full, 0.0, 1.0)
+    ramp = (np.sin(flexion_rad) - s_zero) / max(s_full - s_zero, 1e-12)
+    return np.clip(ramp, 0.0, 1.0) ** 2
 
 
 def arm_geometry(
-    shoulder: FloatArray, elbow: FloatArray, wrist: FloatArray, *, full_weight_deg: float = 30.0
+    shoulder: FloatArray,
+    elbow: FloatArray,
+    wrist: FloatArray,
+    *,
+    full_weight_deg: float = 30.0,
+    zero_weight_deg: float = 0.0,
 ) -> ArmGeometry:
     """Segment directions, flexion and bending direction from (..., 3) joint positions.
 
@@ -74,7 +87,32 @@ def arm_geometry(
     c = np.clip(np.sum(u * f, axis=-1), -1.0, 1.0)
     theta = np.arccos(c)
     b = unit(f - c[..., None] * u)
-    return ArmGeometry(u, f, theta, b, bend_observability(theta, full_weight_deg))
+    return ArmGeometry(u, f, theta, b, bend_observability(theta, full_weight_deg, zero_weight_deg))
+
+
+NATURAL_BEND_ROBOT = np.array([1.0, 0.0, -1.0]) / np.sqrt(2.0)  # forward and down
+
+
+def natural_bend(upper_arm: FloatArray) -> FloatArray:
+    """(..., 3) the bending direction a relaxed elbow takes for upper-arm directions u.
+
+    The component of "forward and down" orthogonal to u: forward for a hanging arm, down
+    for an arm pointing forward, forward-down for one raised sideways (robot axes).
+    """
+    d = np.broadcast_to(NATURAL_BEND_ROBOT, upper_arm.shape)
+    return unit(d - np.sum(d * upper_arm, axis=-1, keepdims=True) * upper_arm)
+
+
+def blended_bend(arm: ArmGeometry) -> FloatArray:
+    """(..., 3) bending-direction target: the observed b where it is observable, blending
+    into :func:`natural_bend` as the arm straightens (weight ``arm.bend_weight``).
+
+    A nearly straight arm leaves the upper-arm twist undetermined by the observation (its
+    bend direction is noise); the natural bend resolves it the same way on every frame
+    instead of letting the twist follow the noise.
+    """
+    w = arm.bend_weight[..., None]
+    return unit(w * arm.bend_dir + (1.0 - w) * natural_bend(arm.upper_arm))
 
 
 def palm_frames(hands: FloatArray) -> FloatArray:

@@ -425,6 +425,7 @@ class FrameIKSolver(ChunkedIKSolver):
         q_ref = robot.reference_commands[: robot.arm_dof]
         best: tuple[FloatArray, float, FloatArray, bool] | None = None
         best_key = (np.inf, np.inf)
+        w_select = TIE_BREAK_PER_RAD2
         stages = plan_stages(objective, ft, self.config.bilateral)
         finals: list[FloatArray] = []
 
@@ -447,7 +448,10 @@ class FrameIKSolver(ChunkedIKSolver):
                 return
             finals.append(q)
             cost = float(per_stage[STAGE_NAMES.index(stages[-1].name)])  # the final q's cost
-            key = (cost, float(np.sum((q - q_ref) ** 2)))
+            # Rank by the objective plus the pull toward the reference: candidates that fit
+            # the targets equally well (a straight arm's free twist) resolve like every frame.
+            dist = float(np.sum((q - q_ref) ** 2))
+            key = (cost + w_select * dist, dist)
             if (
                 best is None
                 or key[0] < best_key[0] - COST_TIE

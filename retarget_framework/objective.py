@@ -46,7 +46,8 @@ class ObjectiveWeights:
         palm: λ_R [cost / rad²].
         position: elbow/wrist position weight of the absolute-position baseline [cost / m²].
         bilateral_x, bilateral_y: λ_x, λ_y of eq. (8) [cost / shoulder-width²].
-        regularization: pull toward the stage's anchor configuration [cost / rad²].
+        regularization: pull toward the reference configuration [cost / rad²]; it also
+            ranks the candidates, so it resolves redundancy consistently across frames.
     """
 
     upper_arm: float = 1.0
@@ -137,6 +138,11 @@ class FrameObjective:
         self.side_mask = np.zeros((N_HANDS, robot.arm_dof), dtype=bool)
         for side in range(N_HANDS):
             self.side_mask[side, robot.arm_slice(side)] = True
+        # Every stage regularises toward the reference configuration (the paper's common
+        # initialisation): where the targets leave a direction free — the upper-arm twist
+        # of a straight arm — every frame resolves it the same way, so the free joints do
+        # not wander from frame to frame with the noise in the targets.
+        self.q_anchor = robot.reference_commands[: robot.arm_dof].copy()
         self.shoulder_width = robot.shoulder_width
 
     # -- kinematics -----------------------------------------------------------------------

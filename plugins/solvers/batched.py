@@ -36,6 +36,7 @@ from retarget_framework.ik import (
     COST_TIE,
     LIMIT_SLACK_RAD,
     STAGE_NAMES,
+    TIE_BREAK_PER_RAD2,
     ChunkedIKSolver,
     SolverConfig,
     StartLibrary,
@@ -260,6 +261,7 @@ class BatchObjective:
     """
 
     def __init__(self, robot: RobotKinematics, weights: ObjectiveWeights) -> None:
+        self.q_anchor = robot.reference_commands[: robot.arm_dof].copy()  # as FrameObjective
         self.robot = robot
         self.weights = weights
         self.kinematics = BatchKinematics(robot)
@@ -467,12 +469,13 @@ class BatchedSolver(ChunkedIKSolver):
             cost_all = np.concatenate([cost, np.full((T, 1), np.inf)], axis=1)
             cost_all[extra, C] = km
         # Sequential selection over candidates, as the per-frame template does.
+        w_select = TIE_BREAK_PER_RAD2
         best = np.full(T, -1)
         best_cost = np.full(T, np.inf)
         best_dist = np.full(T, np.inf)
         for k in range(q_all.shape[1]):
-            key0 = cost_all[:, k]
             key1 = np.sum((np.nan_to_num(q_all[:, k]) - q_ref) ** 2, axis=-1)
+            key0 = cost_all[:, k] + w_select * key1  # as FrameIKSolver.solve_frame
             better = valid_all[:, k] & (
                 (best < 0)
                 | (key0 < best_cost - COST_TIE)
@@ -490,7 +493,7 @@ class BatchedSolver(ChunkedIKSolver):
         q_out = np.where(fallback[:, None], q_ref, np.clip(q_all[idx, pick], lo, hi))
         return IKResult(
             q_arms=q_out,
-            residual=np.where(fallback, np.nan, best_cost),
+            residual=np.where(fallback, np.nan, cost_all[idx, pick]),
             converged=conv_all[idx, pick] & ~fallback,
             stage_residuals=np.where(fallback[:, None], np.nan, per_all[idx, pick]),
             fallback=fallback,
@@ -601,7 +604,7 @@ def _lm_stage(
     if live.size == 0:
         return q, converged
     lo, hi = robot.arm_lower[cols], robot.arm_upper[cols]
-    anchor = q[:, cols].copy()  # (N, c): the stage's regularization anchor
+    anchor = np.broadcast_to(objective.q_anchor[cols], (N, cols.size))  # (N, c): the reference
     free_c = stage_free[:, cols]
     freef = free_c.astype(np.float64)
     w_reg = max(objective.weights.regularization, 0.0)

@@ -39,7 +39,7 @@ class PinocchioSolver(FrameIKSolver):
         lo, hi = robot.arm_lower, robot.arm_upper
         if not stage.free.any():
             return q, True
-        anchor = q.copy()
+        anchor = objective.q_anchor
         mu = DAMPING_INITIAL
         r, J = objective.evaluate(q, ft, stage.terms, stage.free, anchor)
         assert J is not None

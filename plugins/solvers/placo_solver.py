@@ -404,7 +404,8 @@ class PlacoSolver(FrameIKSolver):
                 solver.unmask_dof(name)
             else:
                 solver.mask_dof(name)
-        anchor = q.copy()
+        q_start = q.copy()
+        anchor = objective.q_anchor
         tasks, axis_tasks = self._stage_tasks(ft, stage, anchor)
         self._set_tasks(tasks)
         self._set_state(q)
@@ -438,7 +439,7 @@ class PlacoSolver(FrameIKSolver):
                 mu = min(mu * DAMPING_INCREASE, DAMPING_MAX)
         q_out = np.clip(q, lo, hi)
         assert np.all(q_out >= lo) and np.all(q_out <= hi)
-        assert np.all(q_out[~stage.free] == anchor[~stage.free]), "a fixed joint moved"
+        assert np.all(q_out[~stage.free] == q_start[~stage.free]), "a fixed joint moved"
         return q_out, converged
 
     def __repr__(self) -> str:

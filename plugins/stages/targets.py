@@ -12,6 +12,7 @@ from retarget_framework.geometry import (
     active_arms,
     arm_geometry,
     bilateral_relation,
+    blended_bend,
     camera_to_robot,
     palm_targets,
     raised_arms,
@@ -31,6 +32,7 @@ class RelativeGeometryConfig:
     bilateral: emit the wrist relations (stage 2 of the IK runs on them).
     height_bound: |r_y| is clipped to this many shoulder widths before optimisation.
     bend_full_weight_deg: flexion at which the bending direction gets full weight.
+    bend_zero_weight_deg: flexion up to which it gets none (a resting arm's elbow).
     active_threshold_deg: an arm whose forearm leaves the hanging direction by more than
         this anywhere in the sequence is active.
     """
@@ -41,6 +43,7 @@ class RelativeGeometryConfig:
     bilateral: bool = True
     height_bound: float = 1.0
     bend_full_weight_deg: float = 30.0
+    bend_zero_weight_deg: float = 15.0
     active_threshold_deg: float = 30.0
 
 
@@ -71,6 +74,7 @@ class RelativeGeometry(TargetExtractor):
         bilateral: bool = True,
         height_bound: float = 1.0,
         bend_full_weight_deg: float = 30.0,
+        bend_zero_weight_deg: float = 15.0,
         active_threshold_deg: float = 30.0,
     ) -> None:
         if height_bound <= 0:
@@ -83,7 +87,13 @@ class RelativeGeometry(TargetExtractor):
         self.palm_calibration = palm_calibration
         self.bilateral = bilateral
         self.height_bound = height_bound
+        if not 0 <= bend_zero_weight_deg < bend_full_weight_deg:
+            raise ConfigError(
+                "targets.bend_zero_weight_deg must be in [0, bend_full_weight_deg), got "
+                f"{bend_zero_weight_deg}"
+            )
         self.bend_full_weight_deg = bend_full_weight_deg
+        self.bend_zero_weight_deg = bend_zero_weight_deg
         self.active_threshold_deg = active_threshold_deg
 
     def extract(self, motion: HumanMotion, robot: RobotKinematics) -> GeometricTargets:
@@ -91,7 +101,13 @@ class RelativeGeometry(TargetExtractor):
         shoulder = camera_to_robot(motion.shoulders)
         elbow = camera_to_robot(motion.elbows)
         wrist = camera_to_robot(motion.wrists)
-        arm = arm_geometry(shoulder, elbow, wrist, full_weight_deg=self.bend_full_weight_deg)
+        arm = arm_geometry(
+            shoulder,
+            elbow,
+            wrist,
+            full_weight_deg=self.bend_full_weight_deg,
+            zero_weight_deg=self.bend_zero_weight_deg,
+        )
         active = active_arms(arm.forearm, motion.valid, self.active_threshold_deg)
         palm = palm_targets(
             motion.hands,
@@ -111,8 +127,8 @@ class RelativeGeometry(TargetExtractor):
             upper_arm_dir_robot=arm.upper_arm,
             forearm_dir_robot=arm.forearm,
             elbow_flexion_rad=arm.flexion_rad,
-            elbow_bend_dir_robot=arm.bend_dir,
-            elbow_bend_weight=arm.bend_weight,
+            elbow_bend_dir_robot=blended_bend(arm),
+            elbow_bend_weight=np.ones_like(arm.bend_weight),
             wrist_relation=relation,
             bilateral_weight=weight,
             palm_weight=motion.hand_valid.astype(np.float64),

@@ -72,9 +72,13 @@ def test_each_stage_lowers_the_shared_objective(haier):
         ft = frame_targets(case.targets, t)
         q = haier.reference_commands[: haier.arm_dof].copy()
         for stage in plan_stages(objective, ft, bilateral=True):
-            before, _ = objective.evaluate(q, ft, stage.terms, stage.free, q, jacobians=False)
+            before, _ = objective.evaluate(
+                q, ft, stage.terms, stage.free, objective.q_anchor, jacobians=False
+            )
             q_new, _ = solver.run_stage(objective, q, ft, stage)
-            after, _ = objective.evaluate(q_new, ft, stage.terms, stage.free, q, jacobians=False)
+            after, _ = objective.evaluate(
+                q_new, ft, stage.terms, stage.free, objective.q_anchor, jacobians=False
+            )
             assert after @ after <= before @ before
             assert np.array_equal(q_new[~stage.free], q[~stage.free])
             q = q_new
