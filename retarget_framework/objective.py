@@ -58,7 +58,7 @@ class ObjectiveWeights:
     position: float = 25.0
     bilateral_x: float = 0.5
     bilateral_y: float = 2.0
-    regularization: float = 1e-4
+    regularization: float = 1e-5
 
 
 class FrameTargets(NamedTuple):
