@@ -41,6 +41,7 @@ from retarget_framework.errors import PluginError, RetargetError, choices
 from retarget_framework.geometry import (
     angle_between_deg,
     arm_geometry,
+    bilateral_relation,
     rotation_angle_deg,
 )
 from retarget_framework.robot import LIMIT_TOLERANCE_RAD, Robot, RobotKinematics
@@ -457,8 +458,8 @@ def round_trip_targets(
     q = rng.uniform(kin.arm_lower, kin.arm_upper, size=(frames, kin.arm_dof))
     feats = kin.features_batch(q)
     geo = arm_geometry(feats.shoulder, feats.elbow, feats.wrist)
-    delta = feats.wrist[:, RIGHT] - feats.wrist[:, LEFT]
-    relation = np.stack([np.abs(delta[:, 1]), delta[:, 2]], axis=-1) / kin.shoulder_width
+    shoulders = np.broadcast_to(kin.reference_features.shoulder, feats.shoulder.shape)
+    relation = bilateral_relation(shoulders, feats.wrist).relation
     targets = GeometricTargets(
         sequence="round_trip",
         fps=30.0,

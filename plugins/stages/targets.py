@@ -58,6 +58,19 @@ class AbsolutePositionConfig:
     active_threshold_deg: float = 30.0
 
 
+def _arm_joints_robot(
+    motion: HumanMotion, calibration_frame: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Shoulders, elbows, wrists (T, H, 3) in robot-aligned axes, after checking that the
+    calibration frame lies in the sequence."""
+    _check_frame(motion, calibration_frame)
+    return (
+        camera_to_robot(motion.shoulders),
+        camera_to_robot(motion.elbows),
+        camera_to_robot(motion.wrists),
+    )
+
+
 def _check_frame(motion: HumanMotion, frame: int) -> None:
     if not 0 <= frame < motion.frames:
         raise ConfigError(
@@ -97,10 +110,7 @@ class RelativeGeometry(TargetExtractor):
         self.active_threshold_deg = active_threshold_deg
 
     def extract(self, motion: HumanMotion, robot: RobotKinematics) -> GeometricTargets:
-        _check_frame(motion, self.calibration_frame)
-        shoulder = camera_to_robot(motion.shoulders)
-        elbow = camera_to_robot(motion.elbows)
-        wrist = camera_to_robot(motion.wrists)
+        shoulder, elbow, wrist = _arm_joints_robot(motion, self.calibration_frame)
         arm = arm_geometry(
             shoulder,
             elbow,
@@ -154,10 +164,7 @@ class AbsolutePosition(TargetExtractor):
         self.active_threshold_deg = active_threshold_deg
 
     def extract(self, motion: HumanMotion, robot: RobotKinematics) -> GeometricTargets:
-        _check_frame(motion, self.calibration_frame)
-        shoulder = camera_to_robot(motion.shoulders)
-        elbow = camera_to_robot(motion.elbows)
-        wrist = camera_to_robot(motion.wrists)
+        shoulder, elbow, wrist = _arm_joints_robot(motion, self.calibration_frame)
         arm = arm_geometry(shoulder, elbow, wrist)
         active = active_arms(arm.forearm, motion.valid, self.active_threshold_deg)
         ref = robot.reference_features

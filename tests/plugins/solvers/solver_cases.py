@@ -5,14 +5,15 @@ Imported by the per-solver test modules (pytest puts this directory on ``sys.pat
 
 from __future__ import annotations
 
+import dataclasses
 from typing import NamedTuple
 
 import numpy as np
 
+from retarget_framework import robot_check
 from retarget_framework.geometry import (
     angle_between_deg,
     arm_geometry,
-    bilateral_relation,
     rotation_angle_deg,
 )
 from retarget_framework.robot import ArmFeatures, RobotKinematics
@@ -32,29 +33,16 @@ class RoundTrip(NamedTuple):
 def round_trip_targets(
     robot: RobotKinematics, frames: int, seed: int, active: tuple[bool, bool] = (True, True)
 ) -> RoundTrip:
-    """Targets a configuration sampled uniformly within the limits reaches exactly."""
-    rng = np.random.default_rng(seed)
-    q = rng.uniform(robot.arm_lower, robot.arm_upper, size=(frames, robot.arm_dof))
-    feats = robot.features_batch(q)
-    geo = arm_geometry(feats.shoulder, feats.elbow, feats.wrist)
-    # Normalised by the reference shoulder width, as the solver's objective is.
-    shoulders = np.broadcast_to(robot.reference_features.shoulder, feats.shoulder.shape)
-    relation = bilateral_relation(shoulders, feats.wrist).relation
+    """Targets a configuration sampled uniformly within the limits reaches exactly
+    (:func:`retarget_framework.robot_check.round_trip_targets`), with the chosen arms active."""
+    q, targets = robot_check.round_trip_targets(robot, frames, seed)
     bilateral = all(active)
-    targets = GeometricTargets(
-        sequence="round_trip",
-        fps=30.0,
+    targets = dataclasses.replace(
+        targets,
         active=np.broadcast_to(np.array(active), (frames, N_HANDS)).copy(),
-        palm_rotation_robot=feats.palm_rotation,
-        upper_arm_dir_robot=geo.upper_arm,
-        forearm_dir_robot=geo.forearm,
-        elbow_flexion_rad=geo.flexion_rad,
-        elbow_bend_dir_robot=geo.bend_dir,
-        elbow_bend_weight=geo.bend_weight,
-        wrist_relation=relation,
         bilateral_weight=np.full(frames, 1.0 if bilateral else 0.0),
     )
-    return RoundTrip(q, targets, feats)
+    return RoundTrip(q, targets, robot.features_batch(q))
 
 
 def direction_errors_deg(
