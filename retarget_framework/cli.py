@@ -177,8 +177,21 @@ def _task(cfg: Any) -> None:
     print(f"results written to {summary['output_dir']}")
 
 
+def default_gl_backend() -> None:
+    """Choose MuJoCo's OpenGL backend before anything imports mujoco (it reads
+    ``MUJOCO_GL`` once, at import): software OSMesa on a machine without a display, when
+    the library is installed, else EGL. A value the user set is kept."""
+    import ctypes.util
+    import os
+
+    if "MUJOCO_GL" in os.environ or os.environ.get("DISPLAY"):
+        return
+    os.environ["MUJOCO_GL"] = "osmesa" if ctypes.util.find_library("OSMesa") else "egl"
+
+
 def main() -> None:
     """Entry point of ``retarget``."""
+    default_gl_backend()
     import hydra
 
     from retarget_framework.plugins import register_configs

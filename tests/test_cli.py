@@ -101,3 +101,21 @@ def test_bad_option_names_the_path_and_the_valid_options(override: str, expected
     assert expected in out.stderr
     group = override.split(".")[0]
     assert f"valid options of {group}:" in out.stderr
+
+
+def test_gl_backend_defaults_to_software_rendering_without_a_display(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import ctypes.util
+    import os
+
+    from retarget_framework.cli import default_gl_backend
+
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    monkeypatch.delenv("DISPLAY", raising=False)
+    default_gl_backend()
+    expected = "osmesa" if ctypes.util.find_library("OSMesa") else "egl"
+    assert os.environ["MUJOCO_GL"] == expected
+    monkeypatch.setenv("MUJOCO_GL", "glfw")
+    default_gl_backend()
+    assert os.environ["MUJOCO_GL"] == "glfw"  # the user's choice is kept
