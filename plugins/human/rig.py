@@ -265,6 +265,18 @@ class RigShape:
         return cls(clavicle, upper, fore, mcp, phal, cmc, thumb)
 
 
+def nearest_true(mask: np.ndarray) -> np.ndarray:
+    """(T,) index of the nearest true entry of a (T,) mask with at least one true entry
+    (the earlier one on a tie), in O(T log T) time and O(T) memory: a dense |i - j| table
+    is T² (800 MB at 10,000 frames)."""
+    good = np.flatnonzero(mask)
+    idx = np.arange(mask.shape[0])
+    after = np.searchsorted(good, idx).clip(max=good.size - 1)
+    before = (after - 1).clip(min=0)
+    take_before = np.abs(idx - good[before]) <= np.abs(good[after] - idx)
+    return np.where(take_before, good[before], good[after])
+
+
 def _median_length(v: FloatArray, valid: np.ndarray, fallback: float) -> float:
     n = np.linalg.norm(v, axis=-1)
     ok = valid & np.isfinite(n) & (n > MIN_SEGMENT)
@@ -648,9 +660,7 @@ class _Fitter:
                 "fit_to_landmarks: no valid frame has finite shoulders, elbows and wrists"
             )
         # Frames without a usable body hold the nearest usable frame's root.
-        idx = np.arange(T)
-        good = idx[ok]
-        nearest = good[np.abs(idx[:, None] - good[None, :]).argmin(axis=1)]
+        nearest = nearest_true(ok)
         R_root = self.t(R_np[nearest])
         t_root = self.t(origin_np[nearest])
         arm_obs = self.t(np.where(ok[:, None, None, None], arm_pts, arm_pts[nearest]))

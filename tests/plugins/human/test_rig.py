@@ -17,6 +17,7 @@ from retarget_plugins.human.rig import (
     R_FACING_CAMERA,
     RigHumanModel,
     RigShape,
+    nearest_true,
 )
 from retarget_plugins.observers.demo import DemoObserver
 
@@ -248,3 +249,17 @@ def test_float32_forward(rng) -> None:
     lm32 = RigHumanModel(dtype="float32").forward({k: v.float() for k, v in p.items()})
     assert lm32.hands.dtype == torch.float32
     torch.testing.assert_close(lm32.hands.double(), lm64.hands, atol=1e-5, rtol=0)
+
+
+def test_nearest_true_matches_the_dense_table(rng: np.random.Generator) -> None:
+    # The O(T) replacement of the T x T |i - j| argmin the fit used to hold frames
+    # without a body at the nearest usable frame: same index, earlier one on a tie.
+    for T in (1, 2, 7, 60):
+        for p in (0.1, 0.5, 1.0):
+            mask = rng.random(T) < p
+            mask[rng.integers(T)] = True
+            idx = np.arange(T)
+            good = idx[mask]
+            dense = good[np.abs(idx[:, None] - good[None, :]).argmin(axis=1)]
+            np.testing.assert_array_equal(nearest_true(mask), dense)
+    np.testing.assert_array_equal(nearest_true(np.array([1, 0, 0, 0, 1], bool)), [0, 0, 0, 4, 4])
