@@ -10,6 +10,10 @@ direction, J the translational Jacobians of the two closest points, arm columns 
 bound, repeated until the frame is clear or the iteration budget is spent (then the
 frame is reported infeasible). Only the frames that violate the margin are touched, so
 the retargeted pose is kept everywhere else.
+
+Cost: a frame that clears the margin costs one C++ call (placements and every pair's
+distance, ~20 µs); the distance gradients (Jacobians and witness points, ~50× more) are
+computed only for the violating pairs of the frames being adjusted.
 """
 
 from __future__ import annotations
@@ -25,7 +29,7 @@ from retarget_framework.errors import ConfigError, RobotDescriptionError
 from retarget_framework.plugins import ConfigEntry
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.stages.clearance import ClearanceAdjuster, ClearanceResult
-from retarget_framework.types import SIDES, FloatArray, RobotTrajectory
+from retarget_framework.types import SIDES, BoolArray, FloatArray, RobotTrajectory
 
 DAMPING = 1e-6  # λ of the damped least-squares step [m^2/rad^2]
 SLACK_M = 2e-3  # aim this far beyond the margin so one linearised step clears it [m]
@@ -116,22 +120,42 @@ class BilateralClearance(ClearanceAdjuster):
     def _geometry(robot: RobotKinematics) -> _ArmGeometry:
         return _ArmGeometry(robot)
 
+    def pair_distances(self, robot: RobotKinematics, commands: FloatArray) -> FloatArray:
+        """Per-pair distances (P,) [m] of one frame's commands, without gradients: the
+        check every frame needs (~30 µs), where the gradients cost ~50× more."""
+        import pinocchio as pin
+
+        geo = self._geometry(robot)
+        pin.updateGeometryPlacements(
+            robot.model, robot.data, geo.model, geo.data, robot.configuration(commands)
+        )
+        pin.computeDistances(geo.model, geo.data)
+        return np.fromiter(
+            (res.min_distance for res in geo.data.distanceResults), float, len(geo.pairs)
+        )
+
     def distances(
         self, robot: RobotKinematics, commands: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
         """Per-pair distances (P,) [m] and their gradients (P, A) w.r.t. the arm commands."""
+        d = self.pair_distances(robot, commands)
+        return d, self._gradients(robot, commands, np.ones(d.shape, dtype=bool))
+
+    def _gradients(
+        self, robot: RobotKinematics, commands: FloatArray, pairs: BoolArray
+    ) -> FloatArray:
+        """(P, A) distance gradients of the ``pairs`` (P,) (other rows zero) from the
+        witness points of the last :meth:`pair_distances` query, which must be of the same
+        ``commands``: reusing that query (not repeating it) keeps coal's warm-started GJK
+        on the same sequence of queries whether or not gradients are needed."""
         import pinocchio as pin
 
         geo = self._geometry(robot)
-        q = robot.configuration(commands)
-        pin.computeJointJacobians(robot.model, robot.data, q)
-        pin.updateGeometryPlacements(robot.model, robot.data, geo.model, geo.data, q)
-        pin.computeDistances(geo.model, geo.data)
-        d = np.empty(len(geo.pairs))
+        pin.computeJointJacobians(robot.model, robot.data, robot.configuration(commands))
         grad = np.zeros((len(geo.pairs), robot.arm_dof))
-        for k, (g1, g2) in enumerate(geo.pairs):
+        for k in np.flatnonzero(pairs).tolist():
+            g1, g2 = geo.pairs[k]
             res = geo.data.distanceResults[k]
-            d[k] = res.min_distance
             p1, p2 = np.asarray(res.getNearestPoint1()), np.asarray(res.getNearestPoint2())
             n = p2 - p1
             norm = np.linalg.norm(n)
@@ -145,12 +169,13 @@ class BilateralClearance(ClearanceAdjuster):
                     robot.model, robot.data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
                 )
                 r = p - robot.data.oMi[joint].translation
-                J_point = J[:3] - np.cross(r, J[3:].T).T  # v_p = v_o + ω × r
-                row += sign * (n @ J_point)
+                row += sign * (n @ (J[:3] - _cross_columns(r, J[3:])))  # v_p = v_o + ω × r
             grad[k] = row[robot.arm_v_index]
-        return d, grad
+        return grad
 
     def adjust(self, trajectory: RobotTrajectory, robot: RobotKinematics) -> ClearanceResult:
+        import pinocchio as pin
+
         T = trajectory.frames
         q = trajectory.q.copy()
         adjusted = np.zeros(T, dtype=bool)
@@ -158,12 +183,27 @@ class BilateralClearance(ClearanceAdjuster):
         closest = np.empty(T)
         lower, upper = robot.arm_lower, robot.arm_upper
         A = robot.arm_dof
+        geo = self._geometry(robot)
+        configurations = _configurations(robot, q)  # (T, nq), vectorised over frames
         for t in range(T):
-            d, grad = self.distances(robot, q[t])
+            # The common case in one C++ call (placements + every pair's distance): the
+            # closest pair clears the margin, so the frame keeps its pose.
+            nearest = pin.computeDistances(
+                robot.model, robot.data, geo.model, geo.data, configurations[t]
+            )
+            d_min = geo.data.distanceResults[nearest].min_distance
+            if d_min >= self.margin_m:
+                closest[t] = d_min
+                continue
+            d = np.fromiter(
+                (res.min_distance for res in geo.data.distanceResults), float, len(geo.pairs)
+            )
             for _ in range(self.max_iterations):
                 violated = d < self.margin_m
                 if not violated.any():
                     break
+                # Gradients only where a step needs them: the violating pairs.
+                grad = self._gradients(robot, q[t], violated)
                 G, r = grad[violated], self.margin_m + SLACK_M - d[violated]
                 usable = np.linalg.norm(G, axis=1) > GRADIENT_EPS
                 if not usable.any():
@@ -173,7 +213,7 @@ class BilateralClearance(ClearanceAdjuster):
                 step *= min(1.0, MAX_STEP_RAD / max(float(np.abs(step).max()), 1e-12))
                 q[t, :A] = np.clip(q[t, :A] + step, lower, upper)
                 adjusted[t] = True
-                d, grad = self.distances(robot, q[t])
+                d = self.pair_distances(robot, q[t])
             closest[t] = d.min()
             infeasible[t] = bool(d.min() < self.margin_m)
         notes = []
@@ -193,6 +233,29 @@ class BilateralClearance(ClearanceAdjuster):
 
     def __repr__(self) -> str:
         return f"BilateralClearance(margin_m={self.margin_m}, max_iterations={self.max_iterations})"
+
+
+def _configurations(robot: RobotKinematics, commands: FloatArray) -> FloatArray:
+    """(T, nq) :meth:`RobotKinematics.configuration` of every frame's commands (T, C) at
+    once (the same assignments in the same order, so the same values)."""
+    import pinocchio as pin
+
+    q = np.tile(np.asarray(pin.neutral(robot.model), dtype=np.float64), (commands.shape[0], 1))
+    for name, qi in robot.locked_q_index.items():
+        q[:, qi] = robot.description.locked[name]
+    q[:, robot.command_q_index] = commands
+    for qi, qd, mimic in robot.mimic_q_index:
+        q[:, qi] = mimic.multiplier * q[:, qd] + mimic.offset
+    return q
+
+
+def _cross_columns(r: FloatArray, w: FloatArray) -> FloatArray:
+    """(3, n) r × w_j for every column w_j of ``w`` (3, n): ``np.cross(r, w.T).T`` with
+    the same floating-point operations, without its per-call axis handling (the
+    gradient's hot spot)."""
+    return np.stack(
+        [r[1] * w[2] - r[2] * w[1], r[2] * w[0] - r[0] * w[2], r[0] * w[1] - r[1] * w[0]]
+    )
 
 
 class NoClearance(ClearanceAdjuster):

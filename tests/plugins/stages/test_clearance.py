@@ -7,7 +7,7 @@ import pytest
 
 from retarget_framework.errors import ConfigError
 from retarget_framework.types import RobotTrajectory
-from retarget_plugins.stages.clearance import BilateralClearance, NoClearance
+from retarget_plugins.stages.clearance import BilateralClearance, NoClearance, _configurations
 
 FD_STEP_RAD = 1e-6
 GRADIENT_TOL = 1e-4  # [m/rad] analytic vs central differences (GJK witness-point accuracy)
@@ -68,6 +68,25 @@ def test_only_violating_frames_move_and_they_end_clear(haier, rng: np.random.Gen
     assert np.all(moved[: haier.arm_dof] <= haier.arm_upper + 1e-12)
     assert np.linalg.norm(moved - near) < 0.5
     assert result.notes and "1 frame(s) adjusted" in result.notes[0]
+
+
+def test_unadjusted_frames_report_the_exact_closest_distance(
+    haier, rng: np.random.Generator
+) -> None:
+    # The fast path (one C++ call per clear frame) must report what the full per-pair
+    # query gives, and build the same configurations as RobotKinematics.configuration.
+    clearance = BilateralClearance()
+    q = np.tile(haier.reference_commands, (12, 1))
+    q[:, : haier.arm_dof] = rng.uniform(haier.arm_lower, haier.arm_upper, (12, haier.arm_dof))
+    q[:6] = [_near_configuration(haier, rng) for _ in range(6)]
+    for t in range(q.shape[0]):
+        np.testing.assert_array_equal(_configurations(haier, q)[t], haier.configuration(q[t]))
+    result = BilateralClearance(margin_m=0.0).adjust(_trajectory(haier, q), haier)
+    expected = [clearance.distances(haier, cmd)[0].min() for cmd in q]
+    clear = ~result.adjusted
+    assert clear[:6].all()
+    np.testing.assert_allclose(result.min_distance_m[clear], np.array(expected)[clear], atol=1e-9)
+    np.testing.assert_array_equal(result.trajectory.q[clear], q[clear])
 
 
 def test_an_unreachable_margin_is_reported_infeasible(haier) -> None:
