@@ -70,6 +70,7 @@ MIN_DEPTH_M = 0.05  # projection clamps depths below this [m]: a point at or beh
 # camera must not produce an infinite residual (the robust loss then caps it)
 PALM_SCALE_EPS_M = 1e-4  # palm scale floor [m] of the eq. 3 normalisation
 LBFGS_HISTORY = 20
+MIN_WINDOW_FRAMES = 16  # shorter windows leave the temporal terms too little context
 # Model rows of BODY_LANDMARKS -> the observers' BODY_KEYPOINTS columns.
 _BODY_OBS = tuple(BODY_KEYPOINTS.index(name) for name in BODY_LANDMARKS)
 _KP = {name: i for i, name in enumerate(BODY_KEYPOINTS)}
@@ -151,6 +152,12 @@ class UnifiedConfig:
         hand_init: what the hand blocks start from (and the model's hand dimensions are
             aggregated over): ``tracker`` (the hand tracker's wrist-local geometry at
             the frame-wise wrist, where seen) or ``framewise`` (the frame-wise hands).
+        window_frames: a longer sequence is optimised in temporal windows of this many
+            frames (:func:`windows`), so time and memory grow linearly with its length
+            and every window converges as well as a short sequence does in the fixed
+            budget; a sequence this short or shorter is one window.
+        window_overlap: frames consecutive windows share; their solutions are blended
+            there with linear weights, so the seams carry no jump.
     """
 
     _target_: str = "retarget_plugins.stages.unified.Unified"
@@ -162,6 +169,8 @@ class UnifiedConfig:
     hand_iterations: int = 60
     threads: int = 1
     hand_init: str = "tracker"
+    window_frames: int = 512
+    window_overlap: int = 64
 
 
 HAND_INITS = ("tracker", "framewise")
@@ -270,6 +279,8 @@ class Unified(Reconstructor):
         hand_iterations: int = 60,
         threads: int = 1,
         hand_init: str = "tracker",
+        window_frames: int = 512,
+        window_overlap: int = 64,
     ) -> None:
         if not isinstance(human, HumanModel):
             raise ConfigError(
@@ -302,6 +313,19 @@ class Unified(Reconstructor):
             raise ConfigError(
                 f"reconstruction.hand_init={hand_init!r} is not valid; valid: {choices(HAND_INITS)}"
             )
+        if int(window_frames) != window_frames or window_frames < MIN_WINDOW_FRAMES:
+            raise ConfigError(
+                f"reconstruction.window_frames must be an integer >= {MIN_WINDOW_FRAMES}, "
+                f"got {window_frames}"
+            )
+        # At most a third: then no frame lies in more than two windows.
+        if int(window_overlap) != window_overlap or not 0 < 3 * window_overlap <= window_frames:
+            raise ConfigError(
+                "reconstruction.window_overlap must be an integer in [1, window_frames / 3], "
+                f"got {window_overlap} (window_frames={window_frames})"
+            )
+        self.window_frames = int(window_frames)
+        self.window_overlap = int(window_overlap)
         self.hand_init = hand_init
         self.rho = ROBUST_LOSSES[robust]
         self.robust = robust
@@ -368,6 +392,35 @@ class Unified(Reconstructor):
         dtype = init["arms"].dtype
         ev = evidence(obs, dtype)
         T = obs.frames
+        spans = windows(T, self.window_frames, self.window_overlap)
+        fixed = {k: v.detach() for k, v in init.items() if k not in ("arms", "hands")}
+        if len(spans) == 1:
+            arms, hands, cam, values = self._solve(ev, init)
+            summary = _summary(values)
+        else:
+            # Windows: each is a short sequence of its own (same model constants, its
+            # slice of the initialisation and evidence); blended where they overlap.
+            parts, objectives = [], []
+            for a, b in spans:
+                part = self._solve(_slice_evidence(ev, a, b), {k: v[a:b] for k, v in init.items()})
+                parts.append(part[:3])
+                objectives.append(part[3])
+            weights = blend_weights(spans)
+            arms, hands, cam = (_blend([p[i] for p in parts], spans, weights, T) for i in range(3))
+            summary = (
+                f"{len(spans)} windows of {self.window_frames} frames ({self.window_overlap} "
+                f"shared): mean {_summary(_mean_values(objectives, spans))}"
+            )
+        out = {**fixed, "arms": arms, "hands": hands}
+        return out, cam, summary
+
+    def _solve(
+        self, ev: _Evidence, init: dict[str, torch.Tensor]
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, list[tuple[float, float]]]:
+        """One window's optimised arms (T, 2, A), hands (T, 2, H), camera increments
+        (T, 3) [m] and each stage's (start, end) objective."""
+        dtype = init["arms"].dtype
+        T = ev.body_2d.shape[0]
         arms0 = init["arms"].detach().reshape(T, 2, -1)
         hands0 = init["hands"].detach().reshape(T, 2, -1)
         fixed = {k: v.detach() for k, v in init.items() if k not in ("arms", "hands")}
@@ -419,13 +472,7 @@ class Unified(Reconstructor):
             for v in variables:
                 v.requires_grad_(True)
             values.append(_lbfgs(lambda h=hand_stage: objective(h), variables, iterations))
-        summary = (
-            "objective " + " -> ".join(f"{v[0]:.4g}/{v[1]:.4g}" for v in values)
-            if values
-            else "no optimisation (zero iterations)"
-        )
-        out = {**fixed, "arms": arms.detach(), "hands": hands.detach()}
-        return out, (cam_scaled * sc.cam_m).detach(), summary
+        return arms.detach(), hands.detach(), (cam_scaled * sc.cam_m).detach(), values
 
     # Stage 2 (hands released) runs for the full objective; the video-level baseline
     # keeps the hands at their initialisation.
@@ -460,6 +507,74 @@ def _lbfgs(
     for v in variables:
         v.requires_grad_(False)
     return start, end
+
+
+def _summary(values: list[tuple[float, float]]) -> str:
+    if not values:
+        return "no optimisation (zero iterations)"
+    return "objective " + " -> ".join(f"{v[0]:.4g}/{v[1]:.4g}" for v in values)
+
+
+def _mean_values(
+    values: list[list[tuple[float, float]]], spans: list[tuple[int, int]]
+) -> list[tuple[float, float]]:
+    """Each stage's (start, end) objective averaged over windows, weighted by length."""
+    if not values or not values[0]:
+        return []
+    n = np.array([b - a for a, b in spans], dtype=np.float64)
+    v = np.array(values, dtype=np.float64)  # (windows, stages, 2)
+    mean = np.tensordot(n / n.sum(), v, axes=1)
+    return [(float(a), float(b)) for a, b in mean]
+
+
+def windows(frames: int, size: int, overlap: int) -> list[tuple[int, int]]:
+    """Spans ``[a, b)`` covering ``0..frames``: as few as keep each at most ``size`` frames
+    with consecutive spans sharing at least ``overlap`` frames, all of one length and
+    evenly spaced; a sequence of at most ``size`` frames is one span. The work is
+    ``frames + (n − 1) · overlap``, linear in the length."""
+    if frames <= size:
+        return [(0, frames)]
+    n = -(-(frames - overlap) // (size - overlap))  # ceil
+    length = -(-(frames + (n - 1) * overlap) // n)
+    starts = np.round(np.linspace(0, frames - length, n)).astype(int)
+    return [(int(a), int(a) + length) for a in starts]
+
+
+def blend_weights(spans: list[tuple[int, int]]) -> list[np.ndarray]:
+    """Per-span (b − a,) weights summing to one on every frame: a linear ramp across each
+    overlap (down in the earlier span, up in the later one), 1 elsewhere, so each span's
+    edge frames, which see one side's temporal context only, count least."""
+    raw = []
+    for i, (a, b) in enumerate(spans):
+        t = np.arange(a, b) + 0.5
+        w = np.ones(b - a)
+        if i > 0:
+            w = np.minimum(w, (t - a) / (spans[i - 1][1] - a))
+        if i + 1 < len(spans):
+            w = np.minimum(w, (b - t) / (b - spans[i + 1][0]))
+        raw.append(w)
+    total = np.zeros(spans[-1][1])
+    for (a, b), w in zip(spans, raw, strict=True):
+        total[a:b] += w
+    return [w / total[a:b] for (a, b), w in zip(spans, raw, strict=True)]
+
+
+def _blend(
+    parts: list[torch.Tensor], spans: list[tuple[int, int]], weights: list[np.ndarray], T: int
+) -> torch.Tensor:
+    """(T, ...) weighted sum of per-span tensors (b − a, ...)."""
+    out = torch.zeros((T, *parts[0].shape[1:]), dtype=parts[0].dtype)
+    for part, (a, b), w in zip(parts, spans, weights, strict=True):
+        shape = (-1,) + (1,) * (part.dim() - 1)
+        out[a:b] += torch.as_tensor(w, dtype=part.dtype).reshape(shape) * part
+    return out
+
+
+def _slice_evidence(ev: _Evidence, a: int, b: int) -> _Evidence:
+    """Frames ``a:b`` of every per-frame field (the intrinsics are shared)."""
+    return _Evidence(
+        *(x if name == "K" else x[a:b] for name, x in zip(ev._fields, ev, strict=True))
+    )
 
 
 def _options(cls: Any, value: Any, name: str) -> Any:

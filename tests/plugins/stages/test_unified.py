@@ -4,6 +4,8 @@ selected and built by Hydra with the run's human model."""
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 import torch
@@ -18,10 +20,12 @@ from retarget_plugins.stages.unified import (
     CAM_INCREMENTS,
     HAND_CONFIDENCE,
     Unified,
+    blend_weights,
     normalise_local,
     project,
     regenerate,
     second_difference,
+    windows,
 )
 
 SEQUENCE = "good"
@@ -29,6 +33,7 @@ FPS = 15.0  # half the demo rate: the same motion in half the frames (fast tests
 EXACT_HAND_PX = 1.0  # [px] exact observations: the rig differs from the demo skeleton
 EXACT_FINGERTIP_MM = 20.0  # [mm] (its hand is another hand model; depth is from 2D scale)
 REGENERATE_TOL_M = 1e-9
+WINDOW_ACCURACY_RATIO = 1.1  # windowed vs one solve: hand 2D error and fingertip error
 
 
 def _observe(perception: str) -> Observations:
@@ -107,7 +112,53 @@ def test_building_blocks() -> None:
     np.testing.assert_allclose(normalise_local(2.5 * hands + 1.0), normalise_local(hands))
 
 
+@pytest.mark.parametrize(
+    ("frames", "size", "overlap"), [(992, 512, 64), (9907, 512, 64), (513, 512, 64), (300, 48, 16)]
+)
+def test_windows_cover_the_sequence_and_blend_to_one(frames: int, size: int, overlap: int) -> None:
+    spans = windows(frames, size, overlap)
+    assert spans[0][0] == 0 and spans[-1][1] == frames
+    assert all(b - a <= size for a, b in spans)
+    shared = [prev[1] - nxt[0] for prev, nxt in itertools.pairwise(spans)]
+    assert min(shared) >= overlap
+    assert all(nxt[0] >= prev[1] for prev, nxt in zip(spans, spans[2:], strict=False))
+    # Linear work: the duplicated frames are (n - 1) overlaps, not a multiple of the length.
+    assert sum(b - a for a, b in spans) <= frames + (len(spans) - 1) * (overlap + 1)
+    total = np.zeros(frames)
+    for (a, b), w in zip(spans, blend_weights(spans), strict=True):
+        assert np.all(w > 0)
+        total[a:b] += w
+    np.testing.assert_allclose(total, 1.0)
+    assert windows(size, size, overlap) == [(0, size)]
+
+
+def test_windows_keep_the_accuracy_of_one_solve(
+    realistic: tuple[Observations, HumanMotion],
+) -> None:
+    obs, whole = realistic
+    windowed = Unified(RigHumanModel(), window_frames=24, window_overlap=8).reconstruct(obs)
+    assert "windows of 24 frames" in windowed.notes[-1]
+    for motion in (whole, windowed):
+        assert np.all(np.isfinite(motion.hands))
+    mw, _ = reconstruction_metrics(windowed, obs)
+    m1, _ = reconstruction_metrics(whole, obs)
+    tw, _ = truth_metrics(windowed, obs.truth)
+    t1, _ = truth_metrics(whole, obs.truth)
+    for key in ("reconstruction.hand_2d_px_mean", "reconstruction.hand_2d_px_p95"):
+        assert mw[key] < WINDOW_ACCURACY_RATIO * m1[key]
+    assert tw["truth.fingertip_mm_mean"] < WINDOW_ACCURACY_RATIO * t1["truth.fingertip_mm_mean"]
+    # Blended seams: no acceleration spike beyond what one solve has anywhere.
+    assert (
+        mw["reconstruction.accel_mm_max"]
+        < WINDOW_ACCURACY_RATIO * m1["reconstruction.accel_mm_max"]
+    )
+
+
 def test_bad_options_and_inputs_are_named() -> None:
+    with pytest.raises(ConfigError, match="window_frames"):
+        Unified(RigHumanModel(), window_frames=4)
+    with pytest.raises(ConfigError, match="window_overlap"):
+        Unified(RigHumanModel(), window_frames=60, window_overlap=30)
     with pytest.raises(ConfigError, match="robust"):
         Unified(RigHumanModel(), robust="tukey")
     with pytest.raises(ConfigError, match="human model"):
