@@ -135,7 +135,11 @@ _KP = {name: i for i, name in enumerate(BODY_KEYPOINTS)}
 
 MIN_SEGMENT = 1e-3  # [m] shorter measured segments are rejected as degenerate
 PLANE_EPS = 1e-9  # below this the flexion plane of a straight finger is undefined
-FIT_POLISH_ITERATIONS = 100  # LBFGS iterations of the batched polish in fit_to_landmarks
+# LBFGS iterations of the batched polish in fit_to_landmarks. 30, not 100: the unified
+# reconstruction (the fit's consumer in a run) re-optimises every frame from it, and its
+# Table I figures on the 16 demo sequences are the same either way (hand 2D 3.08/6.18 vs
+# 3.08/6.23 px, fingertip 40.1 vs 40.2 mm), while the polish was over half its time.
+FIT_POLISH_ITERATIONS = 30
 # Clavicle rolls about the neck->shoulder line tried by the closed-form fit [rad].
 POLISH_TOLERANCE = 2e-4  # [m] frames whose worst closed-form landmark error is below this
 # (squared, summed over the frame) skip the polish
