@@ -40,6 +40,7 @@ so that a repairer can regenerate the landmarks through the same model
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -471,7 +472,7 @@ class Unified(Reconstructor):
                 continue
             for v in variables:
                 v.requires_grad_(True)
-            values.append(_lbfgs(lambda h=hand_stage: objective(h), variables, iterations))
+            values.append(_lbfgs(functools.partial(objective, hand_stage), variables, iterations))
         return arms.detach(), hands.detach(), (cam_scaled * sc.cam_m).detach(), values
 
     # Stage 2 (hands released) runs for the full objective; the video-level baseline
@@ -573,7 +574,14 @@ def _blend(
 def _slice_evidence(ev: _Evidence, a: int, b: int) -> _Evidence:
     """Frames ``a:b`` of every per-frame field (the intrinsics are shared)."""
     return _Evidence(
-        *(x if name == "K" else x[a:b] for name, x in zip(ev._fields, ev, strict=True))
+        K=ev.K,
+        body_2d=ev.body_2d[a:b],
+        body_w=ev.body_w[a:b],
+        hand_2d=ev.hand_2d[a:b],
+        hand_w=ev.hand_w[a:b],
+        local=ev.local[a:b],
+        local_w=ev.local_w[a:b],
+        hand_conf=ev.hand_conf[a:b],
     )
 
 
@@ -677,7 +685,10 @@ def regenerate(model: HumanModel, params: Mapping[str, np.ndarray]) -> HumanLand
         for k, v in params.items()
         if k not in NON_MODEL_KEYS and not k.startswith(SHAPE_PREFIX)
     }
-    with torch.no_grad():
+    # One thread, as in the optimisation: a long sequence's ops are big enough for torch
+    # to split them over two, which is ~8x slower here (10,000 rig frames: 0.14 s on one
+    # thread, 1.1-1.5 s on two, on this 2-core machine).
+    with torch.no_grad(), _torch_threads(1):
         lm = model.forward(inputs)
     cam = torch.as_tensor(params.get(CAM_INCREMENTS, np.zeros((lm.body.shape[0], 3))), dtype=dtype)
     return HumanLandmarks(body=lm.body + cam[:, None], hands=lm.hands + cam[:, None, None])
