@@ -8,6 +8,12 @@ untimed passes and ``--repeats`` timed ones; the figure is the median::
 
     python benchmarks/reconstruction.py
     python benchmarks/reconstruction.py --frames 100,300,1000 --repeats 3 --out x.json
+
+``--accuracy`` instead reconstructs the 16 demo sequences (realistic perception) once and
+prints the Table I figures, averaged over sequences, with the throughput: the check that a
+speed change keeps the accuracy::
+
+    python benchmarks/reconstruction.py --accuracy --out accuracy.json
 """
 
 from __future__ import annotations
@@ -17,9 +23,11 @@ import json
 import os
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from retarget_framework.metrics_reconstruction import reconstruction_metrics, truth_metrics
 from retarget_plugins.human.rig import RigHumanModel
 from retarget_plugins.observers.demo import DemoObserver
 from retarget_plugins.stages.repair import RoundTrip
@@ -51,13 +59,53 @@ def measure(frames: int, warmup: int, repeats: int) -> dict[str, float]:
     }
 
 
+ACCURACY_KEYS = (
+    "reconstruction.hand_2d_px_mean",
+    "reconstruction.hand_2d_px_p95",
+    "truth.fingertip_mm_mean",
+    "truth.wrist_mm_mean",
+    "reconstruction.accel_mm_p95",
+)
+
+
+def accuracy() -> dict[str, Any]:
+    """Table I figures of ``reconstruction=unified`` on every demo sequence (realistic)."""
+    per_sequence: dict[str, dict[str, float]] = {}
+    seconds, frames = 0.0, 0
+    for name in DemoObserver(sequence="all").sequences():
+        obs = DemoObserver(sequence=name, perception="realistic").observe(name)
+        start = time.perf_counter()
+        motion = Unified(RigHumanModel()).reconstruct(obs)
+        seconds += time.perf_counter() - start
+        frames += obs.frames
+        m, _ = reconstruction_metrics(motion, obs)
+        t, _ = truth_metrics(motion, obs.truth)
+        per_sequence[name] = {k: float({**m, **t}[k]) for k in ACCURACY_KEYS}
+    mean = {k: float(np.mean([r[k] for r in per_sequence.values()])) for k in ACCURACY_KEYS}
+    return {"mean": mean, "frames": frames, "seconds": seconds, "sequences": per_sequence}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", default="100,300,1000", help="comma-separated lengths")
     parser.add_argument("--warmup", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", type=Path, default=None, help="write the results as JSON")
+    parser.add_argument(
+        "--accuracy", action="store_true", help="Table I figures on the 16 demo sequences"
+    )
     args = parser.parse_args()
+    if args.accuracy:
+        result = accuracy()
+        print(
+            f"unified reconstruction, 16 demo sequences, {result['frames']} frames, "
+            f"{result['frames'] / result['seconds']:.1f} frames/s; mean over sequences:"
+        )
+        for key, value in result["mean"].items():
+            print(f"  {key}: {value:.3f}")
+        if args.out is not None:
+            args.out.write_text(json.dumps(result, indent=2))
+        return
     rows = [measure(int(n), args.warmup, args.repeats) for n in args.frames.split(",")]
     per_frame0 = rows[0]["reconstruct_s"] / rows[0]["frames"]
     print(f"unified reconstruction, {SEQUENCE!r}, realistic perception, {os.cpu_count()} cores")
