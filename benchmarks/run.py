@@ -9,7 +9,8 @@ that records each stage, on fixed workloads:
 - ``scaling``: one demo sequence stretched in time (``observer.frames_scale``) to about
   1,000 and 10,000 frames, every stage timed and its peak traced memory recorded;
 - ``video``: end to end from a video file (``observer=video``) when that observer is
-  registered: perception's time against everything after it.
+  registered: perception's time (MediaPipe, its cache disabled) against everything after
+  it.
 
 Each configuration gets ``--warmup`` untimed runs, then ``--repeats`` timed ones; a
 stage's figure is the median over repeats of its total time on the workload, with the
@@ -53,10 +54,18 @@ BASE_SINKS = ("trajectory", "metrics", "report", "frame_errors")  # the default 
 
 
 class StageClock:
-    """Duck-types the engine's clock: seconds per stage, optionally peak traced memory."""
+    """Duck-types the engine's clock: wall and main-process CPU seconds per stage,
+    optionally peak traced memory.
+
+    CPU seconds are what a stage computing in this process costs whatever else the
+    machine runs (its wall time on a shared 2-core machine also counts waiting for a
+    core); a stage working in child processes (the solver pool) shows only its
+    coordination there.
+    """
 
     def __init__(self, trace_memory: bool = False) -> None:
         self.seconds: dict[str, float] = defaultdict(float)
+        self.cpu_seconds: dict[str, float] = defaultdict(float)
         self.peak_bytes: dict[str, int] = defaultdict(int)
         self.trace_memory = trace_memory
 
@@ -65,11 +74,12 @@ class StageClock:
         if self.trace_memory:
             tracemalloc.reset_peak()
             base = tracemalloc.get_traced_memory()[0]
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.process_time()
         try:
             yield
         finally:
             self.seconds[name] += time.perf_counter() - start
+            self.cpu_seconds[name] += time.process_time() - cpu_start
             if self.trace_memory:
                 peak = tracemalloc.get_traced_memory()[1] - base
                 self.peak_bytes[name] = max(self.peak_bytes[name], peak)
@@ -120,12 +130,13 @@ def measure(overrides: list[str], warmup: int, repeats: int, memory: bool = Fals
     pipe, settings = build(overrides)
     for _ in range(warmup):
         run_once(pipe, settings)
-    runs = []
+    runs, cpu_runs = [], []
     frames = 0
     cpu_start = time.process_time()
     for _ in range(repeats):
         clock, frames = run_once(pipe, settings)
         runs.append(clock.seconds)
+        cpu_runs.append(clock.cpu_seconds)
     cpu = time.process_time() - cpu_start
     stages = {}
     for stage in STAGES:
@@ -136,6 +147,7 @@ def measure(overrides: list[str], warmup: int, repeats: int, memory: bool = Fals
             "median_s": median,
             "iqr_s": q3 - q1,
             "frames_per_s": frames / median if median > 0 else float("inf"),
+            "cpu_median_s": float(np.median([r[stage] for r in cpu_runs])),
         }
     retarget = np.array([sum(r[s] for s in RETARGETING) for r in runs])
     after = np.array([sum(r[s] for s in AFTER_PERCEPTION) for r in runs])
@@ -151,6 +163,7 @@ def measure(overrides: list[str], warmup: int, repeats: int, memory: bool = Fals
         },
         "after_perception_s": float(np.median(after)),
         "main_process_cpu_s_per_repeat": cpu / repeats,
+        "load_average_after": os.getloadavg() if hasattr(os, "getloadavg") else None,
     }
     if memory:
         tracemalloc.start()
@@ -241,10 +254,13 @@ def scaling_workload(args: argparse.Namespace) -> dict:
             per_frame_large = large["stages"][stage]["median_s"] / large["frames"]
             mem_small = small["peak_traced_bytes"][stage] / small["frames"]
             mem_large = large["peak_traced_bytes"][stage] / large["frames"]
+            cpu_small = small["stages"][stage]["cpu_median_s"] / small["frames"]
+            cpu_large = large["stages"][stage]["cpu_median_s"] / large["frames"]
             ratios[stage] = {
                 "time_per_frame_ratio": per_frame_large / per_frame_small
                 if per_frame_small
                 else None,
+                "cpu_time_per_frame_ratio": cpu_large / cpu_small if cpu_small else None,
                 "memory_per_frame_ratio": mem_large / mem_small if mem_small else None,
             }
         out[f"ratios_{solver}"] = ratios
@@ -264,12 +280,16 @@ def video_workload(args: argparse.Namespace) -> dict:
             f"+solver={FAST_SOLVER}",
             "observer=video",
             f"observer.path={path}",
+            # Perception's own time is MediaPipe's: its cache would make "observe" a file
+            # read (0.01 s) and the fraction meaningless, so every repeat recomputes it.
+            "observer.cache=false",
         ],
         args.warmup,
         args.repeats,
     )
     observe = r["stages"]["observe"]["median_s"]
     r["after_perception_fraction"] = r["after_perception_s"] / observe if observe else None
+    r["after_perception_s_by_stage"] = {s: r["stages"][s]["median_s"] for s in AFTER_PERCEPTION}
     return r
 
 
@@ -303,7 +323,7 @@ def markdown(results: dict) -> str:
             "",
             "| configuration | "
             + " | ".join(STAGES)
-            + " | retargeting (targets+ik+hands+filter) |",
+            + " | retargeting (targets+ik+hands+clearance+filter) |",
             "|---" * (len(STAGES) + 2) + "|",
         ]
         upstream = " ".join(demo["upstream"])
@@ -339,18 +359,33 @@ def markdown(results: dict) -> str:
                 f"`{scaling['sequence']}` stretched in time",
                 "",
                 "| stage | s (small) | s (large) | time/frame ratio (≤ 1.15 = linear) "
+                "| CPU s (small) | CPU s (large) | CPU time/frame ratio "
                 "| peak MiB (small) | peak MiB (large) | memory/frame ratio |",
-                "|---|---|---|---|---|---|---|",
+                "|---" * 10 + "|",
             ]
             for stage in STAGES:
                 time_ratio = ratios[stage]["time_per_frame_ratio"]
+                cpu_ratio = ratios[stage].get("cpu_time_per_frame_ratio")
                 memory_ratio = ratios[stage]["memory_per_frame_ratio"]
                 lines.append(
                     f"| {stage} | {small['stages'][stage]['median_s']:.3f} | "
                     f"{large['stages'][stage]['median_s']:.3f} | {ratio(time_ratio)} | "
+                    f"{small['stages'][stage].get('cpu_median_s', float('nan')):.3f} | "
+                    f"{large['stages'][stage].get('cpu_median_s', float('nan')):.3f} | "
+                    f"{ratio(cpu_ratio)} | "
                     f"{small['peak_traced_bytes'][stage] / 2**20:.1f} | "
                     f"{large['peak_traced_bytes'][stage] / 2**20:.1f} | {ratio(memory_ratio)} |"
                 )
+            lines.append(
+                "\nCPU: main-process CPU seconds (robust to other load on the machine; the "
+                "solver pool's workers are not counted). Load average after the small and "
+                "large runs: "
+                + "; ".join(
+                    ", ".join(f"{x:.1f}" for x in run.get("load_average_after") or ())
+                    for run in (small, large)
+                )
+                + "."
+            )
             lines.append("")
     video = results.get("video")
     if video:
@@ -362,9 +397,18 @@ def markdown(results: dict) -> str:
             obs = video["stages"]["observe"]["median_s"]
             share = 100 * video["after_perception_fraction"]
             lines.append(
-                f"{video['frames']} frames: perception (observe) {obs:.2f} s, every stage after "
-                f"it {video['after_perception_s']:.2f} s = {share:.1f}% of perception."
+                f"{video['frames']} frames: perception (observe: MediaPipe, cache disabled) "
+                f"{obs:.2f} s, every stage after it {video['after_perception_s']:.2f} s = "
+                f"{share:.1f}% of perception."
             )
+            by_stage = video.get("after_perception_s_by_stage", {})
+            if by_stage:
+                lines.append("")
+                lines.append(
+                    "After perception, by stage: "
+                    + ", ".join(f"{k} {v:.3f} s" for k, v in by_stage.items())
+                    + "."
+                )
         lines.append("")
     return "\n".join(lines)
 
