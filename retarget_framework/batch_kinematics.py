@@ -194,8 +194,14 @@ class BatchKinematics:
             "about a fixed axis; batched kinematics supports those two"
         )
 
-    def poses(self, q_arms: FloatArray, jacobians: bool = False) -> BatchPoses:
-        """World placements of the F frames at arm configurations (N, A), Jacobians if asked."""
+    def poses(
+        self, q_arms: FloatArray, jacobians: bool = False, roles: tuple[str, ...] = FRAME_ROLES
+    ) -> BatchPoses:
+        """World placements of the F frames at arm configurations (N, A), Jacobians if asked.
+
+        ``roles`` limits the Jacobians to those frame roles (the rows of other frames are
+        zero): a solver stage that never differentiates the palm does not pay for it.
+        """
         q_arms = np.asarray(q_arms, dtype=np.float64)
         N = q_arms.shape[0]
         Rs: list[FloatArray] = []  # (N, 3, 3) per node
@@ -249,7 +255,10 @@ class BatchKinematics:
                 axis_world[:, a] = (Rs[n].reshape(-1, 3) @ self._arm_axis[a]).reshape(N, 3)
                 origin[:, a] = ps[n]
         jac = np.zeros((N, F, 6, A))
+        wanted = {frame_index(role, side) for role in roles for side in range(N_HANDS)}
         for k, (cols, revolute) in enumerate(self._support_columns):
+            if k not in wanted:
+                continue
             axes = axis_world[:, cols]  # (N, c, 3)
             lever = position[:, k, None, :] - origin[:, cols]
             lin = np.empty_like(axes)

@@ -15,12 +15,14 @@ from __future__ import annotations
 import itertools
 import multiprocessing
 import os
+import weakref
 from abc import abstractmethod
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from retarget_framework.errors import ConfigError, SolverError
 from retarget_framework.objective import (
@@ -40,6 +42,7 @@ STAGE_NAMES = ("arm", "bilateral", "palm", "full")
 LIMIT_SLACK_RAD = 1e-9  # a candidate further outside the limits than this is invalid [rad]
 TIE_BREAK_PER_RAD2 = 1e-6  # preference for configurations near the reference [cost / rad²]
 COST_TIE = 1e-9  # candidates within this of the best cost are ties [cost]
+BRANCH_DISTINCT_RAD = 0.05  # stage-1 arms closer than this (max joint gap) are one branch
 
 
 @dataclass
@@ -53,7 +56,15 @@ class SolverConfig:
         library_size: joint-space samples per robot in the start library.
         max_iterations: iteration budget per stage.
         tolerance: stop when the cost decreases by less than this [cost].
+        screen_tolerance: the same for stage 1, which runs from every candidate only to
+            find each arm's branch (stages 2-4 refine the kept branches, stage 4 with all
+            joints and terms at ``tolerance``), so it need not converge as tightly [cost].
         bilateral: run stage 2 (the bilateral relation) on bilateral frames.
+        branches: arm branches per side carried past stage 1: the best stage-1 fit of
+            each arm, plus up to ``branches - 1`` distinct alternatives per side whose
+            stage-1 cost is within ``branch_tolerance`` of it (see :func:`branch_starts`).
+        branch_tolerance: stage-1 cost gap within which an alternative branch is kept
+            [cost]; 1e-3 ≈ a 1.8° direction residual.
         seed: seed of the start library (the same library for every frame).
         workers: processes solving frame chunks in parallel; 0 = automatic (one per
             available core, as long as every worker gets enough frames to pay for its
@@ -65,7 +76,10 @@ class SolverConfig:
     library_size: int = 2048
     max_iterations: int = 40
     tolerance: float = 1e-10
+    screen_tolerance: float = 1e-6
     bilateral: bool = True
+    branches: int = 2
+    branch_tolerance: float = 1e-3
     seed: int = 0
     workers: int = 0
 
@@ -74,6 +88,11 @@ class Stage(NamedTuple):
     name: str
     terms: tuple[str, ...]
     free: np.ndarray  # (A,) bool: joints this stage may move
+
+
+def stage_tolerance(config: SolverConfig, name: str) -> float:
+    """Cost decrease below which stage ``name`` stops (stage 1 screens: looser)."""
+    return config.screen_tolerance if name == STAGE_NAMES[0] else config.tolerance
 
 
 def plan_stages(objective: FrameObjective, ft: FrameTargets, bilateral: bool) -> list[Stage]:
@@ -202,7 +221,11 @@ class StartLibrary:
         )
         for lam, sq, library, target in terms:
             if target is not None:
-                cost += lam * (sq[None] - 2.0 * np.einsum("shk,thk->tsh", library, target))
+                # l·t for every (frame, entry, side): one (T, 3) @ (3, S) product per side.
+                dot = np.stack(
+                    [target[:, h] @ library[:, h].T for h in range(N_HANDS)], axis=-1
+                )  # (T, S, H)
+                cost += lam * (sq[None] - 2.0 * dot)
         k = max(0, min(k, cost.shape[1]))
         if k == 0:
             return np.zeros((T, 0, N_HANDS), dtype=np.int64)
@@ -247,12 +270,81 @@ class StartLibrary:
         return out
 
 
+def branch_starts(
+    q: FloatArray,
+    side_cost: FloatArray,
+    valid: np.ndarray,
+    side_mask: np.ndarray,
+    q_ref: FloatArray,
+    branches: int,
+    tolerance: float,
+) -> tuple[FloatArray, np.ndarray]:
+    """Starts for stages 2-4 from the stage-1 results of every candidate, for T frames.
+
+    Stage 1 fits each arm to its own direction and elbow targets: its objective is a sum
+    of one term per arm, so the best stage-1 configuration takes each arm from the
+    candidate that fitted *that arm* best. That combination is always kept. An arm's
+    stage-1 fit does not decide everything: the palm (stage 3) and the joint refinement
+    (stage 4) may prefer another branch that fits the arm about as well (a nearly straight
+    arm's twist, an elbow-up/elbow-down pair). So up to ``branches - 1`` alternatives per
+    arm are kept too, each within ``tolerance`` of that arm's best stage-1 cost and at
+    least :data:`BRANCH_DISTINCT_RAD` from the branches already kept (max joint gap), each
+    paired with the other arm's best. Most frames keep one start: the six candidates
+    converge to the same branch, and refining six copies of it would be wasted work.
+
+    Args:
+        q: (T, C, A) stage-1 configurations of C candidates.
+        side_cost: (T, C, H) each arm's stage-1 cost (with any tie-break already added).
+        valid: (T, C) candidates whose stage-1 result is finite and within limits.
+        side_mask: (H, A) joints of each arm.
+        q_ref: (A,) reference configuration (the joints of an inactive arm).
+        branches: branches kept per arm (≥ 1).
+        tolerance: stage-1 cost gap of an alternative [cost].
+
+    Returns:
+        starts (T, B, A) with B = 1 + H (branches - 1), and used (T, B): which starts exist
+        (the first exists where any candidate is valid).
+    """
+    T, C, A = q.shape
+    H = side_mask.shape[0]
+    cost = np.where(valid[..., None], side_cost, np.inf)
+    order = np.argsort(cost, axis=1, kind="stable")  # (T, C, H): best first, ties by index
+    frames = np.arange(T)
+    base = np.broadcast_to(q_ref, (T, A)).copy()
+    for side in range(H):
+        mask = side_mask[side]
+        base[:, mask] = q[frames, order[:, 0, side]][:, mask]
+    starts = [base]
+    used = [valid.any(axis=1)]
+    for side in range(H):
+        mask = side_mask[side]
+        best = order[:, 0, side]
+        limit = cost[frames, best, side] + tolerance
+        kept = [q[frames, best][:, mask]]  # (T, a) per kept branch
+        for _ in range(branches - 1):
+            pick = np.full(T, -1)
+            for j in range(1, C):
+                cand = order[:, j, side]
+                q_cand = q[frames, cand][:, mask]
+                ok = (pick < 0) & np.isfinite(cost[frames, cand, side])
+                ok &= cost[frames, cand, side] <= limit
+                for q_kept in kept:
+                    ok &= np.max(np.abs(q_cand - q_kept), axis=1) > BRANCH_DISTINCT_RAD
+                pick = np.where(ok, cand, pick)
+            alternative = base.copy()
+            alternative[:, mask] = q[frames, np.maximum(pick, 0)][:, mask]
+            kept.append(np.where((pick >= 0)[:, None], alternative[:, mask], np.nan))
+            starts.append(alternative)
+            used.append(pick >= 0)
+    return np.stack(starts, axis=1), np.stack(used, axis=1)
+
+
 def _unit(v: FloatArray) -> FloatArray:
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     return v / np.maximum(n, 1e-12)
 
 
-_POOL_TASK: tuple[ChunkedIKSolver, GeometricTargets, RobotKinematics] | None = None
+_WORKER_STATE: tuple[ChunkedIKSolver, RobotKinematics] | None = None
 
 
 def available_cores() -> int:
@@ -262,14 +354,23 @@ def available_cores() -> int:
     return os.cpu_count() or 1
 
 
-def _solve_chunk_in_worker(bounds: tuple[int, int]) -> IKResult:
-    """Pool task: the forked worker inherited the solver, targets and robot."""
+def _init_worker(solver: ChunkedIKSolver, robot: RobotKinematics) -> None:
+    """Pool initializer. The pool forks, so ``solver`` and ``robot`` arrive as copies of the
+    parent's memory (nothing is pickled): the solver's per-robot state built in
+    :meth:`ChunkedIKSolver.setup` comes with them."""
     from retarget_framework import progress as progress_module
 
-    assert _POOL_TASK is not None, "the pool must be forked after _POOL_TASK is set"
+    global _WORKER_STATE
     progress_module.set_enabled(False)
-    solver, targets, robot = _POOL_TASK
-    return solver.solve_range(targets, robot, *bounds)
+    threadpool_limits(limits=1, user_api="blas")  # for the worker's lifetime (see solve)
+    _WORKER_STATE = (solver, robot)
+
+
+def _solve_chunk_in_worker(targets: GeometricTargets, start: int, stop: int) -> IKResult:
+    """Pool task: frames ``start:stop`` of ``targets`` with the worker's solver."""
+    assert _WORKER_STATE is not None, "the pool initializer sets the worker's solver"
+    solver, robot = _WORKER_STATE
+    return solver.solve_range(targets, robot, start, stop)
 
 
 def _concatenate(parts: list[IKResult]) -> IKResult:
@@ -300,15 +401,19 @@ class ChunkedIKSolver(IKSolver):
     Attributes:
         config: the :class:`SolverConfig` (or a subclass).
         min_frames_per_worker: frames a worker must get before a second process pays for
-            its start-up (fork, result transfer) under ``workers=0``.
+            handing it work (pickling the targets and the result) under ``workers=0``.
+            The pool is forked once and kept for the following sequences of the same
+            robot and settings, so its start-up is paid once per run, not per sequence.
         chunks_per_worker: frame chunks handed to each process; more chunks balance
             frames of unequal cost, fewer keep a vectorised solver's batches large.
     """
 
-    min_frames_per_worker = 48
+    min_frames_per_worker = 16
     chunks_per_worker = 4
 
     def __init__(self, config: SolverConfig | None = None, **overrides: object) -> None:
+        self._pool: ProcessPoolExecutor | None = None
+        self._pool_key: tuple[object, ...] | None = None
         self.config = config if config is not None else SolverConfig()
         for key, value in overrides.items():
             if not hasattr(self.config, key):
@@ -325,9 +430,17 @@ class ChunkedIKSolver(IKSolver):
             ("candidates", c.candidates, 1),
             ("library_size", c.library_size, 1),
             ("workers", c.workers, 0),
+            ("branches", c.branches, 1),
         ):
             if value < least:
                 raise ConfigError(f"solver.{name} must be >= {least}, got {value}")
+        for name, tol in (
+            ("branch_tolerance", c.branch_tolerance),
+            ("tolerance", c.tolerance),
+            ("screen_tolerance", c.screen_tolerance),
+        ):
+            if not tol >= 0.0:
+                raise ConfigError(f"solver.{name} must be >= 0, got {tol}")
 
     @abstractmethod
     def solve_range(
@@ -353,7 +466,13 @@ class ChunkedIKSolver(IKSolver):
         return max(1, min(available_cores(), frames // self.min_frames_per_worker))
 
     def solve(self, targets: GeometricTargets, robot: RobotKinematics) -> IKResult:
-        global _POOL_TASK
+        # The solvers' linear algebra is many tiny systems (A×A per frame), where BLAS
+        # threads only add synchronisation (measured: 2 threads took 1.9× the CPU time of
+        # one for the same result). The cores go to the worker processes instead.
+        with threadpool_limits(limits=1, user_api="blas"):
+            return self._solve(targets, robot)
+
+    def _solve(self, targets: GeometricTargets, robot: RobotKinematics) -> IKResult:
         self.check_config()
         self.setup(robot)
         T = targets.frames
@@ -362,21 +481,58 @@ class ChunkedIKSolver(IKSolver):
             return self.solve_range(targets, robot, 0, T)
         edges = np.linspace(0, T, min(T, workers * self.chunks_per_worker) + 1).round().astype(int)
         bounds = [(int(a), int(b)) for a, b in itertools.pairwise(edges) if b > a]
-        _POOL_TASK = (self, targets, robot)
+        pool = self._pool_for(robot, workers)
+        futures = [pool.submit(_solve_chunk_in_worker, targets, a, b) for a, b in bounds]
         try:
-            context = multiprocessing.get_context("fork")
-            with ProcessPoolExecutor(workers, mp_context=context) as pool:
-                parts = list(
-                    progress(
-                        pool.map(_solve_chunk_in_worker, bounds),
-                        desc=f"ik {type(self).__name__} ({workers} workers)",
-                        unit="chunk",
-                        total=len(bounds),
-                    )
+            parts = [
+                f.result()
+                for f in progress(
+                    futures,
+                    desc=f"ik {type(self).__name__} ({workers} workers)",
+                    unit="chunk",
+                    total=len(bounds),
                 )
-        finally:
-            _POOL_TASK = None
+            ]
+        except BaseException:
+            self.close()  # a failed or interrupted pool is not reused
+            raise
         return _concatenate(parts)
+
+    def _pool_for(self, robot: RobotKinematics, workers: int) -> ProcessPoolExecutor:
+        """The worker pool for ``robot`` and the current settings, forked on first use.
+
+        Forking copies the solver after :meth:`setup`, so workers start with the robot
+        model, objective and start library already built. A change of robot, settings or
+        worker count replaces the pool (the old workers hold the old state).
+        """
+        key = (id(robot), workers, repr(self.config))
+        if self._pool is not None and self._pool_key == key:
+            return self._pool
+        self.close()
+        pool = ProcessPoolExecutor(
+            workers,
+            mp_context=multiprocessing.get_context("fork"),
+            initializer=_init_worker,
+            initargs=(self, robot),
+        )
+        self._pool, self._pool_key = pool, key
+        self._pool_finalizer = weakref.finalize(self, pool.shutdown, wait=False)
+        return pool
+
+    def close(self) -> None:
+        """Stop the worker pool, if any (also done when the solver is garbage-collected
+        and at interpreter exit)."""
+        pool, self._pool, self._pool_key = self._pool, None, None
+        if pool is not None:
+            self._pool_finalizer.detach()
+            pool.shutdown(wait=True, cancel_futures=True)
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Copies (deepcopy, pickling to a launcher) get no pool: processes do not copy.
+        state = self.__dict__.copy()
+        state.pop("_pool_finalizer", None)
+        state["_pool"] = state["_pool_key"] = None
+        return state
 
 
 class FrameIKSolver(ChunkedIKSolver):
@@ -414,44 +570,69 @@ class FrameIKSolver(ChunkedIKSolver):
     ) -> tuple[FloatArray, float, bool, FloatArray]:
         """Best valid candidate: (q (A,), residual, converged, stage residuals (4,)).
 
-        Among candidates within :data:`COST_TIE` of the lowest cost, the one nearest the
-        reference wins, so symmetric branches are resolved the same way on every frame.
-        When both arms are active, one more start is tried: each arm taken from the
-        candidate that fitted that arm best. Candidate ``k`` pairs both arms' ``k``-th
-        library entries, so without it a frame whose arms find their right branch in
-        different candidates ends with one arm in a local minimum.
+        Stage 1 runs from every initialization candidate; stages 2-4 run from the arm
+        branches :func:`branch_starts` keeps (per arm, the best stage-1 fit and close
+        distinct alternatives). Among final configurations within :data:`COST_TIE` of the
+        lowest cost, the one nearest the reference wins, so symmetric branches are
+        resolved the same way on every frame.
         """
         robot = objective.robot
         q_ref = robot.reference_commands[: robot.arm_dof]
-        best: tuple[FloatArray, float, FloatArray, bool] | None = None
-        best_key = (np.inf, np.inf)
-        w_select = TIE_BREAK_PER_RAD2
         stages = plan_stages(objective, ft, self.config.bilateral)
-        finals: list[FloatArray] = []
+        first, rest = stages[0], stages[1:]
 
-        def run(q0: FloatArray) -> None:
-            nonlocal best, best_key
-            q = q0.copy()
-            per_stage = np.full(len(STAGE_NAMES), np.nan)
-            converged = False
-            for stage in stages:
-                if stage.name == "palm":
-                    q = library.best_distal(q, ft)
-                q, converged = self.run_stage(objective, q, ft, stage)
-                per_stage[STAGE_NAMES.index(stage.name)] = objective.cost(q, ft)
-            valid = bool(
+        def within_limits(q: FloatArray) -> bool:
+            return bool(
                 np.all(np.isfinite(q))
                 and np.all(q >= robot.arm_lower - LIMIT_SLACK_RAD)
                 and np.all(q <= robot.arm_upper + LIMIT_SLACK_RAD)
             )
-            if not valid:
-                return
-            finals.append(q)
+
+        q1 = np.array(  # (C, A): stage 1 from every candidate
+            [
+                self.run_stage(objective, q0, ft, first)[0]
+                for q0 in library.proximal_starts(ft, self.config.candidates)
+            ]
+        )
+        valid = np.array([within_limits(q) for q in q1])
+        side_cost = np.zeros((len(q1), N_HANDS))
+        for side in range(N_HANDS):
+            one_side = ft._replace(active=np.arange(N_HANDS) == side)
+            mask = objective.side_mask[side]
+            for k, q in enumerate(q1):
+                side_cost[k, side] = objective.cost(q, one_side, first.terms) + (
+                    TIE_BREAK_PER_RAD2 * float(np.sum((q[mask] - q_ref[mask]) ** 2))
+                )
+        starts, used = branch_starts(
+            q1[None],
+            side_cost[None],
+            valid[None],
+            objective.side_mask,
+            q_ref,
+            self.config.branches,
+            self.config.branch_tolerance,
+        )
+        best: tuple[FloatArray, float, FloatArray, bool] | None = None
+        best_key = (np.inf, np.inf)
+        for q0, exists in zip(starts[0], used[0], strict=True):
+            if not exists:
+                continue
+            q = q0.copy()
+            per_stage = np.full(len(STAGE_NAMES), np.nan)
+            per_stage[0] = objective.cost(q, ft)
+            converged = False
+            for stage in rest:
+                if stage.name == "palm":
+                    q = library.best_distal(q, ft)
+                q, converged = self.run_stage(objective, q, ft, stage)
+                per_stage[STAGE_NAMES.index(stage.name)] = objective.cost(q, ft)
+            if not within_limits(q):
+                continue
             cost = float(per_stage[STAGE_NAMES.index(stages[-1].name)])  # the final q's cost
             # Rank by the objective plus the pull toward the reference: candidates that fit
             # the targets equally well (a straight arm's free twist) resolve like every frame.
             dist = float(np.sum((q - q_ref) ** 2))
-            key = (cost + w_select * dist, dist)
+            key = (cost + TIE_BREAK_PER_RAD2 * dist, dist)
             if (
                 best is None
                 or key[0] < best_key[0] - COST_TIE
@@ -459,18 +640,6 @@ class FrameIKSolver(ChunkedIKSolver):
             ):
                 best = (np.clip(q, robot.arm_lower, robot.arm_upper), cost, per_stage, converged)
                 best_key = key
-
-        for q0 in library.proximal_starts(ft, self.config.candidates):
-            run(q0)
-        if len(finals) > 1 and bool(np.all(ft.active)):
-            mixed = q_ref.copy()
-            for side in range(N_HANDS):
-                one_side = ft._replace(active=np.arange(N_HANDS) == side)
-                side_costs = [objective.cost(q, one_side) for q in finals]
-                mask = objective.side_mask[side]
-                mixed[mask] = finals[int(np.argmin(side_costs))][mask]
-            if not any(np.array_equal(mixed, q) for q in finals):
-                run(mixed)
         if best is None or not np.isfinite(best[1]):
             # Every candidate failed, or the frame's targets are not finite: one bad frame
             # must not abort the sequence. It holds the reference configuration, flagged

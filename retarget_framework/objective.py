@@ -20,6 +20,7 @@ term                  residual                                    units
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -104,11 +105,11 @@ def frame_targets(targets: GeometricTargets, t: int) -> FrameTargets:
 
 def _unit_jacobian(v: FloatArray, Jv: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Unit vector n = v/|v| and dn/dq = (I - n nᵀ) Jv / |v|."""
-    norm = float(np.linalg.norm(v))
+    norm = math.sqrt(float(v @ v))
     if norm < EPS_LENGTH:
         return np.zeros(3), np.zeros_like(Jv)
     n = v / norm
-    return n, (Jv - np.outer(n, n @ Jv)) / norm
+    return n, (Jv - n[:, None] * (n @ Jv)) / norm
 
 
 class FrameObjective:
@@ -144,6 +145,8 @@ class FrameObjective:
         # not wander from frame to frame with the noise in the targets.
         self.q_anchor = robot.reference_commands[: robot.arm_dof].copy()
         self.shoulder_width = robot.shoulder_width
+        self._zero_3A = np.zeros((3, robot.arm_dof))
+        self._eye_A = np.eye(robot.arm_dof)  # regularization Jacobian: columns masked by free
 
     # -- kinematics -----------------------------------------------------------------------
     def _kinematics(self, q_arms: FloatArray, jacobians: bool) -> None:
@@ -193,16 +196,18 @@ class FrameObjective:
         rows: list[FloatArray] = []
         jac_rows: list[FloatArray] = []
         A = self.robot.arm_dof
-        zero = np.zeros((3, A))
+        zero = self._zero_3A
 
+        # Called ~10⁵ times per sequence by the per-frame solvers: plain float math and
+        # no shape normalisation (every caller passes (k,) residuals and (k, A) blocks).
         def add(r: FloatArray, J: FloatArray | None, weight: float) -> None:
             if weight <= 0.0:
                 return
-            s = np.sqrt(weight)
-            rows.append(s * np.atleast_1d(r))
+            s = math.sqrt(weight)
+            rows.append(s * r)
             if jacobians:
                 assert J is not None
-                jac_rows.append(s * np.atleast_2d(J))
+                jac_rows.append(s * J)
 
         wrists: dict[int, tuple[FloatArray, FloatArray | None]] = {}
         for side in (LEFT, RIGHT):
@@ -221,18 +226,18 @@ class FrameObjective:
                 add(u - ft.upper_arm[side], Ju, w.upper_arm)
             if "forearm" in terms and ft.forearm is not None:
                 add(f - ft.forearm[side], Jf, w.forearm)
-            c = float(np.clip(u @ f, -1.0, 1.0))
+            c = min(1.0, max(-1.0, float(u @ f)))
             if "flexion" in terms and ft.flexion is not None:
-                theta = float(np.arccos(c))
-                sin_t = np.sqrt(max(0.0, 1.0 - c * c))
+                theta = math.acos(c)
+                sin_t = math.sqrt(max(0.0, 1.0 - c * c))
                 if sin_t > MIN_SIN_FLEXION:
                     Jtheta = -(f @ Ju + u @ Jf) / sin_t
                     add(np.array([theta - ft.flexion[side]]), Jtheta[None, :], w.flexion)
             if "bend" in terms and ft.bend_dir is not None and ft.bend_weight is not None:
                 g = f - c * u
-                Jg = Jf - np.outer(u, f @ Ju + u @ Jf) - c * Ju
+                Jg = Jf - u[:, None] * (f @ Ju + u @ Jf) - c * Ju
                 b, Jb = _unit_jacobian(g, Jg)
-                if np.linalg.norm(g) > MIN_SIN_FLEXION:
+                if math.sqrt(float(g @ g)) > MIN_SIN_FLEXION:
                     add(b - ft.bend_dir[side], Jb, w.bend * float(ft.bend_weight[side]))
             if "position" in terms and ft.wrist_position is not None:
                 add(pW - ft.wrist_position[side], JWl, w.position)
@@ -266,7 +271,7 @@ class FrameObjective:
             add(np.array([abs(dy) / d - ft.relation[0]]), Jx, w.bilateral_x * weight)
             add(np.array([dz / d - ft.relation[1]]), Jz, w.bilateral_y * weight)
         if regularize and w.regularization > 0.0:
-            add((q_arms - anchor) * free, np.diag(free.astype(np.float64)), w.regularization)
+            add((q_arms - anchor) * free, self._eye_A * free, w.regularization)
         r = np.concatenate(rows) if rows else np.zeros(0)
         if not jacobians:
             return r, None

@@ -30,7 +30,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from retarget_framework.batch_kinematics import BatchKinematics, frame_index
+from retarget_framework.batch_kinematics import FRAME_ROLES, BatchKinematics, frame_index
 from retarget_framework.geometry import EPS_LENGTH
 from retarget_framework.ik import (
     COST_TIE,
@@ -40,6 +40,8 @@ from retarget_framework.ik import (
     ChunkedIKSolver,
     SolverConfig,
     StartLibrary,
+    branch_starts,
+    stage_tolerance,
 )
 from retarget_framework.objective import (
     ALL_TERMS,
@@ -61,6 +63,7 @@ AT_LIMIT_RAD = 1e-12  # a joint this close to a bound is "at" it (as in ``pinocc
 CHUNK_FRAMES = 256  # frames solved together: bounds memory, keeps arrays in cache
 SMALL_ANGLE_RAD = 1e-6  # below this, log3/Jlog3 use their Taylor series [rad]
 NEAR_PI_RAD = 1e-6  # within this of π, log3 reads the axis from the symmetric part [rad]
+ARM_ROLE_TERMS = set(ARM_TERMS)  # terms that differentiate the shoulder, elbow and wrist
 STAGE_TERMS = {
     "arm": ARM_TERMS,
     "bilateral": (*ARM_TERMS, "bilateral"),
@@ -275,78 +278,138 @@ class BatchObjective:
         jacobians: bool = True,
     ) -> tuple[FloatArray, FloatArray | None]:
         """Residuals r (N, m) and, if asked, Jacobians (N, m, A); rows of weight 0 are 0."""
-        poses = self.kinematics.poses(q_arms, jacobians)
-        pos, rot, jac = poses.position, poses.rotation, poses.jacobian
+        r, J, _ = self.evaluate_blocks(q_arms, rt, terms, jacobians)
+        return r, J
+
+    def evaluate_blocks(
+        self,
+        q_arms: FloatArray,
+        rt: RowTargets,
+        terms: tuple[str, ...],
+        jacobians: bool = True,
+        blocks: frozenset[str] | None = None,
+    ) -> tuple[FloatArray, FloatArray | None, frozenset[str]]:
+        """:meth:`evaluate` with control of the residual layout.
+
+        A block (a term, both arms) that no row weighs is left out: its rows would be
+        exactly zero in every row's residual and normal equations (the absolute-position
+        terms of the relative-geometry method, the bilateral rows of one-arm frames).
+        ``blocks`` fixes which blocks are stacked instead, so that evaluations of
+        different row subsets share one layout (an LM stage carries trial Jacobians);
+        the blocks used are returned.
+        """
+        roles = tuple(
+            role
+            for role, used in (
+                ("shoulder", bool(ARM_ROLE_TERMS & set(terms))),
+                ("elbow", bool(ARM_ROLE_TERMS & set(terms))),
+                ("wrist", bool((ARM_ROLE_TERMS | {"bilateral"}) & set(terms))),
+                ("palm", "palm" in terms),
+            )
+            if used
+        )
+        poses = self.kinematics.poses(q_arms, jacobians, roles)
         N, A = q_arms.shape
+        H = N_HANDS
+        # Both arms at once: frame k = role · H + side, so the frame axis splits into
+        # (role, side); per-arm quantities are flattened to NH = N · H rows.
+        pos = poses.position.reshape(N, len(FRAME_ROLES), H, 3)
+        rot = poses.rotation.reshape(N, len(FRAME_ROLES), H, 3, 3)
+        jac = (
+            None if poses.jacobian is None else poses.jacobian.reshape(N, len(FRAME_ROLES), H, 6, A)
+        )
+        NH = N * H
         r_blocks: list[FloatArray] = []
         J_blocks: list[FloatArray] = []
-        zero = np.zeros((N, 3, A))
+        used: list[str] = []
+        zero = np.zeros((NH, 3, A))
 
-        def add(r: FloatArray, J: FloatArray | None, weight: FloatArray) -> None:
-            s = np.sqrt(weight)
-            on = s > 0.0
-            r_blocks.append(np.where(on[:, None], s[:, None] * r, 0.0))
+        def include(key: str, weight: FloatArray) -> bool:
+            if not (np.any(weight > 0.0) if blocks is None else key in blocks):
+                return False
+            used.append(key)
+            return True
+
+        def add(key: str, r: FloatArray, J: FloatArray | None, weight: FloatArray) -> None:
+            """Per-arm block: r (NH, k), J (NH, k, A), weight (N, H)."""
+            if not include(key, weight):
+                return
+            s = np.sqrt(weight).reshape(NH)
+            # Residuals and Jacobians are finite (targets NaN-free, unit vectors guarded),
+            # so s = 0 leaves a row exactly 0 without a select.
+            k = r.shape[1]
+            r_blocks.append((s[:, None] * r).reshape(N, H * k))
             if jacobians:
                 assert J is not None
-                J_blocks.append(np.where(on[:, None, None], s[:, None, None] * J, 0.0))
+                J_blocks.append((s[:, None, None] * J).reshape(N, H * k, A))
 
-        def lin(k: int) -> FloatArray:
-            return zero if jac is None else jac[:, k, :3]
+        def add_pair(key: str, r: FloatArray, J: FloatArray | None, weight: FloatArray) -> None:
+            """Bilateral block: r (N, 1), J (N, 1, A), weight (N,)."""
+            if not include(key, weight):
+                return
+            s = np.sqrt(weight)
+            r_blocks.append(s[:, None] * r)
+            if jacobians:
+                assert J is not None
+                J_blocks.append(s[:, None, None] * J)
 
-        wrists: list[tuple[FloatArray, FloatArray]] = []
-        for side in (LEFT, RIGHT):
-            kS, kE = frame_index("shoulder", side), frame_index("elbow", side)
-            kW, kP = frame_index("wrist", side), frame_index("palm", side)
-            pS, pE, pW = pos[:, kS], pos[:, kE], pos[:, kW]
-            JS, JE, JW = lin(kS), lin(kE), lin(kW)
-            wrists.append((pW, JW))
-            u, Ju, _ = _unit_jacobian(pE - pS, JE - JS)
-            f, Jf, _ = _unit_jacobian(pW - pE, JW - JE)
-            if "upper_arm" in terms:
-                add(u - rt.upper_arm[:, side], Ju, rt.w_upper_arm[:, side])
-            if "forearm" in terms:
-                add(f - rt.forearm[:, side], Jf, rt.w_forearm[:, side])
-            c = np.clip(np.sum(u * f, axis=-1), -1.0, 1.0)
-            dc = np.einsum("ni,nia->na", f, Ju) + np.einsum("ni,nia->na", u, Jf)  # (N, A)
-            if "flexion" in terms:
-                sin_t = np.sqrt(np.maximum(0.0, 1.0 - c * c))
-                ok = sin_t > MIN_SIN_FLEXION
-                Jtheta = -dc / np.where(ok, sin_t, 1.0)[:, None]
-                theta = np.arccos(c) - rt.flexion[:, side]
-                add(theta[:, None], Jtheta[:, None, :], np.where(ok, rt.w_flexion[:, side], 0.0))
-            if "bend" in terms:
-                g = f - c[:, None] * u
-                Jg = Jf - u[:, :, None] * dc[:, None, :] - c[:, None, None] * Ju
-                b, Jb, g_norm = _unit_jacobian(g, Jg)
-                ok = g_norm > MIN_SIN_FLEXION
-                add(b - rt.bend_dir[:, side], Jb, np.where(ok, rt.w_bend[:, side], 0.0))
-            if "position" in terms:
-                add(pW - rt.wrist_position[:, side], JW, rt.w_position_wrist[:, side])
-                add(pE - rt.elbow_position[:, side], JE, rt.w_position_elbow[:, side])
-            if "palm" in terms:
-                R = rot[:, kP]
-                rel = np.swapaxes(rt.palm_rotation[:, side], -1, -2) @ R
-                e = log3(rel)
-                Je = None
-                if jac is not None:
-                    Je = jlog3(e) @ (np.swapaxes(R, -1, -2) @ jac[:, kP, 3:])
-                add(e, Je, rt.w_palm[:, side])
+        def role(k: int) -> tuple[FloatArray, FloatArray]:
+            role_J = zero if jac is None else jac[:, k, :, :3].reshape(NH, 3, A)
+            return pos[:, k].reshape(NH, 3), role_J
+
+        def flat(a: FloatArray) -> FloatArray:
+            return a.reshape(NH, *a.shape[2:])
+
+        (pS, JS), (pE, JE), (pW, JW) = role(0), role(1), role(2)
+        u, Ju, _ = _unit_jacobian(pE - pS, JE - JS)
+        f, Jf, _ = _unit_jacobian(pW - pE, JW - JE)
+        if "upper_arm" in terms:
+            add("upper_arm", u - flat(rt.upper_arm), Ju, rt.w_upper_arm)
+        if "forearm" in terms:
+            add("forearm", f - flat(rt.forearm), Jf, rt.w_forearm)
+        c = np.clip(np.sum(u * f, axis=-1), -1.0, 1.0)
+        dc = np.einsum("ni,nia->na", f, Ju) + np.einsum("ni,nia->na", u, Jf)  # (NH, A)
+        if "flexion" in terms:
+            sin_t = np.sqrt(np.maximum(0.0, 1.0 - c * c))
+            ok = (sin_t > MIN_SIN_FLEXION).reshape(N, H)
+            Jtheta = -dc / np.where(ok.reshape(NH), sin_t, 1.0)[:, None]
+            theta = np.arccos(c) - flat(rt.flexion)
+            add("flexion", theta[:, None], Jtheta[:, None, :], np.where(ok, rt.w_flexion, 0.0))
+        if "bend" in terms:
+            g = f - c[:, None] * u
+            Jg = Jf - u[:, :, None] * dc[:, None, :] - c[:, None, None] * Ju
+            b, Jb, g_norm = _unit_jacobian(g, Jg)
+            ok = (g_norm > MIN_SIN_FLEXION).reshape(N, H)
+            add("bend", b - flat(rt.bend_dir), Jb, np.where(ok, rt.w_bend, 0.0))
+        if "position" in terms:
+            add("wrist", pW - flat(rt.wrist_position), JW, rt.w_position_wrist)
+            add("elbow", pE - flat(rt.elbow_position), JE, rt.w_position_elbow)
+        if "palm" in terms:
+            R = rot[:, 3].reshape(NH, 3, 3)
+            rel = np.swapaxes(flat(rt.palm_rotation), -1, -2) @ R
+            e = log3(rel)
+            Je = None
+            if jac is not None:
+                Je = jlog3(e) @ (np.swapaxes(R, -1, -2) @ jac[:, 3, :, 3:].reshape(NH, 3, A))
+            add("palm", e, Je, rt.w_palm)
         if "bilateral" in terms:
-            (pL, JL), (pR, JR) = wrists
+            pL, pR = pos[:, 2, LEFT], pos[:, 2, RIGHT]
             d = self.shoulder_width
             dy, dz = pR[:, 1] - pL[:, 1], pR[:, 2] - pL[:, 2]
             sign = np.where(dy >= 0.0, 1.0, -1.0)
             Jx = Jz = None
-            if jacobians:
+            if jac is not None:
+                JL, JR = jac[:, 2, LEFT, :3], jac[:, 2, RIGHT, :3]
                 Jx = (sign[:, None] * (JR[:, 1] - JL[:, 1]) / d)[:, None, :]
                 Jz = ((JR[:, 2] - JL[:, 2]) / d)[:, None, :]
-            add((np.abs(dy) / d - rt.relation[:, 0])[:, None], Jx, rt.w_bilateral_x)
-            add((dz / d - rt.relation[:, 1])[:, None], Jz, rt.w_bilateral_y)
+            bx = (np.abs(dy) / d - rt.relation[:, 0])[:, None]
+            add_pair("bilateral_x", bx, Jx, rt.w_bilateral_x)
+            add_pair("bilateral_y", (dz / d - rt.relation[:, 1])[:, None], Jz, rt.w_bilateral_y)
         r = np.concatenate(r_blocks, axis=1) if r_blocks else np.zeros((N, 0))
         if not jacobians:
-            return r, None
+            return r, None, frozenset(used)
         J = np.concatenate(J_blocks, axis=1) if J_blocks else np.zeros((N, 0, A))
-        return r, J
+        return r, J, frozenset(used)
 
     def cost(
         self, q_arms: FloatArray, rt: RowTargets, terms: tuple[str, ...] = ALL_TERMS
@@ -364,7 +427,7 @@ class BatchedSolver(ChunkedIKSolver):
         config: the :class:`BatchedSolverConfig`.
     """
 
-    min_frames_per_worker = 512  # below this a second process costs more than it saves
+    min_frames_per_worker = 256  # a split doubles per-iteration overhead: only for long runs
     chunks_per_worker = 1  # whole halves: per-iteration overhead is per batch, not per row
 
     def __init__(self, **config: object) -> None:
@@ -410,72 +473,64 @@ class BatchedSolver(ChunkedIKSolver):
         stop: int,
     ) -> IKResult:
         robot = objective.robot
-        frame_rt = RowTargets.from_targets(targets, self.config.weights).take(
-            np.arange(start, stop)
-        )
+        c = self.config
+        frame_rt = RowTargets.from_targets(targets, c.weights).take(np.arange(start, stop))
         T = stop - start
-        starts = library.proximal_starts_batch(targets, self.config.candidates, start, stop)
-        C = starts.shape[1]
         A = robot.arm_dof
-        rows_frame = np.repeat(np.arange(T), C)
-        q, per_stage, converged = self._run_candidates(
-            objective, library, frame_rt, starts.reshape(T * C, A), rows_frame
-        )
-        q = q.reshape(T, C, A)
-        per_stage = per_stage.reshape(T, C, len(STAGE_NAMES))
-        converged = converged.reshape(T, C)
         lo, hi = robot.arm_lower, robot.arm_upper
-        valid = (
-            np.all(np.isfinite(q), axis=-1)
-            & np.all(q >= lo - LIMIT_SLACK_RAD, axis=-1)
-            & np.all(q <= hi + LIMIT_SLACK_RAD, axis=-1)
-        )
-        cost = per_stage[..., STAGE_NAMES.index("full")]  # the final q's cost
-        # The "per-arm best" start: each arm from the valid final that fits it best.
         q_ref = robot.reference_commands[:A]
-        both = frame_rt.active.all(axis=1) & (valid.sum(axis=1) > 1)
-        mixed = np.broadcast_to(q_ref, (T, A)).copy()
-        for side in range(N_HANDS):
-            side_cost = objective.cost(
-                np.nan_to_num(q.reshape(T * C, A)), _single_side(frame_rt, side).take(rows_frame)
-            ).reshape(T, C)
-            side_cost = np.where(valid, side_cost, np.inf)
-            pick = np.argmin(side_cost, axis=1)
-            mask = library.side_mask[side]
-            mixed[:, mask] = q[np.arange(T), pick][:, mask]
-        duplicate = np.any(np.all((q == mixed[:, None]) & valid[..., None], axis=-1), axis=1)
-        extra = np.flatnonzero(both & ~duplicate)
-        q_all, per_all, conv_all, valid_all, cost_all = q, per_stage, converged, valid, cost
-        if extra.size:
-            qm, pm, cm = self._run_candidates(objective, library, frame_rt, mixed[extra], extra)
-            vm = (
-                np.all(np.isfinite(qm), axis=-1)
-                & np.all(qm >= lo - LIMIT_SLACK_RAD, axis=-1)
-                & np.all(qm <= hi + LIMIT_SLACK_RAD, axis=-1)
+
+        def within_limits(q: FloatArray) -> np.ndarray:
+            return (
+                np.all(np.isfinite(q), axis=-1)
+                & np.all(q >= lo - LIMIT_SLACK_RAD, axis=-1)
+                & np.all(q <= hi + LIMIT_SLACK_RAD, axis=-1)
             )
-            km = pm[:, STAGE_NAMES.index("full")]
 
-            def grow(a: np.ndarray, fill: object) -> np.ndarray:
-                return np.full((T, 1, *a.shape[1:]), fill, dtype=a.dtype)
-
-            q_all = np.concatenate([q, grow(qm, np.nan)], axis=1)
-            q_all[extra, C] = qm
-            per_all = np.concatenate([per_stage, grow(pm, np.nan)], axis=1)
-            per_all[extra, C] = pm
-            conv_all = np.concatenate([converged, grow(cm, False)], axis=1)
-            conv_all[extra, C] = cm
-            valid_all = np.concatenate([valid, np.zeros((T, 1), dtype=bool)], axis=1)
-            valid_all[extra, C] = vm
-            cost_all = np.concatenate([cost, np.full((T, 1), np.inf)], axis=1)
-            cost_all[extra, C] = km
-        # Sequential selection over candidates, as the per-frame template does.
-        w_select = TIE_BREAK_PER_RAD2
+        # Stage 1 from every candidate, then the arm branches worth refining
+        # (FrameIKSolver.solve_frame and ik.branch_starts).
+        starts = library.proximal_starts_batch(targets, c.candidates, start, stop)
+        C = starts.shape[1]
+        rows_frame = np.repeat(np.arange(T), C)
+        q1, _, _ = self._run_stages(
+            objective, library, frame_rt, starts.reshape(T * C, A), rows_frame, ("arm",)
+        )
+        side_cost = np.empty((T * C, N_HANDS))
+        for side in range(N_HANDS):
+            mask = library.side_mask[side]
+            side_rt = _single_side(frame_rt, side).take(rows_frame)
+            side_cost[:, side] = objective.cost(np.nan_to_num(q1), side_rt, ARM_TERMS)
+            side_cost[:, side] += TIE_BREAK_PER_RAD2 * np.sum((q1[:, mask] - q_ref[mask]) ** 2, 1)
+        branch, used = branch_starts(
+            q1.reshape(T, C, A),
+            side_cost.reshape(T, C, N_HANDS),
+            within_limits(q1).reshape(T, C),
+            library.side_mask,
+            q_ref,
+            c.branches,
+            c.branch_tolerance,
+        )
+        B = branch.shape[1]
+        frame_of, slot = np.nonzero(used)  # the starts that exist, frame-major
+        q_b, per_b, conv_b = self._run_stages(
+            objective, library, frame_rt, branch[frame_of, slot], frame_of, STAGE_NAMES[1:]
+        )
+        per_b[:, 0] = objective.cost(branch[frame_of, slot], frame_rt.take(frame_of))
+        q_all = np.full((T, B, A), np.nan)
+        per_all = np.full((T, B, len(STAGE_NAMES)), np.nan)
+        conv_all = np.zeros((T, B), dtype=bool)
+        valid_all = np.zeros((T, B), dtype=bool)
+        q_all[frame_of, slot], per_all[frame_of, slot] = q_b, per_b
+        conv_all[frame_of, slot] = conv_b
+        valid_all[frame_of, slot] = within_limits(q_b)
+        cost_all = np.where(valid_all, per_all[..., STAGE_NAMES.index("full")], np.inf)
+        # Sequential selection over the starts, as the per-frame template does.
         best = np.full(T, -1)
         best_cost = np.full(T, np.inf)
         best_dist = np.full(T, np.inf)
-        for k in range(q_all.shape[1]):
+        for k in range(B):
             key1 = np.sum((np.nan_to_num(q_all[:, k]) - q_ref) ** 2, axis=-1)
-            key0 = cost_all[:, k] + w_select * key1  # as FrameIKSolver.solve_frame
+            key0 = cost_all[:, k] + TIE_BREAK_PER_RAD2 * key1  # as FrameIKSolver.solve_frame
             better = valid_all[:, k] & (
                 (best < 0)
                 | (key0 < best_cost - COST_TIE)
@@ -499,15 +554,17 @@ class BatchedSolver(ChunkedIKSolver):
             fallback=fallback,
         )
 
-    def _run_candidates(
+    def _run_stages(
         self,
         objective: BatchObjective,
         library: StartLibrary,
         frame_rt: RowTargets,
         q0: FloatArray,
         rows_frame: np.ndarray,
+        names: tuple[str, ...],
     ) -> tuple[FloatArray, FloatArray, np.ndarray]:
-        """The stage schedule from starts q0 (N, A) of frames ``rows_frame`` (N,)."""
+        """Stages ``names`` of the schedule from starts q0 (N, A) of frames ``rows_frame``
+        (N,); (q, cost after each stage (N, 4), NaN for stages not run, converged)."""
         rt = frame_rt.take(rows_frame)
         q = q0.copy()
         N = q.shape[0]
@@ -520,7 +577,8 @@ class BatchedSolver(ChunkedIKSolver):
             bilateral_rows = np.zeros(N, dtype=bool)
         # plan_stages: bilateral frames have stage 2 when the bilateral weight is positive.
         bil_frames = np.asarray(rt.active.all(axis=1)) & bilateral_rows
-        for k, name in enumerate(STAGE_NAMES):
+        for name in names:
+            k = STAGE_NAMES.index(name)
             if name == "arm" or name == "bilateral":
                 free = active_joints & proximal
             elif name == "palm":
@@ -533,9 +591,16 @@ class BatchedSolver(ChunkedIKSolver):
             if name == "palm":
                 q[rows] = self._best_distal(objective, library, q[rows], rt.take(rows))
             q[rows], converged[rows] = _lm_stage(
-                objective, q[rows], rt.take(rows), STAGE_TERMS[name], free[rows], self.config
+                objective,
+                q[rows],
+                rt.take(rows),
+                STAGE_TERMS[name],
+                free[rows],
+                self.config.max_iterations,
+                stage_tolerance(self.config, name),
             )
-            per_stage[rows, k] = objective.cost(q[rows], rt.take(rows))
+            if name != "arm":  # stage 1's cost is taken after the branch choice
+                per_stage[rows, k] = objective.cost(q[rows], rt.take(rows))
         return q, per_stage, converged
 
     @staticmethod
@@ -588,9 +653,19 @@ def _lm_stage(
     rt: RowTargets,
     terms: tuple[str, ...],
     stage_free: np.ndarray,
-    config: SolverConfig,
+    max_iterations: int,
+    tolerance: float,
 ) -> tuple[FloatArray, np.ndarray]:
     """Projected LM of ``PinocchioSolver.run_stage`` on rows q (N, A); (q, converged).
+
+    Every row follows the per-frame solver's sequence exactly: a trial step with damping
+    μ; a rejected trial leaves the row where it is with 10 μ (its residual and Jacobian
+    unchanged), an accepted one moves it with μ / 10 and counts as an iteration; the row
+    stops on a small decrease or step, on a rejection at the largest damping (a local
+    minimum), when no joint is free to move, or after ``max_iterations`` accepted steps
+    (not converged). The per-frame solver retries a rejected step inside its iteration;
+    here the retry is the row's next pass, so retries of a few rows share one kinematics
+    evaluation with every other row's next step instead of costing one each.
 
     The normal equations are formed only over the joints some row of the stage may move
     (``c`` of the A columns); every other column of J is zero for every row.
@@ -609,21 +684,25 @@ def _lm_stage(
     freef = free_c.astype(np.float64)
     w_reg = max(objective.weights.regularization, 0.0)
     eye = np.eye(cols.size)
+    blocks: frozenset[str] | None = None  # the stage's residual layout, fixed by its start
 
     def evaluate(
-        q_full: FloatArray, sub: RowTargets, rows: np.ndarray, jac: bool
-    ) -> tuple[FloatArray, FloatArray | None, FloatArray, FloatArray]:
-        r, J = objective.evaluate(q_full, sub, terms, jacobians=jac)
+        q_full: FloatArray, sub: RowTargets, rows: np.ndarray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        nonlocal blocks
+        r, J, blocks = objective.evaluate_blocks(q_full, sub, terms, True, blocks)
+        assert J is not None
         reg = (q_full[:, cols] - anchor[rows]) * freef[rows]
         cost = np.einsum("nm,nm->n", r, r) + w_reg * np.einsum("na,na->n", reg, reg)
-        Jc = None if J is None else J[:, :, cols] * freef[rows, None, :]
-        return r, Jc, cost, reg
+        return r, J[:, :, cols] * freef[rows, None, :], cost, reg
 
     sub = rt.take(live)
-    r, J, cost, reg = evaluate(q[live], sub, live, True)
+    r, J, cost, reg = evaluate(q[live], sub, live)
     mu = np.full(live.size, DAMPING_INITIAL)
-    for _ in range(config.max_iterations):
-        assert J is not None
+    steps = np.zeros(live.size, dtype=np.int64)  # accepted steps per row
+    # Each pass either moves a row or raises its damping (at most log10(max/min) times
+    # in a row), so this bounds the passes without ever binding before max_iterations.
+    for _ in range(max_iterations * (2 + int(np.log10(DAMPING_MAX / DAMPING_MIN)))):
         q_live = q[live]
         qc, fl = q_live[:, cols], freef[live]
         Jt = np.swapaxes(J, 1, 2)  # (n, c, m)
@@ -631,42 +710,44 @@ def _lm_stage(
         at_lower = (qc <= lo + AT_LIMIT_RAD) & (g > 0)
         at_upper = (qc >= hi - AT_LIMIT_RAD) & (g < 0)
         free = free_c[live] & ~at_lower & ~at_upper
-        stop = ~free.any(axis=1)
+        stuck = ~free.any(axis=1)  # no joint may move: done, converged
         H = Jt @ J + w_reg * (fl[:, :, None] * eye)
         fixed = ~free
         # A joint that may not move gets an identity row and column: its step is exactly 0
         # and the free block is the system the per-frame solver solves.
         H = np.where(fixed[:, :, None] | fixed[:, None, :], 0.0, H) + fixed[:, :, None] * eye
-        g_free = np.where(free, g, 0.0)
-        q_new = q_live.copy()
-        cost_new = np.full(live.size, np.inf)
-        pending = np.flatnonzero(~stop)
-        while pending.size:
-            step = -_solve(H[pending] + mu[pending, None, None] * eye, g_free[pending])
-            q_try = q_live[pending]
-            q_try[:, cols] = np.clip(qc[pending] + step, lo, hi)
-            _, _, c_try, _ = evaluate(q_try, sub.take(pending), live[pending], False)
-            q_new[pending], cost_new[pending] = q_try, c_try
-            accept = (c_try < cost[pending]) | (mu[pending] >= DAMPING_MAX)
-            grow = pending[~accept]
-            mu[grow] = np.minimum(mu[grow] * 10.0, DAMPING_MAX)
-            pending = grow
-        no_descent = ~stop & (cost_new >= cost)
-        step_rows = ~stop & ~no_descent
-        decrease = cost - cost_new
-        moved = np.max(np.abs(q_new - q_live), axis=1)
-        q[live[step_rows]] = q_new[step_rows]
-        mu = np.maximum(mu / 10.0, DAMPING_MIN)
-        finished = (
-            stop
-            | no_descent
-            | (step_rows & ((decrease < config.tolerance) | (moved < STEP_TOLERANCE_RAD)))
-        )
-        keep = np.flatnonzero(~finished)
-        live, mu, sub = live[keep], mu[keep], sub.take(keep)
+        trial = np.flatnonzero(~stuck)
+        accept = np.zeros(live.size, dtype=bool)
+        at_max = np.zeros(live.size, dtype=bool)
+        small = np.zeros(live.size, dtype=bool)
+        if trial.size:
+            g_free = np.where(free[trial], g[trial], 0.0)
+            step = -_solve(H[trial] + mu[trial, None, None] * eye, g_free)
+            q_try = q_live[trial]
+            q_try[:, cols] = np.clip(qc[trial] + step, lo, hi)
+            r_try, J_try, c_try, reg_try = evaluate(q_try, sub.take(trial), live[trial])
+            ok = c_try < cost[trial]
+            accept[trial] = ok
+            at_max[trial] = ~ok & (mu[trial] >= DAMPING_MAX)
+            took = trial[ok]
+            small[took] = (cost[took] - c_try[ok] < tolerance) | (
+                np.max(np.abs(q_try[ok] - q_live[took]), axis=1) < STEP_TOLERANCE_RAD
+            )
+            # Trials carry their residuals and Jacobians (as in ``pinocchio``): an
+            # accepted row needs J there next, so it costs one kinematics pass, not two.
+            q[live[took]] = q_try[ok]
+            r[took], J[took], cost[took], reg[took] = r_try[ok], J_try[ok], c_try[ok], reg_try[ok]
+        rejected = ~stuck & ~accept & ~at_max
+        mu = np.where(accept, np.maximum(mu / 10.0, DAMPING_MIN), mu)
+        mu = np.where(rejected, np.minimum(mu * 10.0, DAMPING_MAX), mu)
+        steps += accept
+        budget = accept & ~small & (steps >= max_iterations)
+        converged[live[budget]] = False
+        keep = np.flatnonzero(~(stuck | at_max | small | budget))
+        live, mu, steps, sub = live[keep], mu[keep], steps[keep], sub.take(keep)
+        r, J, cost, reg = r[keep], J[keep], cost[keep], reg[keep]
         if live.size == 0:
             break
-        r, J, cost, reg = evaluate(q[live], sub, live, True)
     converged[live] = False
     return q, converged
 

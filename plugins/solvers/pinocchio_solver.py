@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from retarget_framework.ik import FrameIKSolver, SolverConfig, Stage
+from retarget_framework.ik import FrameIKSolver, SolverConfig, Stage, stage_tolerance
 from retarget_framework.objective import FrameObjective, FrameTargets
 from retarget_framework.types import FloatArray
 
@@ -40,6 +40,7 @@ class PinocchioSolver(FrameIKSolver):
         if not stage.free.any():
             return q, True
         anchor = objective.q_anchor
+        tolerance = stage_tolerance(self.config, stage.name)
         mu = DAMPING_INITIAL
         r, J = objective.evaluate(q, ft, stage.terms, stage.free, anchor)
         assert J is not None
@@ -76,7 +77,7 @@ class PinocchioSolver(FrameIKSolver):
             mu = max(mu / 10.0, DAMPING_MIN)
             r, J, cost = r_new, J_new, cost_new
             assert J is not None
-            if decrease < self.config.tolerance or moved < STEP_TOLERANCE_RAD:
+            if decrease < tolerance or moved < STEP_TOLERANCE_RAD:
                 return q, True
         return q, False
 

@@ -53,7 +53,7 @@ import numpy as np
 
 from retarget_framework.errors import ConfigError, RobotDescriptionError
 from retarget_framework.geometry import EPS_LENGTH
-from retarget_framework.ik import FrameIKSolver, SolverConfig, Stage
+from retarget_framework.ik import FrameIKSolver, SolverConfig, Stage, stage_tolerance
 from retarget_framework.objective import (
     FrameObjective,
     FrameTargets,
@@ -415,6 +415,7 @@ class PlacoSolver(FrameIKSolver):
             return float(r @ r)
 
         cost = stage_cost(q)
+        tolerance = stage_tolerance(self.config, stage.name)
         mu = self.config.damping
         converged = False
         for _ in range(self.config.max_iterations):
@@ -428,7 +429,7 @@ class PlacoSolver(FrameIKSolver):
                 decrease, moved = cost - cost_new, float(np.max(np.abs(q_new - q)))
                 q, cost = q_new, cost_new
                 mu = max(mu / DAMPING_DECREASE, DAMPING_MIN)
-                if decrease < self.config.tolerance or moved < STEP_TOLERANCE_RAD:
+                if decrease < tolerance or moved < STEP_TOLERANCE_RAD:
                     converged = True
                     break
             else:
