@@ -23,10 +23,14 @@ trust. Two stages, as in the paper: (1) arms and camera only, on body 2D and the
 tracker's wrist, so the wrist evidence positions the whole shoulder--elbow--wrist chain;
 (2) the hand blocks released, with the complete 21-point 2D and local 3D hand terms.
 
-Each stage is L-BFGS with a fixed iteration budget over all frames at once: one
-evaluation is one batched forward/backward of the model (linear in T), the temporal
-terms couple only neighbouring frames, and a fixed budget keeps the run time linear in
-the sequence length. Torch runs single-threaded (:attr:`UnifiedConfig.threads`): the
+Each stage is L-BFGS with a fixed iteration budget over all frames of a sequence at
+once: one evaluation is one batched forward/backward of the model, and the temporal
+terms couple only neighbouring frames. A sequence longer than
+:attr:`UnifiedConfig.window_frames` is solved in overlapping temporal windows blended at
+the seams (:func:`windows`, :func:`blend_weights`): one L-BFGS over 10,000 frames shares
+one step length among them all and its tensors outgrow the caches, so its time per frame
+grew with the length (1.2-1.3x from 1,000 to 10,000 frames) while windows cost the same
+per frame at any length. Torch runs single-threaded (:attr:`UnifiedConfig.threads`): the
 model's many small batched ops are faster on one thread than on two here.
 
 ``HumanMotion.params`` of the result carries the model inputs (``arms``, ``hands``,
