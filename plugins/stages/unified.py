@@ -27,11 +27,13 @@ Each stage is L-BFGS with a fixed iteration budget over all frames of a sequence
 once: one evaluation is one batched forward/backward of the model, and the temporal
 terms couple only neighbouring frames. A sequence longer than
 :attr:`UnifiedConfig.window_frames` is solved in overlapping temporal windows blended at
-the seams (:func:`windows`, :func:`blend_weights`): one L-BFGS over 10,000 frames shares
-one step length among them all and its tensors outgrow the caches, so its time per frame
-grew with the length (1.2-1.3x from 1,000 to 10,000 frames) while windows cost the same
-per frame at any length. Torch runs single-threaded (:attr:`UnifiedConfig.threads`): the
-model's many small batched ops are faster on one thread than on two here.
+the seams (:func:`windows`, :func:`blend_weights`): one L-BFGS over every frame shares
+one step length among them all, so in the fixed budget it converges less the longer the
+sequence (final stage-2 objective per frame of ``person`` stretched: 90.0 at 992 frames,
+94.5 at 9,907), and its memory grows with the whole sequence; windows cost the same per
+frame at any length and converge like a short sequence. Torch runs single-threaded
+(:attr:`UnifiedConfig.threads`): the model's many small batched ops are faster on one
+thread than on two here.
 
 ``HumanMotion.params`` of the result carries the model inputs (``arms``, ``hands``,
 ``cam_increments`` and the fixed ones, e.g. ``root_rotation``, ``root_translation``),
