@@ -103,13 +103,13 @@ def frame_targets(targets: GeometricTargets, t: int) -> FrameTargets:
     )
 
 
-def _unit_jacobian(v: FloatArray, Jv: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Unit vector n = v/|v| and dn/dq = (I - n nᵀ) Jv / |v|."""
+def _unit_jacobian(v: FloatArray, Jv: FloatArray | None) -> tuple[FloatArray, FloatArray | None]:
+    """Unit vector n = v/|v| and dn/dq = (I - n nᵀ) Jv / |v| (None without Jv)."""
     norm = math.sqrt(float(v @ v))
     if norm < EPS_LENGTH:
-        return np.zeros(3), np.zeros_like(Jv)
+        return np.zeros(3), None if Jv is None else np.zeros_like(Jv)
     n = v / norm
-    return n, (Jv - n[:, None] * (n @ Jv)) / norm
+    return n, None if Jv is None else (Jv - n[:, None] * (n @ Jv)) / norm
 
 
 class FrameObjective:
@@ -145,7 +145,6 @@ class FrameObjective:
         # not wander from frame to frame with the noise in the targets.
         self.q_anchor = robot.reference_commands[: robot.arm_dof].copy()
         self.shoulder_width = robot.shoulder_width
-        self._zero_3A = np.zeros((3, robot.arm_dof))
         self._eye_A = np.eye(robot.arm_dof)  # regularization Jacobian: columns masked by free
 
     # -- kinematics -----------------------------------------------------------------------
@@ -196,7 +195,6 @@ class FrameObjective:
         rows: list[FloatArray] = []
         jac_rows: list[FloatArray] = []
         A = self.robot.arm_dof
-        zero = self._zero_3A
 
         # Called ~10⁵ times per sequence by the per-frame solvers: plain float math and
         # no shape normalisation (every caller passes (k,) residuals and (k, A) blocks).
@@ -217,11 +215,12 @@ class FrameObjective:
             pE, _, JE = self._frame("elbow", side, jacobians)
             pW, _, JW = self._frame("wrist", side, jacobians)
             wrists[side] = (pW, None if JW is None else JW[:3])
-            JSl = zero if JS is None else JS[:3]
-            JEl = zero if JE is None else JE[:3]
-            JWl = zero if JW is None else JW[:3]
-            u, Ju = _unit_jacobian(pE - pS, JEl - JSl)
-            f, Jf = _unit_jacobian(pW - pE, JWl - JEl)
+            # Without Jacobians (a cost evaluation) every J below stays None.
+            JSl = None if JS is None else JS[:3]
+            JEl = None if JE is None else JE[:3]
+            JWl = None if JW is None else JW[:3]
+            u, Ju = _unit_jacobian(pE - pS, None if JEl is None or JSl is None else JEl - JSl)
+            f, Jf = _unit_jacobian(pW - pE, None if JWl is None or JEl is None else JWl - JEl)
             if "upper_arm" in terms and ft.upper_arm is not None:
                 add(u - ft.upper_arm[side], Ju, w.upper_arm)
             if "forearm" in terms and ft.forearm is not None:
@@ -231,11 +230,17 @@ class FrameObjective:
                 theta = math.acos(c)
                 sin_t = math.sqrt(max(0.0, 1.0 - c * c))
                 if sin_t > MIN_SIN_FLEXION:
-                    Jtheta = -(f @ Ju + u @ Jf) / sin_t
-                    add(np.array([theta - ft.flexion[side]]), Jtheta[None, :], w.flexion)
+                    Jtheta = (
+                        None if Ju is None or Jf is None else (-(f @ Ju + u @ Jf) / sin_t)[None, :]
+                    )
+                    add(np.array([theta - ft.flexion[side]]), Jtheta, w.flexion)
             if "bend" in terms and ft.bend_dir is not None and ft.bend_weight is not None:
                 g = f - c * u
-                Jg = Jf - u[:, None] * (f @ Ju + u @ Jf) - c * Ju
+                Jg = (
+                    None
+                    if Ju is None or Jf is None
+                    else Jf - u[:, None] * (f @ Ju + u @ Jf) - c * Ju
+                )
                 b, Jb = _unit_jacobian(g, Jg)
                 if math.sqrt(float(g @ g)) > MIN_SIN_FLEXION:
                     add(b - ft.bend_dir[side], Jb, w.bend * float(ft.bend_weight[side]))

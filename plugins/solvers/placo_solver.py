@@ -46,6 +46,7 @@ when that objective stops decreasing or the budget runs out.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -365,8 +366,12 @@ class PlacoSolver(FrameIKSolver):
             R = wrapper.get_T_world_frame(frame)[:3, :3]
             current = R @ local
             target = np.asarray(task.targetAxis_world, dtype=np.float64)
-            target = target / np.linalg.norm(target)
-            if np.linalg.norm(np.cross(current, target)) < ALIGNED_SIN:
+            target = target / math.sqrt(float(target @ target))
+            # |current × target|, in scalar float math: this runs once per task per QP.
+            cx = current[1] * target[2] - current[2] * target[1]
+            cy = current[2] * target[0] - current[0] * target[2]
+            cz = current[0] * target[1] - current[1] * target[0]
+            if math.sqrt(cx * cx + cy * cy + cz * cz) < ALIGNED_SIN:
                 # Turn the target by a negligible angle about an axis orthogonal to it.
                 other = np.eye(3)[int(np.argmin(np.abs(target)))]
                 normal = np.cross(target, other)
