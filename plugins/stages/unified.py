@@ -6,7 +6,8 @@ observation of a sequence at once. The optimised variables are exactly the paper
 blocks (``hands`` (T, 2, 54)) and per-frame camera-translation increments
 (``cam_increments`` (T, 3) [m], added to every landmark in camera coordinates); every
 other model input (root orientation and translation, shape) stays at the model's
-frame-wise initialisation (:meth:`HumanModel.initialise`).
+frame-wise initialisation (:meth:`HumanModel.initialise`), the root smoothed in time
+(:func:`smooth_root`): every segment direction in the camera frame turns with it.
 
 Objective (per frame, averaged over the sequence so weights do not depend on its length)::
 
@@ -14,11 +15,14 @@ Objective (per frame, averaged over the sequence so weights do not depend on its
       + λ_2D Σ c^h ρ(|Π(J^h) − û^h|² / σ_h²)           21-point hand 2D reprojection
       + λ_3D Σ c^l ρ(|J̄^h − X̄^h|² / σ_3D²)            palm-normalised local hand (eq. 3)
       + λ_p (|Δarms|²/σ_arm² + |Δhands|²/σ_hand² + |Δcam|²/σ_cam²)     priors
-      + λ_t (|D²arm joints|²/σ_a² + |D²hand|²/σ_ah² + |D²cam|²/σ_ac²)  temporal
+      + λ_t (|D²arm joints|²/σ_a² + |D²hand|²/σ_ah² + |D²cam|²/σ_ac²    temporal
+             + |D²arms|²/σ_aθ²)
 
 with ρ a robust loss on the normalised squared residual (Cauchy ``log(1 + s)`` by
-default) and D² the second difference ``P_{t+1} − 2 P_t + P_{t−1}``. Every σ is the
-residual's expected size, so ``s = 1`` is "one typical error" and the λ are relative
+default) and D² the second difference ``P_{t+1} − 2 P_t + P_{t−1}``, of the arm
+landmarks and of the arm parameters themselves (the forearm twist and wrist angles move
+no arm landmark: without their own term the palm orientation follows per-frame noise).
+Every σ is the residual's expected size, so ``s = 1`` is "one typical error" and the λ are relative
 trust. Two stages, as in the paper: (1) arms and camera only, on body 2D and the hand
 tracker's wrist, so the wrist evidence positions the whole shoulder--elbow--wrist chain;
 (2) the hand blocks released, with the complete 21-point 2D and local 3D hand terms.
@@ -131,6 +135,11 @@ class UnifiedScales:
         accel_arm_m: second difference of the arm landmarks [m/frame²].
         accel_hand_m: second difference of the hand landmarks [m/frame²].
         accel_cam_m: second difference of the camera translation [m/frame²].
+        accel_arm_rad: second difference of the arm parameters (clavicle, shoulder,
+            elbow, forearm twist and wrist angles) [rad/frame²]. The forearm twist and
+            wrist angles move no arm landmark, so without it nothing but the loose
+            hand-landmark term keeps the palm orientation from following the hand
+            tracker's per-frame noise.
     """
 
     body_px: float = 6.0
@@ -142,6 +151,7 @@ class UnifiedScales:
     accel_arm_m: float = 0.01
     accel_hand_m: float = 0.015
     accel_cam_m: float = 0.003
+    accel_arm_rad: float = 0.02
 
 
 @dataclass
@@ -165,6 +175,13 @@ class UnifiedConfig:
             budget; a sequence this short or shorter is one window.
         window_overlap: frames consecutive windows share; their solutions are blended
             there with linear weights, so the seams carry no jump.
+        root_smoothing_frames: σ [frames] of the Gaussian that smooths the torso (the
+            model's root rotation and translation) taken from the frame-wise body model
+            before the optimisation, 0 = as given. The root is not optimised, and every
+            arm and palm direction in the camera frame turns with it: the frame-wise fit's
+            per-frame torso jitter otherwise reappears in every segment (on the realistic
+            demo: arm directions 1.7°, palm 2.9° frame-to-frame jitter about their
+            smoothed course, 0.2°/0.2° in the true motion).
     """
 
     _target_: str = "retarget_plugins.stages.unified.Unified"
@@ -178,6 +195,7 @@ class UnifiedConfig:
     hand_init: str = "tracker"
     window_frames: int = 512
     window_overlap: int = 64
+    root_smoothing_frames: float = 2.0
 
 
 HAND_INITS = ("tracker", "framewise")
@@ -212,6 +230,43 @@ def project(points: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
     z = points[..., 2:3].clamp_min(MIN_DEPTH_M)
     xy = points[..., :2] / z
     return xy * torch.stack([K[0, 0], K[1, 1]]) + torch.stack([K[0, 2], K[1, 2]])
+
+
+def smooth_root(init: dict[str, torch.Tensor], sigma_frames: float) -> dict[str, torch.Tensor]:
+    """``init`` with ``root_rotation`` (T, 3, 3) and ``root_translation`` (T, 3) smoothed
+    by a Gaussian of ``sigma_frames`` along time (see ``root_smoothing_frames``).
+
+    Rotations are averaged in the embedding (weighted mean of the matrices) and projected
+    back onto SO(3) (the nearest rotation, by SVD with the determinant fixed): for the
+    few-degree spread within a kernel this is the chordal mean. Non-finite frames do not
+    contribute and stay as they are; other entries of ``init`` are returned unchanged.
+    """
+    from scipy.ndimage import gaussian_filter1d
+
+    if sigma_frames <= 0 or "root_rotation" not in init:
+        return init
+    out = dict(init)
+    for key in ("root_rotation", "root_translation"):
+        if key not in init:
+            continue
+        value = init[key].detach()
+        x = value.numpy().reshape(value.shape[0], -1)
+        ok = np.all(np.isfinite(x), axis=1)
+        if ok.sum() < 3:
+            continue
+        # Normalised convolution: missing frames get no weight instead of pulling to 0.
+        w = gaussian_filter1d(ok.astype(np.float64), sigma_frames, mode="nearest")
+        num = gaussian_filter1d(np.where(ok[:, None], x, 0.0), sigma_frames, axis=0, mode="nearest")
+        smooth = np.where(ok[:, None], num / np.maximum(w, 1e-12)[:, None], x)
+        if key == "root_rotation":
+            M = smooth.reshape(-1, 3, 3)
+            U, _, Vt = np.linalg.svd(np.where(ok[:, None, None], M, np.eye(3)))
+            fix = np.ones((M.shape[0], 3))
+            fix[:, 2] = np.sign(np.linalg.det(U @ Vt))
+            R = (U * fix[:, None, :]) @ Vt
+            smooth = np.where(ok[:, None, None], R, M).reshape(M.shape[0], -1)
+        out[key] = torch.as_tensor(smooth.reshape(value.shape), dtype=value.dtype)
+    return out
 
 
 def second_difference(x: torch.Tensor) -> torch.Tensor:
@@ -288,6 +343,7 @@ class Unified(Reconstructor):
         hand_init: str = "tracker",
         window_frames: int = 512,
         window_overlap: int = 64,
+        root_smoothing_frames: float = 2.0,
     ) -> None:
         if not isinstance(human, HumanModel):
             raise ConfigError(
@@ -333,6 +389,12 @@ class Unified(Reconstructor):
             )
         self.window_frames = int(window_frames)
         self.window_overlap = int(window_overlap)
+        if not (np.isfinite(root_smoothing_frames) and root_smoothing_frames >= 0):
+            raise ConfigError(
+                "reconstruction.root_smoothing_frames must be >= 0 (0 = no smoothing), got "
+                f"{root_smoothing_frames}"
+            )
+        self.root_smoothing_frames = float(root_smoothing_frames)
         self.hand_init = hand_init
         self.rho = ROBUST_LOSSES[robust]
         self.robust = robust
@@ -399,6 +461,7 @@ class Unified(Reconstructor):
         dtype = init["arms"].dtype
         ev = evidence(obs, dtype)
         T = obs.frames
+        init = smooth_root(init, self.root_smoothing_frames)
         spans = windows(T, self.window_frames, self.window_overlap)
         fixed = {k: v.detach() for k, v in init.items() if k not in ("arms", "hands")}
         if len(spans) == 1:
@@ -462,6 +525,8 @@ class Unified(Reconstructor):
             if w.temporal > 0 and T >= 3:
                 temporal = (second_difference(body[:, _ARM_ROWS]) ** 2).sum() / sc.accel_arm_m**2
                 temporal = temporal + (second_difference(cam) ** 2).sum() / sc.accel_cam_m**2
+                angles = (second_difference(arms) ** 2).sum() / sc.accel_arm_rad**2
+                temporal = temporal + angles
                 if hand_stage:
                     temporal = temporal + (second_difference(hand) ** 2).sum() / sc.accel_hand_m**2
                 total = total + w.temporal * temporal

@@ -25,6 +25,7 @@ from retarget_plugins.stages.unified import (
     project,
     regenerate,
     second_difference,
+    smooth_root,
     windows,
 )
 
@@ -192,3 +193,53 @@ def test_hydra_builds_unified_with_the_runs_human_model() -> None:
     repairer = instantiate(cfg.repair, _convert_="all")
     for stage in (reconstructor, repairer):
         assert isinstance(stage.human, RigHumanModel) and stage.human.dtype == torch.float32
+
+
+def _rotations_about_z(angles: np.ndarray) -> np.ndarray:
+    c, s = np.cos(angles), np.sin(angles)
+    R = np.zeros((angles.size, 3, 3))
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1], R[:, 2, 2] = c, -s, s, c, 1.0
+    return R
+
+
+def test_smooth_root_removes_jitter_keeps_rotations_and_leaves_missing_frames():
+    rng = np.random.default_rng(3)
+    T = 80
+    course = np.linspace(0.0, 0.6, T)  # a slow turn [rad]
+    jitter = np.deg2rad(2.0) * rng.standard_normal(T)
+    R = _rotations_about_z(course + jitter)
+    t = np.stack([np.linspace(0, 0.2, T), np.zeros(T), 2.5 + 0.01 * rng.standard_normal(T)], 1)
+    R[10], t[10] = np.nan, np.nan
+    init = {
+        "root_rotation": torch.as_tensor(R),
+        "root_translation": torch.as_tensor(t),
+        "arms": torch.zeros(T, 20),
+    }
+    out = smooth_root(init, 2.0)
+    Rs = out["root_rotation"].numpy()
+    assert torch.equal(out["arms"], init["arms"])
+    assert np.all(np.isnan(Rs[10])) and np.all(np.isnan(out["root_translation"].numpy()[10]))
+    ok = np.arange(T) != 10
+    np.testing.assert_allclose(
+        Rs[ok] @ np.swapaxes(Rs[ok], 1, 2), np.broadcast_to(np.eye(3), (T - 1, 3, 3)), atol=1e-12
+    )
+    np.testing.assert_allclose(np.linalg.det(Rs[ok]), 1.0, atol=1e-12)
+    angle = np.arctan2(Rs[ok, 1, 0], Rs[ok, 0, 0])
+    inner = slice(5, -5)  # away from the edges, where the kernel is one-sided
+    err_before = np.abs(course + jitter - course)[ok][inner]
+    err_after = np.abs(angle - course[ok])[inner]
+    assert err_after.mean() < 0.5 * err_before.mean(), "the jitter about the course must drop"
+    assert smooth_root(init, 0.0) is init
+
+
+def test_smooth_root_keeps_a_constant_root_exactly():
+    R = np.broadcast_to(_rotations_about_z(np.array([0.3])), (12, 3, 3)).copy()
+    init = {"root_rotation": torch.as_tensor(R), "root_translation": torch.ones(12, 3)}
+    out = smooth_root(init, 3.0)
+    np.testing.assert_allclose(out["root_rotation"].numpy(), R, atol=1e-12)
+    np.testing.assert_allclose(out["root_translation"].numpy(), 1.0, atol=1e-12)
+
+
+def test_root_smoothing_option_is_validated():
+    with pytest.raises(ConfigError, match="root_smoothing_frames must be >= 0"):
+        Unified(RigHumanModel(), root_smoothing_frames=-1.0)
