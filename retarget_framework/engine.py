@@ -339,6 +339,7 @@ def run(pipe: Pipeline, out_dir: Path, settings: dict[str, Any]) -> dict[str, An
             )
             summary["sequences"][name] = run_sequence(pipe, observations, clock, out_dir, settings)
     except BaseException:
+        pipe.solver.close()
         done = list(summary["sequences"])
         if not done and not any(p.name != INCOMPLETE_MARKER for p in out_dir.iterdir()):
             _discard_if_empty(out_dir, marker, created)
@@ -350,6 +351,7 @@ def run(pipe: Pipeline, out_dir: Path, settings: dict[str, Any]) -> dict[str, An
                 + "\n",
             )
         raise
+    pipe.solver.close()
     atomic_write_text(out_dir / "summary.json", json.dumps(summary, indent=2, sort_keys=True))
     marker.unlink()
     summary["output_dir"] = str(out_dir)

@@ -153,6 +153,35 @@ def bilateral_relation(
     return BilateralRelation(np.stack([rx, ry], axis=-1), np.sign(delta[:, 1]))
 
 
+def image_plane(points_camera: FloatArray) -> FloatArray:
+    """Camera-frame points (..., 3) slid along their viewing rays to unit depth: their
+    normalised image coordinates (x/z, y/z, 1). Pixel positions differ from these only by
+    the intrinsics, which cancel in every ratio of eq. (7). Points at or behind the
+    camera (z ≤ 0) give NaN."""
+    p = np.asarray(points_camera, dtype=np.float64)
+    z = p[..., 2:3]
+    return p / np.where(z > EPS_LENGTH, z, np.nan)
+
+
+def image_bilateral_relation(
+    shoulder_camera: FloatArray, wrist_camera: FloatArray, *, height_bound: float | None = None
+) -> BilateralRelation:
+    """Eq. (7) as the paper defines it for the human: from the 2-D image positions of the
+    shoulders and wrists (T, H, 3 camera-frame points, projected), in the same robot-axis
+    convention as :func:`bilateral_relation` (lateral, height up positive).
+
+    The image relation is what the viewer sees. It differs from the 3-D frontal-plane
+    relation by perspective: a wrist nearer the camera than the other appears farther
+    from the image centre, so two wrists at one height in 3-D can have a clear order in
+    the image, and independent per-arm direction fitting does not reproduce it.
+    """
+    return bilateral_relation(
+        camera_to_robot(image_plane(shoulder_camera)),
+        camera_to_robot(image_plane(wrist_camera)),
+        height_bound=height_bound,
+    )
+
+
 def rotation_log(R: FloatArray) -> FloatArray:
     """so(3) logarithm (..., 3) of rotation matrices (..., 3, 3)."""
     from scipy.spatial.transform import Rotation

@@ -354,13 +354,19 @@ def available_cores() -> int:
     return os.cpu_count() or 1
 
 
-def _init_worker(solver: ChunkedIKSolver, robot: RobotKinematics) -> None:
-    """Pool initializer. The pool forks, so ``solver`` and ``robot`` arrive as copies of the
-    parent's memory (nothing is pickled): the solver's per-robot state built in
-    :meth:`ChunkedIKSolver.setup` comes with them."""
+def _init_worker(
+    solver_ref: weakref.ReferenceType[ChunkedIKSolver], robot: RobotKinematics
+) -> None:
+    """Pool initializer. The pool forks, so the worker's memory is a copy of the parent's
+    (nothing is pickled): the solver, with the per-robot state built in
+    :meth:`ChunkedIKSolver.setup`, is alive there. It is passed by weak reference so
+    that the parent's pool does not keep its own solver alive (solver → pool → solver):
+    dropping the solver shuts the workers down at once."""
     from retarget_framework import progress as progress_module
 
     global _WORKER_STATE
+    solver = solver_ref()
+    assert solver is not None, "the forked copy of the solver is alive in the worker"
     progress_module.set_enabled(False)
     threadpool_limits(limits=1, user_api="blas")  # for the worker's lifetime (see solve)
     _WORKER_STATE = (solver, robot)
@@ -513,7 +519,7 @@ class ChunkedIKSolver(IKSolver):
             workers,
             mp_context=multiprocessing.get_context("fork"),
             initializer=_init_worker,
-            initargs=(self, robot),
+            initargs=(weakref.ref(self), robot),
         )
         self._pool, self._pool_key = pool, key
         self._pool_finalizer = weakref.finalize(self, pool.shutdown, wait=False)

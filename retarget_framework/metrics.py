@@ -17,6 +17,7 @@ from retarget_framework.geometry import (
     arm_geometry,
     bilateral_relation,
     camera_to_robot,
+    image_bilateral_relation,
     palm_targets,
     raised_arms,
     rotation_angle_deg,
@@ -64,7 +65,7 @@ def retarget_errors(
 
     palm_ref = palm_targets(motion.hands, robot.reference_features.palm_rotation, calibration_frame)
     palm_err = rotation_angle_deg(palm_ref, feats.palm_rotation)
-    rel_h = bilateral_relation(camera_to_robot(motion.shoulders), camera_to_robot(motion.wrists))
+    rel_h = image_bilateral_relation(motion.shoulders, motion.wrists)  # eq. (7): image space
     # The robot relation is normalised by the reference shoulder width, as in the solver's
     # objective (a robot's shoulder frames may move with its arms).
     ref_shoulders = np.broadcast_to(robot.reference_features.shoulder, feats.shoulder.shape)

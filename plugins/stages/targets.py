@@ -11,9 +11,9 @@ from retarget_framework.errors import ConfigError
 from retarget_framework.geometry import (
     active_arms,
     arm_geometry,
-    bilateral_relation,
     blended_bend,
     camera_to_robot,
+    image_bilateral_relation,
     palm_targets,
     raised_arms,
 )
@@ -126,7 +126,11 @@ class RelativeGeometry(TargetExtractor):
         )
         relation = weight = None
         if self.bilateral:
-            relation = bilateral_relation(shoulder, wrist, height_bound=self.height_bound).relation
+            # The human relation from the image, as eq. (7) defines it (see
+            # image_bilateral_relation); the robot's is matched in its frontal plane.
+            relation = image_bilateral_relation(
+                motion.shoulders, motion.wrists, height_bound=self.height_bound
+            ).relation
             raised = raised_arms(arm.forearm, self.active_threshold_deg).all(axis=1)
             weight = (active.all(axis=1) & raised & motion.valid).astype(np.float64)
         return GeometricTargets(

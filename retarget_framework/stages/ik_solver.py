@@ -15,5 +15,10 @@ class IKSolver(ABC):
     def solve(self, targets: GeometricTargets, robot: RobotKinematics) -> IKResult:
         """Arm joint angles (T, A) within limits, with per-frame residuals."""
 
+    def close(self) -> None:
+        """Release what the solver keeps between sequences (e.g. worker processes); the
+        engine calls it when a run ends. A later :meth:`solve` may start them again."""
+        return None  # a solver that keeps nothing has nothing to release
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}()"
