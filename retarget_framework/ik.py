@@ -200,9 +200,6 @@ class StartLibrary:
         difference, and |t|² is dropped (the same for every entry of a frame and side).
         """
         w = self.objective.weights
-        cost = np.broadcast_to(
-            self.ref_distance[None, :, None], (T, self.q.shape[0], N_HANDS)
-        ).copy()
         terms = (
             (w.upper_arm, self._sq_upper_arm, self.upper_arm, upper_arm),
             (w.forearm, self._sq_forearm, self.forearm, forearm),
@@ -219,23 +216,29 @@ class StartLibrary:
                 None if wrist is None else wrist - self.shoulder_ref,
             ),
         )
-        for lam, sq, library, target in terms:
-            if target is not None:
-                # l·t for every (frame, entry, side): one (T, 3) @ (3, S) product per side.
-                dot = np.stack(
-                    [target[:, h] @ library[:, h].T for h in range(N_HANDS)], axis=-1
-                )  # (T, S, H)
-                cost += lam * (sq[None] - 2.0 * dot)
-        k = max(0, min(k, cost.shape[1]))
+        present = [(lam, sq, lib, tgt) for lam, sq, lib, tgt in terms if tgt is not None]
+        S = self.q.shape[0]
+        k = max(0, min(k, S))
+        order = np.zeros((T, k, N_HANDS), dtype=np.int64)
         if k == 0:
-            return np.zeros((T, 0, N_HANDS), dtype=np.int64)
-        if k < cost.shape[1]:
-            part = np.argpartition(cost, k - 1, axis=1)[:, :k]  # (T, k, H), unordered
-            part.sort(axis=1)  # library order first, so the stable sort breaks ties by index
-        else:
-            part = np.broadcast_to(np.arange(k)[None, :, None], (T, k, N_HANDS)).copy()
-        rank = np.argsort(np.take_along_axis(cost, part, axis=1), axis=1, kind="stable")
-        return np.take_along_axis(part, rank, axis=1)
+            return order
+        for h in range(N_HANDS):
+            # Per side, every present term in one (T, 3m) @ (3m, S) product.
+            const = self.ref_distance + sum(lam * sq[:, h] for lam, sq, _, _ in present)
+            if present:
+                lib = np.concatenate([lam * lib[:, h] for lam, _, lib, _ in present], axis=1)
+                tgt = np.concatenate([tgt[:, h] for _, _, _, tgt in present], axis=1)
+                cost = const[None, :] - 2.0 * (tgt @ lib.T)  # (T, S)
+            else:
+                cost = np.broadcast_to(const, (T, S))
+            if k < S:
+                part = np.argpartition(cost, k - 1, axis=1)[:, :k]  # (T, k), unordered
+                part.sort(axis=1)  # library order first, so the stable sort breaks ties by index
+            else:
+                part = np.broadcast_to(np.arange(k), (T, k)).copy()
+            rank = np.argsort(np.take_along_axis(cost, part, axis=1), axis=1, kind="stable")
+            order[:, :, h] = np.take_along_axis(part, rank, axis=1)
+        return order
 
     def _starts(self, order: np.ndarray, active: np.ndarray, count: int) -> FloatArray:
         """(T, count, A) from library orders (T, S, H) and active arms (T, H)."""

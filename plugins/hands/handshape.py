@@ -45,7 +45,7 @@ from retarget_plugins.hands.prototypes import (
     apply_overrides,
     calibrated_prototypes,
 )
-from retarget_plugins.hands.viterbi import check_decoder_options, run_lengths, viterbi
+from retarget_plugins.hands.viterbi import check_decoder_options, run_lengths, viterbi_batch
 
 MODES = ("auto", "sign", "grasp")
 # Per-frame log-posterior floor [nats]: one implausible frame (a tracking glitch) costs at
@@ -155,13 +155,10 @@ class Handshape(HandAdapter):
             allowed, confidence[..., None] * np.maximum(post, LOG_POSTERIOR_FLOOR), -np.inf
         )
         raw = np.argmax(np.where(allowed, ll, -np.inf), axis=-1)
-        decoded = np.stack(
-            [
-                viterbi(score[:, h], self.switch_penalty, self.min_dwell_frames).path
-                for h in range(ll.shape[1])
-            ],
-            axis=1,
-        )
+        paths, _ = viterbi_batch(
+            np.swapaxes(score, 0, 1), self.switch_penalty, self.min_dwell_frames
+        )  # both hands in one pass: (H, T)
+        decoded = paths.T
         return Decoding(raw=raw, decoded=decoded)
 
     # -- the stage ------------------------------------------------------------------------

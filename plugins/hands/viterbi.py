@@ -42,53 +42,71 @@ def viterbi(log_likelihood: FloatArray, switch_penalty: float, min_dwell: int) -
     L = np.asarray(log_likelihood, dtype=np.float64)
     if L.ndim != 2 or L.shape[1] == 0:
         raise ValueError(f"log_likelihood must have shape (T, S) with S >= 1, got {L.shape}")
-    T, S = L.shape
+    paths, scores = viterbi_batch(L[None], switch_penalty, min_dwell)
+    return Decoded(paths[0], float(scores[0]))
+
+
+def viterbi_batch(
+    log_likelihood: FloatArray, switch_penalty: float, min_dwell: int
+) -> tuple[IntArray, FloatArray]:
+    """:func:`viterbi` of B independent (T, S) score tables (B, T, S) at once: paths (B, T)
+    and scores (B,). One pass over time serves every table (both hands of a sequence), so
+    the per-step cost is shared."""
+    L = np.asarray(log_likelihood, dtype=np.float64)
+    if L.ndim != 3 or L.shape[2] == 0:
+        raise ValueError(f"log_likelihood must have shape (B, T, S) with S >= 1, got {L.shape}")
+    B, T, S = L.shape
     if T == 0:
-        return Decoded(np.zeros(0, dtype=np.int64), 0.0)
+        return np.zeros((B, 0), dtype=np.int64), np.zeros(B)
     D = int(min(min_dwell, T))
-    # delta[s, d]: best score of a path ending in state s, having spent d+1 frames in it
+    # delta[b, s, d]: best score of a path ending in state s, having spent d+1 frames in it
     # (d = D-1 means "at least D").
-    delta = np.full((S, D), -np.inf)
-    delta[:, 0] = L[0]
-    back = np.zeros((T, S, D), dtype=np.int64)  # flat index s * D + d of the predecessor
+    delta = np.full((B, S, D), -np.inf)
+    delta[:, :, 0] = L[:, 0]
+    back = np.zeros((T, B, S, D), dtype=np.int64)  # flat index s * D + d of the predecessor
     rows = np.arange(S)
     for t in range(1, T):
-        new = np.full((S, D), -np.inf)
-        ptr = np.zeros((S, D), dtype=np.int64)
+        new = np.full((B, S, D), -np.inf)
+        ptr = np.zeros((B, S, D), dtype=np.int64)
         # Leaving a completed run: the best other state's "at least D" node, minus the penalty.
-        done = delta[:, D - 1]
-        order = np.argsort(done)[::-1]
-        best, second = order[0], order[1] if S > 1 else order[0]
-        leave_from = np.where(rows == best, second, best)
-        leave = done[leave_from] - switch_penalty if S > 1 else np.full(S, -np.inf)
-        if D == 1:
-            stay = done
-            take_stay = stay >= leave
-            new[:, 0] = np.where(take_stay, stay, leave)
-            ptr[:, 0] = np.where(take_stay, rows, leave_from) * D
+        done = delta[:, :, D - 1]  # (B, S)
+        if S > 1:
+            order = np.argsort(done, axis=1)[:, ::-1]
+            best, second = order[:, :1], order[:, 1:2]
+            leave_from = np.where(rows[None] == best, second, best)  # (B, S)
+            leave = np.take_along_axis(done, leave_from, axis=1) - switch_penalty
         else:
-            new[:, 0] = leave
-            ptr[:, 0] = leave_from * D + (D - 1)
+            leave_from = np.zeros((B, S), dtype=np.int64)
+            leave = np.full((B, S), -np.inf)
+        if D == 1:
+            take_stay = done >= leave
+            new[:, :, 0] = np.where(take_stay, done, leave)
+            ptr[:, :, 0] = np.where(take_stay, rows[None], leave_from) * D
+        else:
+            new[:, :, 0] = leave
+            ptr[:, :, 0] = leave_from * D + (D - 1)
             if D > 2:
-                new[:, 1 : D - 1] = delta[:, 0 : D - 2]
-                ptr[:, 1 : D - 1] = rows[:, None] * D + np.arange(0, D - 2)[None]
-            grow, keep = delta[:, D - 2], delta[:, D - 1]
+                new[:, :, 1 : D - 1] = delta[:, :, 0 : D - 2]
+                ptr[:, :, 1 : D - 1] = rows[:, None] * D + np.arange(0, D - 2)[None]
+            grow, keep = delta[:, :, D - 2], delta[:, :, D - 1]
             take_keep = keep >= grow
-            new[:, D - 1] = np.where(take_keep, keep, grow)
-            ptr[:, D - 1] = rows * D + np.where(take_keep, D - 1, D - 2)
-        delta = new + L[t][:, None]
+            new[:, :, D - 1] = np.where(take_keep, keep, grow)
+            ptr[:, :, D - 1] = rows[None] * D + np.where(take_keep, D - 1, D - 2)
+        delta = new + L[:, t][:, :, None]
         back[t] = ptr
     # Every run must be complete at the end too: finish in an "at least D" node.
-    end = int(np.argmax(delta[:, D - 1]))
-    score = float(delta[end, D - 1])
-    if not np.isfinite(score):
+    tables = np.arange(B)
+    end = np.argmax(delta[:, :, D - 1], axis=1)
+    score = delta[tables, end, D - 1]
+    if not np.all(np.isfinite(score)):
         raise ValueError("no state path satisfies the dwell constraint with finite score")
-    path = np.empty(T, dtype=np.int64)
+    path = np.empty((B, T), dtype=np.int64)
     node = end * D + (D - 1)
+    flat_back = back.reshape(T, B, S * D)
     for t in range(T - 1, -1, -1):
-        path[t] = node // D
-        node = int(back[t].reshape(-1)[node])
-    return Decoded(path, score)
+        path[:, t] = node // D
+        node = flat_back[t, tables, node]
+    return path, score
 
 
 def run_lengths(path: IntArray) -> IntArray:
