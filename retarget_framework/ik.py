@@ -43,6 +43,8 @@ LIMIT_SLACK_RAD = 1e-9  # a candidate further outside the limits than this is in
 TIE_BREAK_PER_RAD2 = 1e-6  # preference for configurations near the reference [cost / rad²]
 COST_TIE = 1e-9  # candidates within this of the best cost are ties [cost]
 BRANCH_DISTINCT_RAD = 0.05  # stage-1 arms closer than this (max joint gap) are one branch
+DISTAL_DISTINCT_RAD = 0.5  # palm-stage starts at least this far apart (max wrist joint gap)
+DISTAL_CANDIDATES = 64  # library entries nearest the palm target searched for alternatives
 
 
 @dataclass
@@ -65,6 +67,8 @@ class SolverConfig:
             stage-1 cost is within ``branch_tolerance`` of it (see :func:`branch_starts`).
         branch_tolerance: stage-1 cost gap within which an alternative branch is kept
             [cost]; 1e-3 ≈ a 1.8° direction residual.
+        distal_starts: palm-stage starts per kept branch (:meth:`StartLibrary.distal_starts`):
+            the nearest library wrist configuration and distinct alternatives.
         seed: seed of the start library (the same library for every frame).
         workers: processes solving frame chunks in parallel; 0 = automatic (one per
             available core, as long as every worker gets enough frames to pay for its
@@ -80,6 +84,7 @@ class SolverConfig:
     bilateral: bool = True
     branches: int = 2
     branch_tolerance: float = 1e-3
+    distal_starts: int = 2
     seed: int = 0
     workers: int = 0
 
@@ -255,22 +260,80 @@ class StartLibrary:
     def best_distal(self, q: FloatArray, ft: FrameTargets) -> FloatArray:
         """``q`` with each active side's distal joints set to the library entry whose
         wrist-to-palm rotation is nearest the one the palm target needs."""
+        return self.distal_starts(q, ft, 1)[0]
+
+    def distal_scores(
+        self, wrist_rot: FloatArray, palm_rotation: FloatArray, side: int
+    ) -> FloatArray:
+        """(S,) rank of every library entry's wrist-to-palm rotation against the one the
+        palm target ``palm_rotation`` (3, 3) needs from wrist rotation ``wrist_rot`` (3, 3):
+        ||A - B||_F² = 6 - 2 tr(AᵀB), so the negative trace, plus the reference tie-break."""
+        needed = wrist_rot.T @ palm_rotation
+        return -np.einsum("ij,sij->s", needed, self.wrist_to_palm[:, side]) + self.ref_distance
+
+    def distal_starts(self, q: FloatArray, ft: FrameTargets, count: int) -> list[FloatArray]:
+        """Up to ``count`` starts for the palm stage from ``q`` (A,).
+
+        The first is :meth:`best_distal`'s: each active side's wrist joints from the
+        nearest library entry, where that fits the palm better than ``q`` already does.
+        The others take each side's next library entry (among the
+        :data:`DISTAL_CANDIDATES` nearest) at least :data:`DISTAL_DISTINCT_RAD` from the
+        entries already used: a wrist near its pitch
+        singularity has a valley of equivalent roll/yaw pairs, and the descent from one
+        end of it can stop at a joint limit while the other end reaches the target.
+        """
         wrist_rot = self.objective.rotations(q, "wrist")  # (H, 3, 3)
-        out = q.copy()
+        first = q.copy()
+        picks: list[list[int]] = [[] for _ in range(N_HANDS)]
+        orders: list[np.ndarray | None] = [None] * N_HANDS
         for side in range(N_HANDS):
             if not ft.active[side] or ft.palm_weight[side] <= 0.0:
                 continue
-            needed = wrist_rot[side].T @ ft.palm_rotation[side]
-            # ||A - B||_F² = 6 - 2 tr(AᵀB): rank by the trace.
-            score = -np.einsum("ij,sij->s", needed, self.wrist_to_palm[:, side])
-            score += self.ref_distance
+            order = nearest_entries(
+                self.distal_scores(wrist_rot[side], ft.palm_rotation[side], side)[None]
+            )[0]
+            orders[side] = order
+            picks[side].append(int(order[0]))
             cols = self.side_mask[side] & ~self.proximal
-            candidate = out.copy()
-            candidate[cols] = self.q[int(np.argmin(score)), cols]
-            keep = self.objective.cost(out, ft, ("palm",))
+            candidate = first.copy()
+            candidate[cols] = self.q[int(order[0]), cols]
+            keep = self.objective.cost(first, ft, ("palm",))
             if self.objective.cost(candidate, ft, ("palm",)) < keep:
-                out = candidate
-        return out
+                first = candidate
+        starts = [first]
+        for _ in range(count - 1):
+            alternative = first.copy()
+            changed = False
+            for side in range(N_HANDS):
+                ranked = orders[side]
+                if ranked is None:
+                    continue
+                cols = self.side_mask[side] & ~self.proximal
+                used = self.q[picks[side]][:, cols]  # (k, d)
+                gaps = np.max(np.abs(self.q[ranked][:, cols][:, None] - used[None]), axis=-1)
+                distinct = np.flatnonzero(np.all(gaps > DISTAL_DISTINCT_RAD, axis=1))
+                if distinct.size == 0:
+                    continue
+                entry = int(ranked[distinct[0]])
+                picks[side].append(entry)
+                alternative[cols] = self.q[entry, cols]
+                changed = True
+            if not changed:
+                break
+            starts.append(alternative)
+        return starts
+
+
+def nearest_entries(score: FloatArray, count: int = DISTAL_CANDIDATES) -> np.ndarray:
+    """(N, k ≤ count) library indices of the lowest scores of (N, S), lowest first, ties
+    by index: the ranking both the per-frame and the batched solvers use."""
+    k = min(count, score.shape[1])
+    part = np.argpartition(score, k - 1, axis=1)[:, :k] if k < score.shape[1] else None
+    if part is None:
+        part = np.broadcast_to(np.arange(k), score.shape).copy()
+    part.sort(axis=1)
+    rank = np.argsort(np.take_along_axis(score, part, axis=1), axis=1, kind="stable")
+    return np.take_along_axis(part, rank, axis=1)
 
 
 def branch_starts(
@@ -440,6 +503,7 @@ class ChunkedIKSolver(IKSolver):
             ("library_size", c.library_size, 1),
             ("workers", c.workers, 0),
             ("branches", c.branches, 1),
+            ("distal_starts", c.distal_starts, 1),
         ):
             if value < least:
                 raise ConfigError(f"solver.{name} must be >= {least}, got {value}")
@@ -623,18 +687,25 @@ class FrameIKSolver(ChunkedIKSolver):
         )
         best: tuple[FloatArray, float, FloatArray, bool] | None = None
         best_key = (np.inf, np.inf)
+        palm_at = next(i for i, stage in enumerate(rest) if stage.name == "palm")
+        finals: list[tuple[FloatArray, FloatArray, bool]] = []
         for q0, exists in zip(starts[0], used[0], strict=True):
             if not exists:
                 continue
             q = q0.copy()
             per_stage = np.full(len(STAGE_NAMES), np.nan)
             per_stage[0] = objective.cost(q, ft)
-            converged = False
-            for stage in rest:
-                if stage.name == "palm":
-                    q = library.best_distal(q, ft)
-                q, converged = self.run_stage(objective, q, ft, stage)
+            for stage in rest[:palm_at]:
+                q, _ = self.run_stage(objective, q, ft, stage)
                 per_stage[STAGE_NAMES.index(stage.name)] = objective.cost(q, ft)
+            for q_palm in library.distal_starts(q, ft, self.config.distal_starts):
+                per_variant = per_stage.copy()
+                converged = False
+                for stage in rest[palm_at:]:
+                    q_palm, converged = self.run_stage(objective, q_palm, ft, stage)
+                    per_variant[STAGE_NAMES.index(stage.name)] = objective.cost(q_palm, ft)
+                finals.append((q_palm, per_variant, converged))
+        for q, per_stage, converged in finals:
             if not within_limits(q):
                 continue
             cost = float(per_stage[STAGE_NAMES.index(stages[-1].name)])  # the final q's cost

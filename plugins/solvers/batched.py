@@ -34,6 +34,7 @@ from retarget_framework.batch_kinematics import FRAME_ROLES, BatchKinematics, fr
 from retarget_framework.geometry import EPS_LENGTH
 from retarget_framework.ik import (
     COST_TIE,
+    DISTAL_DISTINCT_RAD,
     LIMIT_SLACK_RAD,
     STAGE_NAMES,
     TIE_BREAK_PER_RAD2,
@@ -41,6 +42,7 @@ from retarget_framework.ik import (
     SolverConfig,
     StartLibrary,
     branch_starts,
+    nearest_entries,
     stage_tolerance,
 )
 from retarget_framework.objective import (
@@ -510,12 +512,30 @@ class BatchedSolver(ChunkedIKSolver):
             c.branches,
             c.branch_tolerance,
         )
-        B = branch.shape[1]
         frame_of, slot = np.nonzero(used)  # the starts that exist, frame-major
-        q_b, per_b, conv_b = self._run_stages(
-            objective, library, frame_rt, branch[frame_of, slot], frame_of, STAGE_NAMES[1:]
+        q_2, per_2, _ = self._run_stages(
+            objective, library, frame_rt, branch[frame_of, slot], frame_of, ("bilateral",)
         )
-        per_b[:, 0] = objective.cost(branch[frame_of, slot], frame_rt.take(frame_of))
+        per_2[:, 0] = objective.cost(branch[frame_of, slot], frame_rt.take(frame_of))
+        # Palm-stage starts per branch (StartLibrary.distal_starts), then stages 3-4.
+        V = c.distal_starts
+        distal, has = self._distal_starts(objective, library, q_2, frame_rt.take(frame_of), V)
+        variant, row = np.nonzero(has)  # (variant, branch row) pairs that exist
+        order = np.lexsort((variant, row))  # branch row first: the per-frame loop's order
+        variant, row = variant[order], row[order]
+        q_b, per_b, conv_b = self._run_stages(
+            objective,
+            library,
+            frame_rt,
+            distal[variant, row],
+            frame_of[row],
+            ("palm", "full"),
+            distal_ready=True,
+        )
+        per_b[:, :2] = per_2[row, :2]
+        frame_of = frame_of[row]
+        slot = slot[row] * V + variant
+        B = branch.shape[1] * V
         q_all = np.full((T, B, A), np.nan)
         per_all = np.full((T, B, len(STAGE_NAMES)), np.nan)
         conv_all = np.zeros((T, B), dtype=bool)
@@ -562,6 +582,7 @@ class BatchedSolver(ChunkedIKSolver):
         q0: FloatArray,
         rows_frame: np.ndarray,
         names: tuple[str, ...],
+        distal_ready: bool = False,
     ) -> tuple[FloatArray, FloatArray, np.ndarray]:
         """Stages ``names`` of the schedule from starts q0 (N, A) of frames ``rows_frame``
         (N,); (q, cost after each stage (N, 4), NaN for stages not run, converged)."""
@@ -588,8 +609,8 @@ class BatchedSolver(ChunkedIKSolver):
             rows = np.flatnonzero(bil_frames) if name == "bilateral" else np.arange(N)
             if rows.size == 0:
                 continue
-            if name == "palm":
-                q[rows] = self._best_distal(objective, library, q[rows], rt.take(rows))
+            if name == "palm" and not distal_ready:
+                q[rows] = self._distal_starts(objective, library, q[rows], rt.take(rows), 1)[0][0]
             q[rows], converged[rows] = _lm_stage(
                 objective,
                 q[rows],
@@ -604,12 +625,19 @@ class BatchedSolver(ChunkedIKSolver):
         return q, per_stage, converged
 
     @staticmethod
-    def _best_distal(
-        objective: BatchObjective, library: StartLibrary, q: FloatArray, rt: RowTargets
-    ) -> FloatArray:
-        """:meth:`StartLibrary.best_distal` for rows (N, A)."""
+    def _distal_starts(
+        objective: BatchObjective,
+        library: StartLibrary,
+        q: FloatArray,
+        rt: RowTargets,
+        count: int,
+    ) -> tuple[FloatArray, np.ndarray]:
+        """:meth:`StartLibrary.distal_starts` for rows (N, A): starts (count, N, A) and which
+        exist (count, N); the first always does."""
         poses = objective.kinematics.poses(q)
-        out = q.copy()
+        N = q.shape[0]
+        first = q.copy()
+        ranked: list[tuple[np.ndarray, np.ndarray] | None] = [None] * N_HANDS
         for side in range(N_HANDS):
             rows = np.flatnonzero(rt.active[:, side] & (rt.w_palm[:, side] > 0.0))
             if rows.size == 0:
@@ -618,14 +646,45 @@ class BatchedSolver(ChunkedIKSolver):
             needed = np.swapaxes(wrist_rot, -1, -2) @ rt.palm_rotation[rows, side]  # (n, 3, 3)
             library_rot = library.wrist_to_palm[:, side].reshape(-1, 9)  # (S, 9)
             score = -(needed.reshape(-1, 9) @ library_rot.T) + library.ref_distance
+            order = nearest_entries(score)  # (n, k)
+            ranked[side] = (rows, order)
             cols = library.side_mask[side] & ~library.proximal
-            candidate = out[rows].copy()
-            candidate[:, cols] = library.q[np.argmin(score, axis=1)][:, cols]
+            candidate = first[rows].copy()
+            candidate[:, cols] = library.q[order[:, 0]][:, cols]
             sub = rt.take(rows)
-            keep = objective.cost(out[rows], sub, ("palm",))
+            keep = objective.cost(first[rows], sub, ("palm",))
             better = objective.cost(candidate, sub, ("palm",)) < keep
-            out[rows[better]] = candidate[better]
-        return out
+            first[rows[better]] = candidate[better]
+        starts = [first]
+        exists = [np.ones(N, dtype=bool)]
+        picks: list[list[np.ndarray]] = [
+            [] if r is None else [r[1][:, 0]] for r in ranked
+        ]  # per side: entries used so far, (n,) each
+        for _ in range(count - 1):
+            alternative = first.copy()
+            changed = np.zeros(N, dtype=bool)
+            for side in range(N_HANDS):
+                entry_rows = ranked[side]
+                if entry_rows is None:
+                    continue
+                rows, order = entry_rows
+                cols = library.side_mask[side] & ~library.proximal
+                cand = library.q[order][:, :, cols]  # (n, k, d)
+                distinct = np.ones(order.shape, dtype=bool)
+                for used in picks[side]:
+                    gap = np.max(np.abs(cand - library.q[used][:, None, cols]), axis=-1)
+                    distinct &= gap > DISTAL_DISTINCT_RAD
+                found = distinct.any(axis=1)
+                entry = order[np.arange(rows.size), np.argmax(distinct, axis=1)]
+                entry = np.where(found, entry, picks[side][0])  # no alternative: reuse
+                picks[side].append(entry)
+                sub = alternative[rows]
+                sub[found[:, None] & cols[None]] = library.q[entry[found]][:, cols].reshape(-1)
+                alternative[rows] = sub
+                changed[rows[found]] = True
+            starts.append(alternative)
+            exists.append(changed)
+        return np.stack(starts), np.stack(exists)
 
     def __repr__(self) -> str:
         c = self.config
