@@ -236,13 +236,7 @@ class StartLibrary:
                 cost = const[None, :] - 2.0 * (tgt @ lib.T)  # (T, S)
             else:
                 cost = np.broadcast_to(const, (T, S))
-            if k < S:
-                part = np.argpartition(cost, k - 1, axis=1)[:, :k]  # (T, k), unordered
-                part.sort(axis=1)  # library order first, so the stable sort breaks ties by index
-            else:
-                part = np.broadcast_to(np.arange(k), (T, k)).copy()
-            rank = np.argsort(np.take_along_axis(cost, part, axis=1), axis=1, kind="stable")
-            order[:, :, h] = np.take_along_axis(part, rank, axis=1)
+            order[:, :, h] = nearest_entries(cost, k)
         return order
 
     def _starts(self, order: np.ndarray, active: np.ndarray, count: int) -> FloatArray:
@@ -327,11 +321,13 @@ class StartLibrary:
 def nearest_entries(score: FloatArray, count: int = DISTAL_CANDIDATES) -> np.ndarray:
     """(N, k ≤ count) library indices of the lowest scores of (N, S), lowest first, ties
     by index: the ranking both the per-frame and the batched solvers use."""
-    k = min(count, score.shape[1])
-    part = np.argpartition(score, k - 1, axis=1)[:, :k] if k < score.shape[1] else None
-    if part is None:
-        part = np.broadcast_to(np.arange(k), score.shape).copy()
-    part.sort(axis=1)
+    N, S = score.shape
+    k = min(count, S)
+    if k < S:
+        part = np.argpartition(score, k - 1, axis=1)[:, :k]  # unordered
+        part.sort(axis=1)  # index order first, so the stable sort breaks ties by index
+    else:
+        part = np.broadcast_to(np.arange(S), (N, S)).copy()
     rank = np.argsort(np.take_along_axis(score, part, axis=1), axis=1, kind="stable")
     return np.take_along_axis(part, rank, axis=1)
 
