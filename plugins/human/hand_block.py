@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from retarget_plugins.human.rotations import (
+    EPS_NORM,
     euler_xyz_to_matrix,
     matrix_to_euler_xyz,
     matrix_to_rotation_6d,
@@ -114,6 +115,23 @@ _BLOCK3, _DOF3, _BLOCK1, _DOF1 = _layout()
 # restores the block / DoF order.
 _BLOCK_PERM = np.argsort(np.array(_BLOCK3 + _BLOCK1))
 _DOF_PERM = np.argsort(np.array(_DOF3 + _DOF1))
+
+
+def kernel_layout() -> dict[str, np.ndarray | float]:
+    """What a compiled decoder needs (:class:`~.rig_kinematics.JointAngles`): the limits
+    (27, 2) and margins (27,) [rad], the block and DoF starts of the 3-DoF joints
+    (``block3``, ``dof3``) and of the hinges (``block1``, ``dof1``), and the 6-D norm
+    floor ``eps``."""
+    lo, hi = HAND_DOF_LIMITS[:, 0], HAND_DOF_LIMITS[:, 1]
+    return {
+        "limits": HAND_DOF_LIMITS,
+        "margin": np.minimum((hi - lo) / 4.0, LIMIT_MARGIN),
+        "block3": np.array(_BLOCK3[::6]),
+        "dof3": np.array(_DOF3[::3]),
+        "block1": np.array(_BLOCK1[::2]),
+        "dof1": np.array(_DOF1),
+        "eps": EPS_NORM,
+    }
 
 
 def _index(values: list[int] | np.ndarray, like: torch.Tensor) -> torch.Tensor:

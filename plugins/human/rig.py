@@ -40,6 +40,7 @@ effective angle stays within its anatomical range.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -62,6 +63,12 @@ from retarget_framework.types import (
     Observations,
 )
 from retarget_plugins.human import hand_block
+from retarget_plugins.human.rig_kinematics import (
+    JointAngles,
+    JointAnglesFunction,
+    RigKinematics,
+    RigLandmarksFunction,
+)
 from retarget_plugins.human.rotations import (
     axis_angle_to_matrix,
     euler_xyz_to_matrix,
@@ -376,13 +383,26 @@ def _frame(x: FloatArray, toward: FloatArray) -> FloatArray:
     return np.stack([x, y, np.cross(x, y)], axis=-1)
 
 
+def _rest_frames(shape: RigShape) -> dict[str, FloatArray]:
+    """The fixed frames of the chain: mirror signs, rest frames of the upper arm, long
+    fingers and thumb (thumb0 (2, 3, 3) from each hand's CMC, thumb1 in it)."""
+    thumb0 = np.stack([_frame(c, np.array([0.0, 0.0, 1.0])) for c in shape.thumb_cmc])
+    thumb1 = _frame(THUMB1_REST_DIRECTION, THUMB1_FLEXION_DIRECTION)
+    return {
+        "side": SIDE_MIRROR,
+        "uparm_rest": R_UPARM_REST,
+        "finger_rest": R_FINGER_REST,
+        "thumb0_rest": thumb0,
+        "thumb01": np.swapaxes(thumb0, -1, -2) @ thumb1,
+    }
+
+
 def _constants(shape: RigShape, dtype: torch.dtype) -> _Constants:
     def t(a: Any) -> torch.Tensor:
         return torch.as_tensor(np.asarray(a, dtype=np.float64), dtype=dtype)
 
     lo, hi = t(ARM_LIMITS[:, 0]), t(ARM_LIMITS[:, 1])
-    thumb0 = np.stack([_frame(c, np.array([0.0, 0.0, 1.0])) for c in shape.thumb_cmc])
-    thumb1 = _frame(THUMB1_REST_DIRECTION, THUMB1_FLEXION_DIRECTION)
+    rest = _rest_frames(shape)
     return _Constants(
         arm_lo=lo,
         arm_hi=hi,
@@ -395,12 +415,19 @@ def _constants(shape: RigShape, dtype: torch.dtype) -> _Constants:
         finger_rest=t(R_FINGER_REST),
         finger_mcp=t(shape.finger_mcp),
         phalanges=t(shape.finger_phalanges),
-        thumb0_rest=t(thumb0),
+        thumb0_rest=t(rest["thumb0_rest"]),
         thumb_cmc_length=t(np.linalg.norm(shape.thumb_cmc, axis=-1)[:, None]),
-        thumb01=t(np.swapaxes(thumb0, -1, -2) @ thumb1),
+        thumb01=t(rest["thumb01"]),
         thumb_segments=t(shape.thumb_segments),
         scale=float(shape.scale),
     )
+
+
+@functools.cache
+def _joint_angle_map() -> JointAngles:
+    lo, hi = ARM_LIMITS[:, 0], ARM_LIMITS[:, 1]
+    margin = np.minimum((hi - lo) / 4.0, hand_block.LIMIT_MARGIN)  # hand_block.limit_margin
+    return JointAngles(ARM_LIMITS, margin, hand_block.kernel_layout())
 
 
 class ArmChain(NamedTuple):
@@ -461,6 +488,7 @@ class RigHumanModel(HumanModel):
         self.fit_iterations = int(fit_iterations)
         self._shape = shape if shape is not None else RigShape.default()
         self._cache: dict[torch.dtype, _Constants] = {}
+        self._kernel: RigKinematics | None = None
 
     @property
     def shape(self) -> RigShape:
@@ -470,6 +498,7 @@ class RigHumanModel(HumanModel):
     def shape(self, shape: RigShape) -> None:
         self._shape = shape
         self._cache.clear()
+        self._kernel = None
 
     def with_shape(self, shape: RigShape) -> RigHumanModel:
         """A model with the same options and another shape."""
@@ -495,9 +524,14 @@ class RigHumanModel(HumanModel):
         return hand_block.soft_limit(arms.reshape(-1, 2, N_ARM), c.arm_lo, c.arm_hi, c.arm_m)
 
     def joint_angles(self, params: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        """Effective angles: ``arms`` (T, 2, 10) and ``hand_dofs`` (T, 2, 27) [rad]."""
+        """Effective angles: ``arms`` (T, 2, 10) and ``hand_dofs`` (T, 2, 27) [rad].
+
+        :meth:`limited_arms` and :func:`~.hand_block.decode`, evaluated (with their
+        derivatives) by the compiled :class:`~.rig_kinematics.JointAngles`."""
+        arms = params["arms"].reshape(-1, 2, N_ARM)
         hands = params["hands"].reshape(-1, 2, hand_block.N_HAND_BLOCK)
-        return {"arms": self.limited_arms(params["arms"]), "hand_dofs": hand_block.decode(hands)}
+        q, d = JointAnglesFunction.apply(_joint_angle_map(), arms, hands)
+        return {"arms": q, "hand_dofs": d}
 
     def arm_chain(self, angles: torch.Tensor) -> ArmChain:
         """Canonical arm FK from effective angles (T, 2, 10) [rad]."""
@@ -552,21 +586,24 @@ class RigHumanModel(HumanModel):
         root_rotation: torch.Tensor,
         root_translation: torch.Tensor,
     ) -> HumanLandmarks:
-        """Landmarks (camera [m]) from effective angles (T, 2, 10) and DoFs (T, 2, 27)."""
-        c = self._const(arm_angles.dtype)
-        chain = self.arm_chain(arm_angles)
-        local = self.hand_points(hand_dofs)  # (T, 2, 21, 3)
-        hands_c = chain.wrist[..., None, :] + local @ chain.hand.transpose(-1, -2)
-        joints = torch.stack([chain.shoulder, chain.elbow, chain.wrist], dim=2)  # (T, 2, 3, 3)
-        joints_torso = joints * c.side[:, None, :]
-        hands_torso = hands_c * c.side[:, None, :]
-        Rt = root_rotation.transpose(-1, -2)
-        t = root_translation
-        joints_cam = joints_torso @ Rt[:, None] + t[:, None, None, :]
-        hands_cam = hands_torso @ Rt[:, None] + t[:, None, None, :]
-        # (T, 2 sides, 3 joints) -> BODY_LANDMARKS rows: neck, then L/R of each joint.
-        body = torch.cat([t[:, None, :], joints_cam.transpose(1, 2).reshape(-1, 6, 3)], dim=1)
-        return HumanLandmarks(body=body, hands=hands_cam)
+        """Landmarks (camera [m]) from effective angles (T, 2, 10) and DoFs (T, 2, 27).
+
+        Differentiable in every input. Evaluated by the compiled kernel of
+        :mod:`.rig_kinematics` (the chain of :meth:`arm_chain` and :meth:`hand_points`,
+        with a closed-form backward): the optimisers call this a hundred times per
+        sequence, and as torch operations it was per-operation overhead.
+        """
+        dtype = arm_angles.dtype
+        body, hands = RigLandmarksFunction.apply(
+            self._kinematics(),
+            *(x.to(dtype) for x in (arm_angles, hand_dofs, root_rotation, root_translation)),
+        )
+        return HumanLandmarks(body=body, hands=hands)
+
+    def _kinematics(self) -> RigKinematics:
+        if self._kernel is None:
+            self._kernel = RigKinematics(self._shape, _rest_frames(self._shape))
+        return self._kernel
 
     def forward(self, params: dict[str, torch.Tensor]) -> HumanLandmarks:
         missing = {"arms", "hands", "root_rotation", "root_translation"} - set(params)

@@ -71,15 +71,20 @@ from retarget_framework.types import (
     HumanMotion,
     Observations,
 )
+from retarget_plugins.stages.unified_terms import (
+    MIN_DEPTH_M,
+    PALM_SCALE_EPS_M,
+    ROBUST_CODES,
+    LandmarkTerms,
+    TermEvidence,
+    TermSettings,
+)
 
 CAM_INCREMENTS = "cam_increments"  # (T, 3) [m] per-frame camera-translation increments
 HAND_CONFIDENCE = "hand_confidence"  # (T, 2) hand-tracker confidence per frame in [0, 1]
 SHAPE_PREFIX = "shape."  # per-sequence model constants stored in params (see regenerate)
 NON_MODEL_KEYS = (CAM_INCREMENTS, HAND_CONFIDENCE)
 
-MIN_DEPTH_M = 0.05  # projection clamps depths below this [m]: a point at or behind the
-# camera must not produce an infinite residual (the robust loss then caps it)
-PALM_SCALE_EPS_M = 1e-4  # palm scale floor [m] of the eq. 3 normalisation
 LBFGS_HISTORY = 20
 MIN_WINDOW_FRAMES = 16  # shorter windows leave the temporal terms too little context
 # Model rows of BODY_LANDMARKS -> the observers' BODY_KEYPOINTS columns.
@@ -500,36 +505,41 @@ class Unified(Reconstructor):
         cam_scaled = torch.zeros(T, 3, dtype=dtype, requires_grad=True)
         sc, w = self.scales, self.weights
 
+        # The evidence as float64 arrays once, for the compiled landmark terms.
+        ev_np = TermEvidence.of(ev)
+        settings = {
+            hand_stage: TermSettings(
+                w_body=w.body,
+                w_hand_2d=w.hand_2d,
+                w_hand_3d=w.hand_3d,
+                w_temporal=w.temporal,
+                body_px=sc.body_px,
+                hand_px=sc.hand_px,
+                local_3d=sc.local_3d,
+                accel_arm_m=sc.accel_arm_m,
+                accel_hand_m=sc.accel_hand_m,
+                accel_cam_m=sc.accel_cam_m,
+                robust=ROBUST_CODES[self.robust],
+                hand_points=21 if hand_stage else 1,
+                local_term=hand_stage,
+                hand_temporal=hand_stage,
+            )
+            for hand_stage in (False, True)
+        }
+
         def objective(hand_stage: bool) -> torch.Tensor:
             cam = cam_scaled * sc.cam_m
             lm = self.human.forward({**fixed, "arms": arms, "hands": hands})
-            body = lm.body + cam[:, None]
-            hand = lm.hands + cam[:, None, None]
-            total = torch.zeros((), dtype=dtype)
-            if w.body > 0:
-                r = ((project(body, ev.K) - ev.body_2d) ** 2).sum(-1) / sc.body_px**2
-                total = total + w.body * (ev.body_w * self.rho(r)).sum()
-            if w.hand_2d > 0:
-                pts = hand if hand_stage else hand[:, :, :1]
-                r = ((project(pts, ev.K) - ev.hand_2d[:, :, : pts.shape[2]]) ** 2).sum(-1)
-                weight = ev.hand_w[:, :, : pts.shape[2]]
-                total = total + w.hand_2d * (weight * self.rho(r / sc.hand_px**2)).sum()
-            if hand_stage and w.hand_3d > 0:
-                r = ((normalise_local(lm.hands) - ev.local) ** 2).sum(-1) / sc.local_3d**2
-                total = total + w.hand_3d * (ev.local_w[..., None] * self.rho(r)).sum()
+            # Reprojection, local hand and landmark/camera second differences (eq. 4).
+            total = LandmarkTerms.apply(lm.body, lm.hands, cam, ev_np, settings[hand_stage])
             if w.prior > 0:
                 prior = ((arms - arms0) ** 2).sum() / sc.arm_rad**2 + (cam_scaled**2).sum()
                 if hand_stage:
                     prior = prior + ((hands - hands0) ** 2).sum() / sc.hand_block**2
                 total = total + w.prior * prior
             if w.temporal > 0 and T >= 3:
-                temporal = (second_difference(body[:, _ARM_ROWS]) ** 2).sum() / sc.accel_arm_m**2
-                temporal = temporal + (second_difference(cam) ** 2).sum() / sc.accel_cam_m**2
                 angles = (second_difference(arms) ** 2).sum() / sc.accel_arm_rad**2
-                temporal = temporal + angles
-                if hand_stage:
-                    temporal = temporal + (second_difference(hand) ** 2).sum() / sc.accel_hand_m**2
-                total = total + w.temporal * temporal
+                total = total + w.temporal * angles
             # Invalid frames keep only priors and temporal terms (their observation weights
             # are zero); dividing by T keeps the λ independent of the length.
             return total / T

@@ -1,0 +1,22 @@
+"""The project's numba decorator for compiled kernels.
+
+Kernels are compiled on first use and cached on disk next to their module (numba falls
+back to a user-wide cache directory where that is not writable), so only the first run
+on a machine pays the compilation (about 10 s for the rig); later processes load them in
+well under a second. ``nogil`` lets callers run kernels in threads; ``error_model="numpy"``
+gives IEEE results (inf/nan) instead of exceptions on division by zero, like numpy.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, TypeVar, cast
+
+import numba
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def jit(fn: F) -> F:
+    """``fn`` compiled in nopython mode (typed as ``fn`` for mypy)."""
+    return cast(F, numba.njit(cache=True, nogil=True, error_model="numpy")(fn))
