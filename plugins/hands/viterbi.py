@@ -13,12 +13,13 @@ last node may leave to any other state's first node.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from retarget_framework.errors import ConfigError
 from retarget_framework.types import FloatArray, IntArray
+from retarget_plugins.jit import jit
 
 
 class Decoded(NamedTuple):
@@ -55,58 +56,80 @@ def viterbi_batch(
     L = np.asarray(log_likelihood, dtype=np.float64)
     if L.ndim != 3 or L.shape[2] == 0:
         raise ValueError(f"log_likelihood must have shape (B, T, S) with S >= 1, got {L.shape}")
-    B, T, S = L.shape
+    B, T, _ = L.shape
     if T == 0:
         return np.zeros((B, 0), dtype=np.int64), np.zeros(B)
     D = int(min(min_dwell, T))
-    # delta[b, s, d]: best score of a path ending in state s, having spent d+1 frames in it
-    # (d = D-1 means "at least D").
-    delta = np.full((B, S, D), -np.inf)
-    delta[:, :, 0] = L[:, 0]
-    back = np.zeros((T, B, S, D), dtype=np.int64)  # flat index s * D + d of the predecessor
-    rows = np.arange(S)
-    for t in range(1, T):
-        new = np.full((B, S, D), -np.inf)
-        ptr = np.zeros((B, S, D), dtype=np.int64)
-        # Leaving a completed run: the best other state's "at least D" node, minus the penalty.
-        done = delta[:, :, D - 1]  # (B, S)
-        if S > 1:
-            order = np.argsort(done, axis=1)[:, ::-1]
-            best, second = order[:, :1], order[:, 1:2]
-            leave_from = np.where(rows[None] == best, second, best)  # (B, S)
-            leave = np.take_along_axis(done, leave_from, axis=1) - switch_penalty
-        else:
-            leave_from = np.zeros((B, S), dtype=np.int64)
-            leave = np.full((B, S), -np.inf)
-        if D == 1:
-            take_stay = done >= leave
-            new[:, :, 0] = np.where(take_stay, done, leave)
-            ptr[:, :, 0] = np.where(take_stay, rows[None], leave_from) * D
-        else:
-            new[:, :, 0] = leave
-            ptr[:, :, 0] = leave_from * D + (D - 1)
-            if D > 2:
-                new[:, :, 1 : D - 1] = delta[:, :, 0 : D - 2]
-                ptr[:, :, 1 : D - 1] = rows[:, None] * D + np.arange(0, D - 2)[None]
-            grow, keep = delta[:, :, D - 2], delta[:, :, D - 1]
-            take_keep = keep >= grow
-            new[:, :, D - 1] = np.where(take_keep, keep, grow)
-            ptr[:, :, D - 1] = rows[None] * D + np.where(take_keep, D - 1, D - 2)
-        delta = new + L[:, t][:, :, None]
-        back[t] = ptr
-    # Every run must be complete at the end too: finish in an "at least D" node.
-    tables = np.arange(B)
-    end = np.argmax(delta[:, :, D - 1], axis=1)
-    score = delta[tables, end, D - 1]
+    path = np.empty((B, T), dtype=np.int64)
+    score = np.empty(B)
+    _decode(np.ascontiguousarray(L), float(switch_penalty), D, path, score)
     if not np.all(np.isfinite(score)):
         raise ValueError("no state path satisfies the dwell constraint with finite score")
-    path = np.empty((B, T), dtype=np.int64)
-    node = end * D + (D - 1)
-    flat_back = back.reshape(T, B, S * D)
-    for t in range(T - 1, -1, -1):
-        path[:, t] = node // D
-        node = flat_back[t, tables, node]
     return path, score
+
+
+@jit
+def _decode(L: Any, penalty: float, D: int, path: Any, score: Any) -> None:
+    """The dynamic programme over (state, frames in state) nodes, then the backtrack.
+
+    ``delta[b, s, d]``: best score of a path ending in state s having spent d + 1 frames
+    in it (d = D − 1 means "at least D"). A run may end only from its "at least D" node,
+    entering another state's first node at the cost ``penalty``; the best such
+    predecessor of state s is the best other state (the highest index among equals, the
+    order a stable sort gives). Compiled: the recursion is a loop over frames (9,907
+    frames: 0.95 s as numpy operations per frame, growing faster than the length).
+    """
+    B, T, S = L.shape
+    delta = np.full((B, S, D), -np.inf)
+    new = np.empty((B, S, D))
+    back = np.zeros((T, B, S, D), dtype=np.int64)  # flat node s * D + d of the predecessor
+    for b in range(B):
+        for s in range(S):
+            delta[b, s, 0] = L[b, 0, s]
+    for t in range(1, T):
+        for b in range(B):
+            best, second = -1, -1
+            for s in range(S):
+                v = delta[b, s, D - 1]
+                if best < 0 or v >= delta[b, best, D - 1]:
+                    best, second = s, best
+                elif second < 0 or v >= delta[b, second, D - 1]:
+                    second = s
+            for s in range(S):
+                if S > 1:
+                    source = second if s == best else best
+                    leave = delta[b, source, D - 1] - penalty
+                else:
+                    source, leave = 0, -np.inf
+                ptr = back[t, b, s]
+                if D == 1:
+                    if delta[b, s, 0] >= leave:
+                        new[b, s, 0], ptr[0] = delta[b, s, 0], s * D
+                    else:
+                        new[b, s, 0], ptr[0] = leave, source * D
+                else:
+                    new[b, s, 0], ptr[0] = leave, source * D + (D - 1)
+                    for d in range(1, D - 1):
+                        new[b, s, d], ptr[d] = delta[b, s, d - 1], s * D + d - 1
+                    grow, keep = delta[b, s, D - 2], delta[b, s, D - 1]
+                    if keep >= grow:
+                        new[b, s, D - 1], ptr[D - 1] = keep, s * D + (D - 1)
+                    else:
+                        new[b, s, D - 1], ptr[D - 1] = grow, s * D + (D - 2)
+                for d in range(D):
+                    new[b, s, d] += L[b, t, s]
+        delta, new = new, delta
+    # Every run must be complete at the end too: finish in an "at least D" node.
+    for b in range(B):
+        end = 0
+        for s in range(1, S):
+            if delta[b, s, D - 1] > delta[b, end, D - 1]:
+                end = s
+        score[b] = delta[b, end, D - 1]
+        node = end * D + (D - 1)
+        for t in range(T - 1, -1, -1):
+            path[b, t] = node // D
+            node = back[t, b, node // D, node % D]
 
 
 def run_lengths(path: IntArray) -> IntArray:

@@ -96,12 +96,15 @@ def _detector(options: Any) -> DetectorConfig:
     return d
 
 
-def detect(motion: HumanMotion, detector: DetectorConfig | None = None) -> BoolArray:
-    """(T, H) round-trip outliers of a motion (its confidence from :func:`motion_confidence`)."""
+def detect(
+    motion: HumanMotion, detector: DetectorConfig | None = None, frames: slice = slice(None)
+) -> BoolArray:
+    """(T, H) round-trip outliers of a motion (its confidence from :func:`motion_confidence`),
+    or of the frames ``frames`` of it taken as a sequence of their own."""
     d = detector or DetectorConfig()
     return roundtrip_outliers(
-        motion.hands,
-        motion_confidence(motion),
+        motion.hands[frames],
+        motion_confidence(motion)[frames],
         jump=d.jump,
         agree=d.agree,
         reversal_cos=d.reversal_cos,
@@ -109,6 +112,37 @@ def detect(motion: HumanMotion, detector: DetectorConfig | None = None) -> BoolA
         low_confidence_factor=d.low_confidence_factor,
         max_span=d.max_span,
     )
+
+
+def dependence_radius(max_span: int) -> int:
+    """Frames on either side that one frame's detection depends on: a span of s frames
+    reads anchors up to s frames away, whose own status came from the spans shorter than
+    s, so the radius is 1 + 2 + … + max_span."""
+    return max_span * (max_span + 1) // 2
+
+
+def outliers_near(
+    motion: HumanMotion, flagged: BoolArray, detector: DetectorConfig | None = None
+) -> int:
+    """How many outliers :func:`detect` finds in ``motion`` when it differs from a motion
+    whose outliers were ``flagged`` (T, H) only at those frames (a repair).
+
+    A frame further than :func:`dependence_radius` from every changed frame keeps its
+    status, which was "no outlier" (every outlier was changed), so only the frames near a
+    change are re-detected: each run of them with that many frames of context on either
+    side, which gives their exact whole-sequence result at any length.
+    """
+    d = detector or DetectorConfig()
+    r = dependence_radius(d.max_span)
+    changed = flagged.any(axis=1)
+    T = changed.shape[0]
+    near = np.convolve(changed.astype(np.int64), np.ones(2 * r + 1, dtype=np.int64), "same") > 0
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], near.astype(np.int8), [0]])))
+    count = 0
+    for start, stop in zip(edges[::2], edges[1::2], strict=True):
+        a, b = max(0, start - r), min(T, stop + r)
+        count += int(detect(motion, d, slice(a, b))[start - a : stop - a].sum())
+    return count
 
 
 @dataclass
@@ -195,7 +229,7 @@ class RoundTrip(Repairer):
             repaired = self._in_parameter_space(motion, flagged)
         else:
             repaired = self._in_landmark_space(motion, flagged)
-        after = int(detect(repaired, self.detector).sum())
+        after = outliers_near(repaired, flagged, self.detector)
         return RepairResult(repaired, before, after)
 
     def _in_parameter_space(self, motion: HumanMotion, flagged: BoolArray) -> HumanMotion:
@@ -222,20 +256,29 @@ class RoundTrip(Repairer):
                 ]
         params["hands"] = hands.reshape(motion.params["hands"].shape)
         params["arms"] = arms.reshape(motion.params["arms"].shape)
-        landmarks = regenerate(self.human, params)
+        # Every stored entry is per frame: only the repaired frames are regenerated, so
+        # the cost grows with what was repaired, not with the sequence.
+        frames = np.flatnonzero(flagged.any(axis=1))
+        landmarks = regenerate(self.human, {k: v[frames] for k, v in params.items()})
         new_hands = landmarks.hands.detach().cpu().numpy().astype(np.float64)
         body = landmarks.body.detach().cpu().numpy().astype(np.float64)
         rows = {name: i for i, name in enumerate(BODY_LANDMARKS)}
+        sel = flagged[frames]
+
+        def replaced(old: FloatArray, new: FloatArray) -> FloatArray:
+            out = old.copy()
+            mask = sel.reshape(sel.shape + (1,) * (old.ndim - 2))
+            out[frames] = np.where(mask, new, old[frames])
+            return out
 
         def joints(name: str, old: FloatArray) -> FloatArray:
-            new = body[:, [rows[f"left_{name}"], rows[f"right_{name}"]]]
-            return np.where(flagged[..., None], new, old)
+            return replaced(old, body[:, [rows[f"left_{name}"], rows[f"right_{name}"]]])
 
         return dataclasses.replace(
             motion,
             elbows=joints("elbow", motion.elbows),
             wrists=joints("wrist", motion.wrists),
-            hands=np.where(flagged[..., None, None], new_hands, motion.hands),
+            hands=replaced(motion.hands, new_hands),
             hand_valid=motion.hand_valid | flagged,
             params=params,
             notes=(*motion.notes, _note(flagged, "parameter space")),

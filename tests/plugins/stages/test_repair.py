@@ -20,6 +20,7 @@ from retarget_plugins.stages.repair import (
     RoundTrip,
     detect,
     interpolation_anchors,
+    outliers_near,
 )
 from retarget_plugins.stages.unified import Unified, regenerate
 
@@ -84,6 +85,28 @@ def test_parameter_space_artifacts_are_found_and_undone(clean: HumanMotion) -> N
     np.testing.assert_allclose(regenerate(RigHumanModel(), repaired.params).hands, repaired.hands)
     untouched = ~expected
     np.testing.assert_array_equal(repaired.hands[untouched], broken.hands[untouched])
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_recheck_near_changes_equals_whole_sequence_detection(clean: HumanMotion, seed) -> None:
+    # Hands turned at random frames (single, adjacent, at the ends): the local re-detection
+    # around them must count exactly what detecting the whole sequence counts.
+    rng = np.random.default_rng(seed)
+    T = clean.frames
+    changed = np.zeros((T, 2), dtype=bool)
+    hands = clean.hands.copy()
+    # Departures of 1-3 frames (one rotation each), some next to each other, and the ends.
+    starts = [0, T - 2, *rng.choice(np.arange(2, T - 4), size=10, replace=False)]
+    for start in starts:
+        side, span = int(rng.integers(0, 2)), int(rng.integers(1, 4))
+        R = Rotation.from_rotvec(rng.normal(scale=rng.choice([0.3, 1.5]), size=3)).as_matrix()
+        for t in range(start, min(start + span, T)):
+            changed[t, side] = True
+            hands[t, side] = hands[t, side, :1] + (hands[t, side] - hands[t, side, :1]) @ R.T
+    motion = dataclasses.replace(clean, hands=hands)
+    whole = int(detect(motion).sum())
+    assert whole > 0
+    assert outliers_near(motion, changed) == whole
 
 
 def test_landmark_space_repair_without_parameters() -> None:
