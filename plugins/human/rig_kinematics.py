@@ -473,46 +473,60 @@ def _normalise_vjp(u: Any, n: float, eps_hit: bool, g_u: Any, out: Any) -> None:
 
 
 @jit
-def _decode_rotation(six: Any, jac: Any, eps: float, work: Any) -> tuple[float, float, float]:
-    """Raw XYZ Euler angles of the 6-D rotation ``six`` (Gram-Schmidt of its two columns,
-    :func:`~.rotations.rotation_6d_to_matrix` then ``matrix_to_euler_xyz``), and their
-    (3, 6) Jacobian in ``jac``; ``work`` is (9, 3) scratch."""
-    a1, a2 = six[0:3], six[3:6]
+def _gram_schmidt(six: Any, eps: float, work: Any) -> tuple[float, float]:
+    """Columns x, zn, y of the rotation of ``six`` (:func:`~.rotations.rotation_6d_to_matrix`)
+    into ``work[0]``, ``work[2]``, ``work[3]`` (``work[1]``: z = x × a2 before its
+    normalisation); returns the divisors of x and z."""
     x, z, zn, y = work[0], work[1], work[2], work[3]
-    n1 = _normalise(a1, x, eps)
-    _cross3(x, a2, z)
+    n1 = _normalise(six[0:3], x, eps)
+    _cross3(x, six[3:6], z)
     nz = _normalise(z, zn, eps)
     _cross3(zn, x, y)
+    return n1, nz
+
+
+@jit
+def _decode_rotation(six: Any, eps: float, work: Any) -> tuple[float, float, float]:
+    """Raw XYZ Euler angles (``matrix_to_euler_xyz``) of the 6-D rotation ``six``."""
+    _gram_schmidt(six, eps, work)
+    x, zn, y = work[0], work[2], work[3]
     rho = np.sqrt(x[0] * x[0] + x[1] * x[1])
-    angles = (np.arctan2(y[2], zn[2]), np.arctan2(-x[2], rho), np.arctan2(x[1], x[0]))
+    return np.arctan2(y[2], zn[2]), np.arctan2(-x[2], rho), np.arctan2(x[1], x[0])
+
+
+@jit
+def _decode_rotation_vjp(
+    six: Any, g_rx: float, g_ry: float, g_rz: float, eps: float, work: Any, out: Any
+) -> None:
+    """Gradient (6,) of ``six`` into ``out`` from those of its three angles (one reverse
+    sweep through :func:`_decode_rotation`, recomputed); ``work`` is (9, 3) scratch."""
+    n1, nz = _gram_schmidt(six, eps, work)
+    x, zn, y = work[0], work[2], work[3]
     g_x, g_y, g_zn, g_z, tmp = work[4], work[5], work[6], work[7], work[8]
-    for k in range(3):  # one reverse sweep per angle
-        g_x[:] = 0.0
-        g_y[:] = 0.0
-        g_zn[:] = 0.0
-        if k == 0:
-            g_y[2], g_zn[2] = _atan2_grad(y[2], zn[2])
-        elif k == 1:
-            ga, gb = _atan2_grad(-x[2], rho)
-            g_x[2] = -ga
-            if rho > 0:
-                g_x[0], g_x[1] = gb * x[0] / rho, gb * x[1] / rho
-        else:
-            g_x[1], g_x[0] = _atan2_grad(x[1], x[0])
-        # y = zn × x
-        _cross3(x, g_y, tmp)
-        g_zn += tmp
-        _cross3(g_y, zn, tmp)
-        g_x += tmp
-        # zn = z / |z|; z = x × a2
-        _normalise_vjp(zn, nz, nz == eps, g_zn, g_z)
-        _cross3(a2, g_z, tmp)
-        g_x += tmp
-        _cross3(g_z, x, tmp)
-        jac[k, 3:6] = tmp
-        _normalise_vjp(x, n1, n1 == eps, g_x, tmp)
-        jac[k, 0:3] = tmp
-    return angles
+    g_x[:] = 0.0
+    g_y[:] = 0.0
+    g_zn[:] = 0.0
+    ga, gb = _atan2_grad(y[2], zn[2])  # rx = atan2(y_z, zn_z)
+    g_y[2], g_zn[2] = g_rx * ga, g_rx * gb
+    rho = np.sqrt(x[0] * x[0] + x[1] * x[1])
+    ga, gb = _atan2_grad(-x[2], rho)  # ry = atan2(-x_z, |x_xy|)
+    g_x[2] = -g_ry * ga
+    if rho > 0:
+        g_x[0], g_x[1] = g_ry * gb * x[0] / rho, g_ry * gb * x[1] / rho
+    ga, gb = _atan2_grad(x[1], x[0])  # rz = atan2(x_y, x_x)
+    g_x[1] += g_rz * ga
+    g_x[0] += g_rz * gb
+    # y = zn × x
+    _cross3(x, g_y, tmp)
+    g_zn += tmp
+    _cross3(g_y, zn, tmp)
+    g_x += tmp
+    # zn = z / |z|; z = x × a2; x = a1 / |a1|
+    _normalise_vjp(zn, nz, nz == eps, g_zn, g_z)
+    _cross3(six[3:6], g_z, tmp)
+    g_x += tmp
+    _cross3(g_z, x, out[3:6])
+    _normalise_vjp(x, n1, n1 == eps, g_x, out[0:3])
 
 
 @jit
@@ -520,11 +534,10 @@ def _joint_angles(
     arms: Any, blocks: Any, arm_lo: Any, arm_hi: Any, arm_m: Any,
     dof_lo: Any, dof_hi: Any, dof_m: Any,
     block3: Any, dof3: Any, block1: Any, dof1: Any, eps: float,
-    q: Any, d: Any, dq: Any, jac3: Any, jac1: Any,
+    q: Any, d: Any, dq: Any, dd: Any,
 ) -> None:  # fmt: skip
-    """Effective arm angles q (T, 2, 10) and their derivatives dq, limited DoFs d (T, 2, 27)
-    with the Jacobians of the 3-DoF joints jac3 (T, 2, J3, 3, 6) and hinges jac1
-    (T, 2, J1, 2), soft limits included."""
+    """Effective arm angles q (T, 2, 10) and limited DoFs d (T, 2, 27), with the soft
+    limits' derivatives dq and dd."""
     work = np.empty((9, 3))
     for t in range(arms.shape[0]):
         for s in range(2):
@@ -532,39 +545,39 @@ def _joint_angles(
                 q[t, s, j], dq[t, s, j] = _soft_limit(arms[t, s, j], arm_lo[j], arm_hi[j], arm_m[j])
             b = blocks[t, s]
             for j in range(block3.shape[0]):
-                J = jac3[t, s, j]
-                raw = _decode_rotation(b[block3[j] : block3[j] + 6], J, eps, work)
+                raw = _decode_rotation(b[block3[j] : block3[j] + 6], eps, work)
                 for k in range(3):
                     i = dof3[j] + k
-                    d[t, s, i], slope = _soft_limit(raw[k], dof_lo[i], dof_hi[i], dof_m[i])
-                    J[k] *= slope
+                    d[t, s, i], dd[t, s, i] = _soft_limit(raw[k], dof_lo[i], dof_hi[i], dof_m[i])
             for j in range(block1.shape[0]):
-                sn, cs = b[block1[j]], b[block1[j] + 1]
                 i = dof1[j]
-                d[t, s, i], slope = _soft_limit(np.arctan2(sn, cs), dof_lo[i], dof_hi[i], dof_m[i])
-                ga, gb = _atan2_grad(sn, cs)
-                jac1[t, s, j, 0], jac1[t, s, j, 1] = slope * ga, slope * gb
+                raw1 = np.arctan2(b[block1[j]], b[block1[j] + 1])
+                d[t, s, i], dd[t, s, i] = _soft_limit(raw1, dof_lo[i], dof_hi[i], dof_m[i])
 
 
 @jit
 def _joint_angles_vjp(
-    g_q: Any, g_d: Any, dq: Any, jac3: Any, jac1: Any,
-    block3: Any, dof3: Any, block1: Any, dof1: Any, g_arms: Any, g_blocks: Any,
+    g_q: Any, g_d: Any, blocks: Any, dq: Any, dd: Any,
+    block3: Any, dof3: Any, block1: Any, dof1: Any, eps: float, g_arms: Any, g_blocks: Any,
 ) -> None:  # fmt: skip
+    work = np.empty((9, 3))
     for t in range(g_q.shape[0]):
         for s in range(2):
             for j in range(g_q.shape[2]):
                 g_arms[t, s, j] = g_q[t, s, j] * dq[t, s, j]
+            b, g, slope = blocks[t, s], g_d[t, s], dd[t, s]
             for j in range(block3.shape[0]):
-                for i in range(6):
-                    v = 0.0
-                    for k in range(3):
-                        v += g_d[t, s, dof3[j] + k] * jac3[t, s, j, k, i]
-                    g_blocks[t, s, block3[j] + i] = v
+                i = dof3[j]
+                _decode_rotation_vjp(
+                    b[block3[j] : block3[j] + 6],
+                    g[i] * slope[i], g[i + 1] * slope[i + 1], g[i + 2] * slope[i + 2],
+                    eps, work, g_blocks[t, s, block3[j] : block3[j] + 6],
+                )  # fmt: skip
             for j in range(block1.shape[0]):
-                g = g_d[t, s, dof1[j]]
-                g_blocks[t, s, block1[j]] = g * jac1[t, s, j, 0]
-                g_blocks[t, s, block1[j] + 1] = g * jac1[t, s, j, 1]
+                i, k = dof1[j], block1[j]
+                ga, gb = _atan2_grad(b[k], b[k + 1])
+                g_blocks[t, s, k] = g[i] * slope[i] * ga
+                g_blocks[t, s, k + 1] = g[i] * slope[i] * gb
 
 
 class JointAngles:
@@ -592,21 +605,18 @@ class JointAngles:
     def forward(self, arms: np.ndarray, blocks: np.ndarray) -> tuple[np.ndarray, np.ndarray, tuple]:
         arms = np.ascontiguousarray(arms, dtype=np.float64)
         blocks = np.ascontiguousarray(blocks, dtype=np.float64)
-        T = arms.shape[0]
         q, dq = np.empty_like(arms), np.empty_like(arms)
-        d = np.empty((T, 2, N_HAND_DOFS))
-        jac3 = np.empty((T, 2, self._layout[0].shape[0], 3, 6))
-        jac1 = np.empty((T, 2, self._layout[2].shape[0], 2))
-        _joint_angles(arms, blocks, *self._limits, *self._layout, self._eps, q, d, dq, jac3, jac1)
-        return q, d, (dq, jac3, jac1)
+        d = np.empty((arms.shape[0], 2, N_HAND_DOFS))
+        dd = np.empty_like(d)
+        _joint_angles(arms, blocks, *self._limits, *self._layout, self._eps, q, d, dq, dd)
+        return q, d, (blocks, dq, dd)
 
     def vjp(self, tape: tuple, g_q: np.ndarray, g_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        dq, jac3, jac1 = tape
-        T = dq.shape[0]
+        blocks, dq, dd = tape
         g_arms = np.empty_like(dq)
-        g_blocks = np.empty((T, 2, 2 * N_HAND_DOFS))
+        g_blocks = np.empty_like(blocks)
         g_q, g_d = (np.ascontiguousarray(g, dtype=np.float64) for g in (g_q, g_d))
-        _joint_angles_vjp(g_q, g_d, dq, jac3, jac1, *self._layout, g_arms, g_blocks)
+        _joint_angles_vjp(g_q, g_d, blocks, dq, dd, *self._layout, self._eps, g_arms, g_blocks)
         return g_arms, g_blocks
 
 
