@@ -429,7 +429,10 @@ class BatchedSolver(ChunkedIKSolver):
         config: the :class:`BatchedSolverConfig`.
     """
 
-    min_frames_per_worker = 256  # a split doubles per-iteration overhead: only for long runs
+    # A split repeats the per-iteration overhead in each process, yet halves pay already at
+    # demo lengths: the 16 demo sequences (~97 frames) took 1.57 s in two processes vs
+    # 2.01 s in one (2 cores).
+    min_frames_per_worker = 32
     chunks_per_worker = 1  # whole halves: per-iteration overhead is per batch, not per row
 
     def __init__(self, **config: object) -> None:

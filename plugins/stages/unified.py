@@ -29,7 +29,10 @@ tracker's wrist, so the wrist evidence positions the whole shoulder--elbow--wris
 
 Each stage is L-BFGS with a fixed iteration budget over all frames of a sequence at
 once: one evaluation is one batched forward/backward of the model, and the temporal
-terms couple only neighbouring frames. A sequence longer than
+terms couple only neighbouring frames. The landmark terms are one compiled kernel with
+their closed-form gradient (:mod:`.unified_terms`), and the rig's forward is compiled the
+same way (:mod:`~retarget_plugins.human.rig_kinematics`): as torch operations both were
+per-operation overhead (about 10 ms per evaluation at any length). A sequence longer than
 :attr:`UnifiedConfig.window_frames` is solved in overlapping temporal windows blended at
 the seams (:func:`windows`, :func:`blend_weights`): one L-BFGS over every frame shares
 one step length among them all, so in the fixed budget it converges less the longer the
