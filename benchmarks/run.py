@@ -173,6 +173,25 @@ def measure(overrides: list[str], warmup: int, repeats: int, memory: bool = Fals
     return result
 
 
+def cpu_probe() -> float:
+    """Seconds of a fixed single-core workload (a Python loop and small numpy products,
+    median of 3): how fast this machine runs right now. The shared VMs this is measured
+    on have varied by up to 2x within one day on unchanged code, so results are only
+    comparable at a similar probe time (the probe is taken before and after the run)."""
+    times = []
+    a0 = np.random.default_rng(0).normal(size=(200, 200))
+    for _ in range(3):
+        start = time.perf_counter()
+        total = 0
+        for i in range(1_000_000):
+            total += i * i
+        a = a0
+        for _ in range(20):
+            a = np.tanh(a @ a * 1e-3)
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
 def machine() -> dict:
     cpu = platform.processor() or ""
     with contextlib.suppress(OSError):
@@ -190,6 +209,7 @@ def machine() -> dict:
         "python": platform.python_version(),
         "numpy": np.__version__,
         "load_average_at_start": load,
+        "cpu_probe_s_at_start": cpu_probe(),
         "commit": commit,
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
     }
@@ -244,7 +264,11 @@ def scaling_workload(args: argparse.Namespace) -> dict:
                     f"observer.frames_scale={scale}",
                 ],
                 warmup=1 if frames == SCALING_FRAMES[0] else 0,
-                repeats=args.scaling_repeats,
+                # The short run's stages last milliseconds: three repeats (median) keep one
+                # hiccup of the shared machine from setting the ratio.
+                repeats=max(3, args.scaling_repeats)
+                if frames == SCALING_FRAMES[0]
+                else args.scaling_repeats,
                 memory=True,
             )
         small, large = (out["runs"][f"{solver}@{n}"] for n in SCALING_FRAMES)
@@ -308,7 +332,9 @@ def markdown(results: dict) -> str:
         "",
         f"{m['date']}, commit {m['commit']}, {m['cpu']} ({m['cores']} cores), Python "
         f"{m['python']}, numpy {m['numpy']}; load average at start "
-        f"{', '.join(f'{x:.1f}' for x in m['load_average_at_start'])}.",
+        f"{', '.join(f'{x:.1f}' for x in m['load_average_at_start'])}; CPU probe "
+        f"(`cpu_probe`, lower = faster) {m['cpu_probe_s_at_start']:.3f} s at the start, "
+        f"{m.get('cpu_probe_s_at_end', float('nan')):.3f} s at the end.",
         "",
     ]
     for name in ("demo", "scaling"):
@@ -451,6 +477,7 @@ def main(argv: list[str] | None = None) -> None:
             results[w] = runners[w](args)
         except Exception as exc:
             results[w] = {"skipped": f"{type(exc).__name__}: {exc}"}
+        results["machine"]["cpu_probe_s_at_end"] = cpu_probe()
         # Written after every workload, so a late failure keeps the earlier numbers.
         args.out.write_text(json.dumps(results, indent=2, sort_keys=True))
         table = markdown(results)

@@ -28,6 +28,7 @@ from typing import NamedTuple
 import numpy as np
 
 from retarget_framework.geometry import EPS_LENGTH
+from retarget_framework.jit import jit
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.types import LEFT, N_HANDS, RIGHT, FloatArray, GeometricTargets
 
@@ -103,13 +104,110 @@ def frame_targets(targets: GeometricTargets, t: int) -> FrameTargets:
     )
 
 
-def _unit_jacobian(v: FloatArray, Jv: FloatArray | None) -> tuple[FloatArray, FloatArray | None]:
-    """Unit vector n = v/|v| and dn/dq = (I - n nᵀ) Jv / |v| (None without Jv)."""
-    norm = math.sqrt(float(v @ v))
+# Per side, in this order: upper arm, forearm, flexion, bend, wrist position, elbow position.
+ARM_ROW_TARGETS = 16  # u* (3), f* (3), θ* (1), b* (3), wrist p* (3), elbow p* (3)
+ARM_ROWS_MAX = 16  # residual rows the arm terms of one side can produce
+
+
+@jit
+def _unit(v: FloatArray, Jv: FloatArray, jac: bool, n: FloatArray, Jn: FloatArray) -> float:
+    """n = v/|v| and, if ``jac``, dn/dq = (I - n nᵀ) Jv / |v| (zeros below EPS_LENGTH);
+    returns |v|."""
+    norm = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
     if norm < EPS_LENGTH:
-        return np.zeros(3), None if Jv is None else np.zeros_like(Jv)
-    n = v / norm
-    return n, None if Jv is None else (Jv - n[:, None] * (n @ Jv)) / norm
+        n[:] = 0.0
+        if jac:
+            Jn[:] = 0.0
+        return norm
+    for i in range(3):
+        n[i] = v[i] / norm
+    if jac:
+        for j in range(Jv.shape[1]):
+            dot = n[0] * Jv[0, j] + n[1] * Jv[1, j] + n[2] * Jv[2, j]
+            for i in range(3):
+                Jn[i, j] = (Jv[i, j] - n[i] * dot) / norm
+    return norm
+
+
+@jit
+def _put(r: FloatArray, J: FloatArray, row: int, value: FloatArray, Jv: FloatArray,
+         weight: float, jac: bool) -> int:  # fmt: skip
+    """Rows ``sqrt(weight) · value`` (k,) and ``sqrt(weight) · Jv`` (k, A) at ``row``;
+    returns the next row (nothing for weight <= 0)."""
+    if weight <= 0.0:
+        return row
+    s = math.sqrt(weight)
+    for i in range(value.shape[0]):
+        r[row + i] = s * value[i]
+        if jac:
+            for j in range(Jv.shape[1]):
+                J[row + i, j] = s * Jv[i, j]
+    return row + value.shape[0]
+
+
+@jit
+def _arm_rows(
+    pS: FloatArray, pE: FloatArray, pW: FloatArray,
+    JS: FloatArray, JE: FloatArray, JW: FloatArray, jac: bool,
+    target: FloatArray, weight: FloatArray, r: FloatArray, J: FloatArray,
+) -> int:  # fmt: skip
+    """The arm terms of one side (see :meth:`FrameObjective.evaluate`): positions (3,),
+    linear Jacobians (3, A) of shoulder, elbow and wrist, ``target``
+    (:data:`ARM_ROW_TARGETS`,) and ``weight`` (6,) per term (0 = off), into ``r`` and
+    ``J`` from row 0; returns the rows written. Compiled: it ran ~10⁵ times per sequence
+    as small numpy operations."""
+    A = JS.shape[1]
+    u, f, g, b = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    d, value = np.empty(3), np.empty(3)
+    Ju, Jf, Jg, Jb = np.empty((3, A)), np.empty((3, A)), np.empty((3, A)), np.empty((3, A))
+    Jd, Jt = np.empty((3, A)), np.empty((1, A))
+    for i in range(3):
+        d[i] = pE[i] - pS[i]
+    if jac:
+        Jd[:] = JE - JS
+    _unit(d, Jd, jac, u, Ju)
+    for i in range(3):
+        d[i] = pW[i] - pE[i]
+    if jac:
+        Jd[:] = JW - JE
+    _unit(d, Jd, jac, f, Jf)
+    row = 0
+    value[:] = u - target[0:3]
+    row = _put(r, J, row, value, Ju, weight[0], jac)
+    value[:] = f - target[3:6]
+    row = _put(r, J, row, value, Jf, weight[1], jac)
+    c = min(1.0, max(-1.0, u[0] * f[0] + u[1] * f[1] + u[2] * f[2]))
+    if weight[2] > 0.0:
+        sin_t = math.sqrt(max(0.0, 1.0 - c * c))
+        if sin_t > MIN_SIN_FLEXION:
+            if jac:
+                for j in range(A):
+                    Jt[0, j] = -(
+                        f[0] * Ju[0, j] + f[1] * Ju[1, j] + f[2] * Ju[2, j]
+                        + u[0] * Jf[0, j] + u[1] * Jf[1, j] + u[2] * Jf[2, j]
+                    ) / sin_t  # fmt: skip
+            value[0] = math.acos(c) - target[6]
+            row = _put(r, J, row, value[:1], Jt, weight[2], jac)
+    if weight[3] > 0.0:
+        for i in range(3):
+            g[i] = f[i] - c * u[i]
+        if jac:
+            for j in range(A):
+                s = (
+                    f[0] * Ju[0, j] + f[1] * Ju[1, j] + f[2] * Ju[2, j]
+                    + u[0] * Jf[0, j] + u[1] * Jf[1, j] + u[2] * Jf[2, j]
+                )  # fmt: skip
+                for i in range(3):
+                    Jg[i, j] = Jf[i, j] - u[i] * s - c * Ju[i, j]
+        norm = _unit(g, Jg, jac, b, Jb)
+        if norm > MIN_SIN_FLEXION:
+            value[:] = b - target[7:10]
+            row = _put(r, J, row, value, Jb, weight[3], jac)
+    value[:] = pW - target[10:13]
+    row = _put(r, J, row, value, JW, weight[4], jac)
+    value[:] = pE - target[13:16]
+    row = _put(r, J, row, value, JE, weight[5], jac)
+    return row
 
 
 class FrameObjective:
@@ -208,6 +306,11 @@ class FrameObjective:
                 jac_rows.append(s * J)
 
         wrists: dict[int, tuple[FloatArray, FloatArray | None]] = {}
+        arm_target = np.zeros(ARM_ROW_TARGETS)
+        arm_weight = np.zeros(6)
+        arm_r = np.empty(ARM_ROWS_MAX)
+        arm_J = np.empty((ARM_ROWS_MAX, A))
+        no_jacobian = np.zeros((3, A))
         for side in (LEFT, RIGHT):
             if not ft.active[side]:
                 continue
@@ -215,39 +318,36 @@ class FrameObjective:
             pE, _, JE = self._frame("elbow", side, jacobians)
             pW, _, JW = self._frame("wrist", side, jacobians)
             wrists[side] = (pW, None if JW is None else JW[:3])
-            # Without Jacobians (a cost evaluation) every J below stays None.
-            JSl = None if JS is None else JS[:3]
-            JEl = None if JE is None else JE[:3]
-            JWl = None if JW is None else JW[:3]
-            u, Ju = _unit_jacobian(pE - pS, None if JEl is None or JSl is None else JEl - JSl)
-            f, Jf = _unit_jacobian(pW - pE, None if JWl is None or JEl is None else JWl - JEl)
-            if "upper_arm" in terms and ft.upper_arm is not None:
-                add(u - ft.upper_arm[side], Ju, w.upper_arm)
-            if "forearm" in terms and ft.forearm is not None:
-                add(f - ft.forearm[side], Jf, w.forearm)
-            c = min(1.0, max(-1.0, float(u @ f)))
-            if "flexion" in terms and ft.flexion is not None:
-                theta = math.acos(c)
-                sin_t = math.sqrt(max(0.0, 1.0 - c * c))
-                if sin_t > MIN_SIN_FLEXION:
-                    Jtheta = (
-                        None if Ju is None or Jf is None else (-(f @ Ju + u @ Jf) / sin_t)[None, :]
-                    )
-                    add(np.array([theta - ft.flexion[side]]), Jtheta, w.flexion)
-            if "bend" in terms and ft.bend_dir is not None and ft.bend_weight is not None:
-                g = f - c * u
-                Jg = (
-                    None
-                    if Ju is None or Jf is None
-                    else Jf - u[:, None] * (f @ Ju + u @ Jf) - c * Ju
+            # The arm terms, compiled; a term that is off has weight 0 (what add skips).
+            arm_weight[:] = 0.0
+            for k, (term, values, lam, sl) in enumerate(
+                (
+                    ("upper_arm", ft.upper_arm, w.upper_arm, slice(0, 3)),
+                    ("forearm", ft.forearm, w.forearm, slice(3, 6)),
+                    ("flexion", ft.flexion, w.flexion, slice(6, 7)),
+                    ("bend", ft.bend_dir, w.bend, slice(7, 10)),
+                    ("position", ft.wrist_position, w.position, slice(10, 13)),
+                    ("position", ft.elbow_position, w.position, slice(13, 16)),
                 )
-                b, Jb = _unit_jacobian(g, Jg)
-                if math.sqrt(float(g @ g)) > MIN_SIN_FLEXION:
-                    add(b - ft.bend_dir[side], Jb, w.bend * float(ft.bend_weight[side]))
-            if "position" in terms and ft.wrist_position is not None:
-                add(pW - ft.wrist_position[side], JWl, w.position)
-            if "position" in terms and ft.elbow_position is not None:
-                add(pE - ft.elbow_position[side], JEl, w.position)
+            ):
+                if term in terms and values is not None:
+                    arm_target[sl] = values[side]
+                    arm_weight[k] = lam
+            if ft.bend_weight is None:
+                arm_weight[3] = 0.0
+            else:
+                arm_weight[3] *= float(ft.bend_weight[side])
+            n = _arm_rows(
+                np.ascontiguousarray(pS), np.ascontiguousarray(pE), np.ascontiguousarray(pW),
+                no_jacobian if JS is None else np.ascontiguousarray(JS[:3]),
+                no_jacobian if JE is None else np.ascontiguousarray(JE[:3]),
+                no_jacobian if JW is None else np.ascontiguousarray(JW[:3]),
+                jacobians, arm_target, arm_weight, arm_r, arm_J,
+            )  # fmt: skip
+            if n:
+                rows.append(arm_r[:n].copy())
+                if jacobians:
+                    jac_rows.append(arm_J[:n].copy())
             if "palm" in terms:
                 _, R, JP = self._frame("palm", side, jacobians)
                 rel = ft.palm_rotation[side].T @ R

@@ -18,8 +18,8 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from retarget_framework.errors import ConfigError
+from retarget_framework.jit import jit
 from retarget_framework.types import FloatArray, IntArray
-from retarget_plugins.jit import jit
 
 
 class Decoded(NamedTuple):

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from retarget_framework.jit import jit
 from retarget_framework.types import (
     HAND_INDEX,
     HAND_LITTLE,
@@ -40,7 +41,6 @@ from retarget_framework.types import (
     HAND_THUMB,
     N_HAND_LANDMARKS,
 )
-from retarget_plugins.jit import jit
 
 N_ARM_DOFS = 10
 N_HAND_DOFS = 27

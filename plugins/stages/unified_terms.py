@@ -20,8 +20,8 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
+from retarget_framework.jit import jit
 from retarget_framework.types import HAND_MCP, HAND_WRIST
-from retarget_plugins.jit import jit
 
 ROBUST_CODES = {"cauchy": 0, "huber": 1, "l2": 2}
 MIN_DEPTH_M = 0.05  # projection clamps depths below this [m]: a point at or behind the
