@@ -246,6 +246,21 @@ def demo_workload(args: argparse.Namespace) -> dict:
     return out
 
 
+def _average(a: dict, b: dict) -> dict:
+    """Two measurements of one configuration as one: stage medians averaged, peak memory
+    the larger."""
+    out = json.loads(json.dumps(a))
+    for stage, value in out["stages"].items():
+        for key in ("median_s", "cpu_median_s"):
+            value[key] = 0.5 * (a["stages"][stage][key] + b["stages"][stage][key])
+        value["frames_per_s"] = out["frames"] / value["median_s"] if value["median_s"] else None
+    out["peak_traced_bytes"] = {
+        k: max(v, b["peak_traced_bytes"].get(k, 0)) for k, v in a["peak_traced_bytes"].items()
+    }
+    out["measurements"] = 2
+    return out
+
+
 def scaling_workload(args: argparse.Namespace) -> dict:
     from retarget_plugins.observers.demo import DemoObserver
 
@@ -253,24 +268,29 @@ def scaling_workload(args: argparse.Namespace) -> dict:
     out: dict[str, Any] = {"sequence": SCALING_SEQUENCE, "runs": {}}
     solvers = args.scaling_solvers.split(",")
     for solver in solvers:
-        for frames in SCALING_FRAMES:
-            scale = frames / base
+
+        def run(frames: int, warmup: int, repeats: int, solver: str = solver) -> dict:
             print(f"[scaling] solver={solver} frames~{frames}", flush=True)
-            out["runs"][f"{solver}@{frames}"] = measure(
+            return measure(
                 [
                     f"+robot={args.robot}",
                     f"+solver={solver}",
                     f"observer.sequence={SCALING_SEQUENCE}",
-                    f"observer.frames_scale={scale}",
+                    f"observer.frames_scale={frames / base}",
                 ],
-                warmup=1 if frames == SCALING_FRAMES[0] else 0,
-                # The short run's stages last milliseconds: three repeats (median) keep one
-                # hiccup of the shared machine from setting the ratio.
-                repeats=max(3, args.scaling_repeats)
-                if frames == SCALING_FRAMES[0]
-                else args.scaling_repeats,
+                warmup=warmup,
+                repeats=repeats,
                 memory=True,
             )
+
+        short, long = SCALING_FRAMES
+        # The short run's stages last milliseconds and the shared machine's speed drifts
+        # within minutes: it is measured before and after the long run (three passes
+        # each) and the two medians are averaged.
+        before = run(short, 1, max(3, args.scaling_repeats))
+        out["runs"][f"{solver}@{long}"] = run(long, 0, args.scaling_repeats)
+        after = run(short, 0, max(3, args.scaling_repeats))
+        out["runs"][f"{solver}@{short}"] = _average(before, after)
         small, large = (out["runs"][f"{solver}@{n}"] for n in SCALING_FRAMES)
         ratios = {}
         for stage in STAGES:

@@ -109,6 +109,26 @@ def test_recheck_near_changes_equals_whole_sequence_detection(clean: HumanMotion
     assert outliers_near(motion, changed) == whole
 
 
+def test_blocked_detection_equals_one_pass(clean: HumanMotion, monkeypatch) -> None:
+    import retarget_framework.temporal as temporal
+    from retarget_plugins.stages import repair
+
+    rng = np.random.default_rng(7)
+    hands = clean.hands.copy()
+    for start in rng.choice(np.arange(1, clean.frames - 4), size=15, replace=False):
+        R = Rotation.from_rotvec(rng.normal(scale=1.5, size=3)).as_matrix()
+        span = slice(start, start + int(rng.integers(1, 4)))
+        side = int(rng.integers(0, 2))
+        hands[span, side] = (
+            hands[span, side, :1] + (hands[span, side] - hands[span, side, :1]) @ R.T
+        )
+    motion = dataclasses.replace(clean, hands=hands)
+    one_pass = temporal.roundtrip_outliers(hands, repair.motion_confidence(motion))
+    assert one_pass.sum() > 0
+    monkeypatch.setattr(repair, "DETECT_BLOCK_FRAMES", 16)  # many block edges
+    np.testing.assert_array_equal(detect(motion), one_pass)
+
+
 def test_landmark_space_repair_without_parameters() -> None:
     obs = DemoObserver(sequence=SEQUENCE, fps=15.0, perception="exact").observe(SEQUENCE)
     clean = Framewise().reconstruct(obs)
