@@ -18,5 +18,13 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 
 def jit(fn: F) -> F:
-    """``fn`` compiled in nopython mode (typed as ``fn`` for mypy)."""
-    return cast(F, numba.njit(cache=True, nogil=True, error_model="numpy")(fn))
+    """``fn`` compiled in nopython mode (typed as ``fn`` for mypy).
+
+    Without any writable cache location (a read-only install and no writable home
+    directory) numba refuses ``cache=True`` when the function is decorated; the kernel is
+    then compiled in memory in every process instead of failing the import.
+    """
+    try:
+        return cast(F, numba.njit(cache=True, nogil=True, error_model="numpy")(fn))
+    except RuntimeError:
+        return cast(F, numba.njit(cache=False, nogil=True, error_model="numpy")(fn))
