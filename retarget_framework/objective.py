@@ -244,6 +244,14 @@ class FrameObjective:
         self.q_anchor = robot.reference_commands[: robot.arm_dof].copy()
         self.shoulder_width = robot.shoulder_width
         self._eye_A = np.eye(robot.arm_dof)  # regularization Jacobian: columns masked by free
+        A = robot.arm_dof
+        self._arm_buffers = (
+            np.zeros(ARM_ROW_TARGETS),  # targets of one side's arm terms
+            np.zeros(6),  # their weights (0 = off)
+            np.empty(ARM_ROWS_MAX),  # rows written by the kernel (copied out per side)
+            np.empty((ARM_ROWS_MAX, A)),
+            np.zeros((3, A)),  # the Jacobian argument of a cost-only evaluation
+        )
 
     # -- kinematics -----------------------------------------------------------------------
     def _kinematics(self, q_arms: FloatArray, jacobians: bool) -> None:
@@ -306,11 +314,8 @@ class FrameObjective:
                 jac_rows.append(s * J)
 
         wrists: dict[int, tuple[FloatArray, FloatArray | None]] = {}
-        arm_target = np.zeros(ARM_ROW_TARGETS)
-        arm_weight = np.zeros(6)
-        arm_r = np.empty(ARM_ROWS_MAX)
-        arm_J = np.empty((ARM_ROWS_MAX, A))
-        no_jacobian = np.zeros((3, A))
+        # Buffers of the compiled arm terms, allocated once (evaluate runs ~10⁵ times).
+        arm_target, arm_weight, arm_r, arm_J, no_jacobian = self._arm_buffers
         for side in (LEFT, RIGHT):
             if not ft.active[side]:
                 continue

@@ -22,6 +22,8 @@ outside every range, so the saturation is reached first.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch
 
@@ -125,7 +127,7 @@ def kernel_layout() -> dict[str, np.ndarray | float]:
     lo, hi = HAND_DOF_LIMITS[:, 0], HAND_DOF_LIMITS[:, 1]
     return {
         "limits": HAND_DOF_LIMITS,
-        "margin": np.minimum((hi - lo) / 4.0, LIMIT_MARGIN),
+        "margin": limit_margin(lo, hi),
         "block3": np.array(_BLOCK3[::6]),
         "dof3": np.array(_DOF3[::3]),
         "block1": np.array(_BLOCK1[::2]),
@@ -165,9 +167,10 @@ def _limit_tensors(like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torc
     return lo, hi, limit_margin(lo, hi)
 
 
-def limit_margin(lo: torch.Tensor, hi: torch.Tensor) -> torch.Tensor:
-    """Saturation width per DoF: :data:`LIMIT_MARGIN`, at most a quarter of the range."""
-    return torch.clamp((hi - lo) / 4.0, max=LIMIT_MARGIN)
+def limit_margin(lo: Any, hi: Any) -> Any:
+    """Saturation width per DoF: :data:`LIMIT_MARGIN`, at most a quarter of the range
+    (torch tensors or numpy arrays)."""
+    return ((hi - lo) / 4.0).clip(max=LIMIT_MARGIN)
 
 
 def soft_limit(

@@ -64,6 +64,8 @@ from retarget_framework.types import (
 )
 from retarget_plugins.human import hand_block
 from retarget_plugins.human.rig_kinematics import (
+    FINGER_DOF0,
+    THUMB_DOFS,
     JointAngles,
     JointAnglesFunction,
     RigKinematics,
@@ -135,9 +137,9 @@ THUMB1_FLEXION_DIRECTION: FloatArray = np.array([0.0, -0.5, 1.0])
 
 # Long fingers in OpenPose order (index, middle, ring, little) -> first DoF of their MCP
 # in the 27-DoF vector (MHR order pinky, ring, middle, index; 5 DoFs per finger).
-_FINGER_DOF0 = (15, 10, 5, 0)
+_FINGER_DOF0 = FINGER_DOF0
 _FINGER_LANDMARKS = (HAND_INDEX, HAND_MIDDLE, HAND_RING, HAND_LITTLE)
-_THUMB0, _THUMB1, _THUMB2, _THUMB3 = 20, 22, 25, 26  # DoF offsets of the thumb joints
+_THUMB0, _THUMB1, _THUMB2, _THUMB3 = THUMB_DOFS  # DoF offsets of the thumb joints
 _KP = {name: i for i, name in enumerate(BODY_KEYPOINTS)}
 
 MIN_SEGMENT = 1e-3  # [m] shorter measured segments are rejected as degenerate
@@ -426,8 +428,7 @@ def _constants(shape: RigShape, dtype: torch.dtype) -> _Constants:
 @functools.cache
 def _joint_angle_map() -> JointAngles:
     lo, hi = ARM_LIMITS[:, 0], ARM_LIMITS[:, 1]
-    margin = np.minimum((hi - lo) / 4.0, hand_block.LIMIT_MARGIN)  # hand_block.limit_margin
-    return JointAngles(ARM_LIMITS, margin, hand_block.kernel_layout())
+    return JointAngles(ARM_LIMITS, hand_block.limit_margin(lo, hi), hand_block.kernel_layout())
 
 
 class ArmChain(NamedTuple):

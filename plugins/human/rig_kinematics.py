@@ -41,23 +41,28 @@ from retarget_framework.types import (
     HAND_THUMB,
     N_HAND_LANDMARKS,
 )
+from retarget_plugins.human.hand_block import N_HAND_DOFS
 
-N_ARM_DOFS = 10
-N_HAND_DOFS = 27
+N_ARM_DOFS = 10  # rig.ARM_DOF_NAMES
 N_DOFS = N_ARM_DOFS + N_HAND_DOFS  # arm angles, then the hand's (offset N_ARM_DOFS)
 # Kinematic points per frame and side: shoulder, elbow, wrist, then hand landmark k at 3 + k.
 SHOULDER, ELBOW, WRIST, HAND0 = 0, 1, 2, 3
 N_POINTS = HAND0 + N_HAND_LANDMARKS
 NECK = -1  # pivot of the clavicle: the torso origin
-# Chains of the hand: index, middle, ring, little (OpenPose order), then the thumb after
-# thumb0. Per chain: the DoFs (27-vector) of its 3-DoF base joint (rx, ry, rz) and of its
-# two hinges; the long fingers' first DoFs are (15, 10, 5, 0) (MHR order pinky, ring,
-# middle, index); the thumb chain is thumb1 (22-24), thumb2 (25), thumb3 (26).
+# First DoF (27-vector) of each long finger's MCP in OpenPose order (index, middle, ring,
+# little; MHR orders pinky, ring, middle, index, 5 DoFs each), and of thumb0 (ry, rz),
+# thumb1 (3-DoF), thumb2 and thumb3 (hinges). The rig's torch chain uses the same.
+FINGER_DOF0 = (15, 10, 5, 0)
+THUMB_DOFS = (20, 22, 25, 26)
+# Chains of the hand: the four long fingers, then the thumb after thumb0. Per chain: the
+# DoFs of its 3-DoF base joint (rx, ry, rz) and of its two hinges.
 CHAIN_EULER_DOFS: np.ndarray = np.array(
-    [[b, b + 1, b + 2] for b in (15, 10, 5, 0)] + [[22, 23, 24]]
+    [[b, b + 1, b + 2] for b in FINGER_DOF0] + [[THUMB_DOFS[1] + k for k in range(3)]]
 )
-CHAIN_HINGE_DOFS: np.ndarray = np.array([[b + 3, b + 4] for b in (15, 10, 5, 0)] + [[25, 26]])
-THUMB0_DOFS = (20, 21)  # thumb0 (ry, rz); its rx is fixed at 0
+CHAIN_HINGE_DOFS: np.ndarray = np.array(
+    [[b + 3, b + 4] for b in FINGER_DOF0] + [[THUMB_DOFS[2], THUMB_DOFS[3]]]
+)
+THUMB0_DOFS = (THUMB_DOFS[0], THUMB_DOFS[0] + 1)  # thumb0 (ry, rz); its rx is fixed at 0
 # The landmarks of each chain's four points: base joint, two hinges, tip.
 CHAIN_LANDMARKS: np.ndarray = np.array(
     [HAND_INDEX, HAND_MIDDLE, HAND_RING, HAND_LITTLE, HAND_THUMB]
