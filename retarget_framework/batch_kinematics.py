@@ -4,7 +4,7 @@ configurations at once.
 Pinocchio evaluates one configuration per call; retargeting evaluates the same two arm
 chains for thousands of frames × candidates. :class:`BatchKinematics` extracts the chains
 generically from the Pinocchio model of a :class:`~retarget_framework.robot.RobotKinematics`
-and evaluates them with numpy over a leading batch axis ``N``:
+and evaluates them in compiled kernels (:func:`chain_row`) over a leading batch axis ``N``:
 
 - every joint on the path from the base to a named frame becomes a node; the arm joints
   (the commands ``A``) are the only moving ones. Every other joint on a path (torso,
@@ -24,11 +24,13 @@ indexed ``role_index * H + side``.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
 from retarget_framework.errors import RobotDescriptionError
+from retarget_framework.jit import jit
 from retarget_framework.types import N_HANDS, FloatArray
 
 if TYPE_CHECKING:
@@ -135,35 +137,32 @@ class BatchKinematics:
                 )
             node_of_joint[jid] = len(self._nodes)
             self._nodes.append(node)
-        self._frame_node = np.array(
-            [node_of_joint.get(int(model.frames[f].parentJoint), -1) for f in frame_ids]
-        )
-        self._frame_rotation = np.array(
-            [np.array(model.frames[f].placement.rotation) for f in frame_ids]
-        )
-        self._frame_translation = np.array(
-            [np.array(model.frames[f].placement.translation) for f in frame_ids]
-        )
         self.support = np.zeros((len(frame_ids), robot.arm_dof), dtype=bool)
         for k, fid in enumerate(frame_ids):
             for jid in model.supports[model.frames[fid].parentJoint]:
                 if int(jid) in arm_of_joint:
                     self.support[k, arm_of_joint[int(jid)]] = True
-        self._arm_node = np.array([node_of_joint.get(j, -1) for j in arm_joint_ids])
-        self._arm_revolute = np.array(
-            [self._nodes[n].revolute if n >= 0 else True for n in self._arm_node]
+        nodes = self._nodes
+        self.chain = Chain(
+            node_parent=np.array([n.parent for n in nodes], dtype=np.int64),
+            node_rot=np.array([n.rotation for n in nodes]).reshape(-1, 3, 3),
+            node_trans=np.array([n.translation for n in nodes]).reshape(-1, 3),
+            node_rot_k=np.array([n.axis_hat for n in nodes]).reshape(-1, 3, 3),
+            node_rot_k2=np.array([n.axis_hat2 for n in nodes]).reshape(-1, 3, 3),
+            node_arm=np.array([n.arm_index for n in nodes], dtype=np.int64),
+            node_revolute=np.array([n.revolute for n in nodes], dtype=bool),
+            node_axis=np.array([n.axis for n in nodes]).reshape(-1, 3),
+            frame_node=np.array(
+                [node_of_joint.get(int(model.frames[f].parentJoint), -1) for f in frame_ids],
+                dtype=np.int64,
+            ),
+            frame_rot=np.array([np.array(model.frames[f].placement.rotation) for f in frame_ids]),
+            frame_trans=np.array(
+                [np.array(model.frames[f].placement.translation) for f in frame_ids]
+            ),
+            support=self.support,
+            arm_node=np.array([node_of_joint.get(j, -1) for j in arm_joint_ids], dtype=np.int64),
         )
-        self._arm_axis = np.array(
-            [self._nodes[n].axis if n >= 0 else np.zeros(3) for n in self._arm_node]
-        )
-        # Revolute nodes: P, P K, P K² stacked (3, 9), so R(θ) = [1, sin θ, 1 - cos θ] @ basis.
-        self._rotation_basis = [
-            np.stack([n.rotation, n.axis_hat, n.axis_hat2]).reshape(3, 9) for n in self._nodes
-        ]
-        # Per frame: the arm columns that move it, and which of them are revolute.
-        self._support_columns = [
-            (np.flatnonzero(row), self._arm_revolute[np.flatnonzero(row)]) for row in self.support
-        ]
 
     @staticmethod
     def _motion_axis(robot: RobotKinematics, data: object, jid: int) -> tuple[bool, FloatArray]:
@@ -202,75 +201,152 @@ class BatchKinematics:
         ``roles`` limits the Jacobians to those frame roles (the rows of other frames are
         zero): a solver stage that never differentiates the palm does not pay for it.
         """
-        q_arms = np.asarray(q_arms, dtype=np.float64)
-        N = q_arms.shape[0]
-        Rs: list[FloatArray] = []  # (N, 3, 3) per node
-        ps: list[FloatArray] = []  # (N, 3) per node
-        for node, basis in zip(self._nodes, self._rotation_basis, strict=True):
-            if node.arm_index >= 0 and node.revolute:
-                # R(θ) = P (I + sin θ K + (1 - cos θ) K²): one (N, 3) × (3, 9) product.
-                theta = q_arms[:, node.arm_index]
-                coef = np.stack([np.ones(N), np.sin(theta), 1.0 - np.cos(theta)], axis=1)
-                local_R = (coef @ basis).reshape(N, 3, 3)
-                local_p = None
-            else:
-                local_R = None
-                local_p = None
-                if node.arm_index >= 0:
-                    theta = q_arms[:, node.arm_index]
-                    local_p = node.translation + theta[:, None] * (node.rotation @ node.axis)
-            if node.parent < 0:
-                Rs.append(
-                    np.broadcast_to(node.rotation, (N, 3, 3)).copy() if local_R is None else local_R
-                )
-                ps.append(
-                    np.broadcast_to(node.translation, (N, 3)).copy() if local_p is None else local_p
-                )
-                continue
-            Rp, pp = Rs[node.parent], ps[node.parent]
-            Rs.append(_times_constant(Rp, node.rotation) if local_R is None else Rp @ local_R)
-            if local_p is None:
-                ps.append(pp + (Rp.reshape(-1, 3) @ node.translation).reshape(N, 3))
-            else:
-                ps.append(pp + np.einsum("nij,nj->ni", Rp, local_p))
-        F = self._frame_node.size
-        rotation = np.empty((N, F, 3, 3))
+        q_arms = np.ascontiguousarray(q_arms, dtype=np.float64)
+        N, A = q_arms.shape
+        F = self.chain.frame_node.size
         position = np.empty((N, F, 3))
-        for k, n in enumerate(self._frame_node):
-            if n < 0:
-                rotation[:, k] = self._frame_rotation[k]
-                position[:, k] = self._frame_translation[k]
-            else:
-                rotation[:, k] = _times_constant(Rs[n], self._frame_rotation[k])
-                position[:, k] = ps[n] + (
-                    Rs[n].reshape(-1, 3) @ self._frame_translation[k]
-                ).reshape(N, 3)
-        if not jacobians:
-            return BatchPoses(position, rotation, None)
-        A = q_arms.shape[1]
-        axis_world = np.zeros((N, A, 3))
-        origin = np.zeros((N, A, 3))
-        for a, n in enumerate(self._arm_node):
-            if n >= 0:
-                axis_world[:, a] = (Rs[n].reshape(-1, 3) @ self._arm_axis[a]).reshape(N, 3)
-                origin[:, a] = ps[n]
-        jac = np.zeros((N, F, 6, A))
-        wanted = {frame_index(role, side) for role in roles for side in range(N_HANDS)}
-        for k, (cols, revolute) in enumerate(self._support_columns):
-            if k not in wanted:
+        rotation = np.empty((N, F, 3, 3))
+        jac = np.zeros((N, F, 6, A)) if jacobians else np.zeros((0, F, 6, A))
+        _poses(self.chain, q_arms, self.wanted(roles), jacobians, position, rotation, jac)
+        return BatchPoses(position, rotation, jac if jacobians else None)
+
+    @staticmethod
+    def wanted(roles: tuple[str, ...]) -> np.ndarray:
+        """(F,) bool: the frames of ``roles`` (whose Jacobians a caller needs)."""
+        want = np.zeros(len(FRAME_ROLES) * N_HANDS, dtype=bool)
+        for role in roles:
+            for side in range(N_HANDS):
+                want[frame_index(role, side)] = True
+        return want
+
+
+class Chain(NamedTuple):
+    """The arm chains as flat arrays, for the compiled kernels (n nodes, F frames, A arms).
+
+    A node's local rotation is ``R + sin θ R K + (1 - cos θ) R K²`` (``node_rot``,
+    ``node_rot_k``, ``node_rot_k2``) for a revolute arm joint (Rodrigues about its unit axis,
+    K = [axis]×), ``R`` otherwise; its translation is ``t`` (plus ``θ R axis`` for a
+    prismatic arm joint). Nodes are parent-first.
+    """
+
+    node_parent: np.ndarray  # (n,) int64, -1 for a child of the base
+    node_rot: FloatArray  # (n, 3, 3) constant rotation (placement, or motion of a fixed joint)
+    node_trans: FloatArray  # (n, 3) translation in the parent joint frame [m]
+    node_rot_k: FloatArray  # (n, 3, 3) R [axis]×
+    node_rot_k2: FloatArray  # (n, 3, 3) R [axis]×²
+    node_arm: np.ndarray  # (n,) int64 arm column, -1 for a constant joint
+    node_revolute: np.ndarray  # (n,) bool
+    node_axis: FloatArray  # (n, 3) unit motion axis in the joint frame
+    frame_node: np.ndarray  # (F,) int64, -1 for a frame on the base
+    frame_rot: FloatArray  # (F, 3, 3) frame placement in its joint
+    frame_trans: FloatArray  # (F, 3) [m]
+    support: np.ndarray  # (F, A) bool: the arm joints that move each frame
+    arm_node: np.ndarray  # (A,) int64 node of each arm joint, -1 if it moves no frame
+
+
+@jit
+def chain_row(
+    chain: Chain, q: FloatArray, want: np.ndarray, jacobians: bool, work: tuple,
+    position: FloatArray, rotation: FloatArray, jac: FloatArray,
+) -> None:  # fmt: skip
+    """FK of one configuration q (A,): frame positions (F, 3), rotations (F, 3, 3) and, if
+    ``jacobians``, the world-aligned Jacobians (F, 6, A) of the ``want`` frames (others are
+    left as they are). ``work`` is :func:`chain_work`'s scratch, allocated once by the
+    caller. Shared by :meth:`BatchKinematics.poses` and the solvers' compiled objectives."""
+    Rw, pw, local, lp = work
+    # Element-wise loops only: numba's slice assignment costs ~10× a 3×3 loop here.
+    for k in range(chain.node_parent.size):
+        a = chain.node_arm[k]
+        revolute = a >= 0 and chain.node_revolute[k]
+        s = math.sin(q[a]) if revolute else 0.0
+        c1 = 1.0 - math.cos(q[a]) if revolute else 0.0
+        for i in range(3):
+            lp[i] = chain.node_trans[k, i]
+            for j in range(3):
+                local[i, j] = chain.node_rot[k, i, j]
+                if revolute:
+                    local[i, j] += s * chain.node_rot_k[k, i, j] + c1 * chain.node_rot_k2[k, i, j]
+        if a >= 0 and not chain.node_revolute[k]:
+            for i in range(3):
+                lp[i] += q[a] * (
+                    chain.node_rot[k, i, 0] * chain.node_axis[k, 0]
+                    + chain.node_rot[k, i, 1] * chain.node_axis[k, 1]
+                    + chain.node_rot[k, i, 2] * chain.node_axis[k, 2]
+                )
+        p = chain.node_parent[k]
+        for i in range(3):
+            if p < 0:
+                pw[k, i] = lp[i]
+                for j in range(3):
+                    Rw[k, i, j] = local[i, j]
                 continue
-            axes = axis_world[:, cols]  # (N, c, 3)
-            lever = position[:, k, None, :] - origin[:, cols]
-            lin = np.empty_like(axes)
-            lin[..., 0] = axes[..., 1] * lever[..., 2] - axes[..., 2] * lever[..., 1]
-            lin[..., 1] = axes[..., 2] * lever[..., 0] - axes[..., 0] * lever[..., 2]
-            lin[..., 2] = axes[..., 0] * lever[..., 1] - axes[..., 1] * lever[..., 0]
-            lin[:, ~revolute] = axes[:, ~revolute]
-            jac[:, k, :3, cols] = np.moveaxis(lin, 1, 0)
-            jac[:, k, 3:, cols[revolute]] = np.moveaxis(axes[:, revolute], 1, 0)
-        return BatchPoses(position, rotation, jac)
+            pw[k, i] = pw[p, i]
+            for j in range(3):
+                pw[k, i] += Rw[p, i, j] * lp[j]
+                Rw[k, i, j] = (
+                    Rw[p, i, 0] * local[0, j] + Rw[p, i, 1] * local[1, j]
+                    + Rw[p, i, 2] * local[2, j]
+                )  # fmt: skip
+    F, A = chain.frame_node.size, q.size
+    for f in range(F):
+        n = chain.frame_node[f]
+        for i in range(3):
+            if n < 0:
+                position[f, i] = chain.frame_trans[f, i]
+                for j in range(3):
+                    rotation[f, i, j] = chain.frame_rot[f, i, j]
+                continue
+            position[f, i] = pw[n, i]
+            for j in range(3):
+                position[f, i] += Rw[n, i, j] * chain.frame_trans[f, j]
+                rotation[f, i, j] = (
+                    Rw[n, i, 0] * chain.frame_rot[f, 0, j] + Rw[n, i, 1] * chain.frame_rot[f, 1, j]
+                    + Rw[n, i, 2] * chain.frame_rot[f, 2, j]
+                )  # fmt: skip
+    if not jacobians:
+        return
+    for f in range(F):
+        if not want[f]:
+            continue
+        for a in range(A):
+            if not chain.support[f, a]:
+                continue
+            n = chain.arm_node[a]
+            ax = chain.node_axis[n]
+            w0 = Rw[n, 0, 0] * ax[0] + Rw[n, 0, 1] * ax[1] + Rw[n, 0, 2] * ax[2]
+            w1 = Rw[n, 1, 0] * ax[0] + Rw[n, 1, 1] * ax[1] + Rw[n, 1, 2] * ax[2]
+            w2 = Rw[n, 2, 0] * ax[0] + Rw[n, 2, 1] * ax[1] + Rw[n, 2, 2] * ax[2]
+            if chain.node_revolute[n]:
+                l0 = position[f, 0] - pw[n, 0]
+                l1 = position[f, 1] - pw[n, 1]
+                l2 = position[f, 2] - pw[n, 2]
+                jac[f, 0, a] = w1 * l2 - w2 * l1
+                jac[f, 1, a] = w2 * l0 - w0 * l2
+                jac[f, 2, a] = w0 * l1 - w1 * l0
+                jac[f, 3, a], jac[f, 4, a], jac[f, 5, a] = w0, w1, w2
+            else:
+                jac[f, 0, a], jac[f, 1, a], jac[f, 2, a] = w0, w1, w2
+                jac[f, 3, a] = jac[f, 4, a] = jac[f, 5, a] = 0.0
 
 
-def _times_constant(R: FloatArray, C: FloatArray) -> FloatArray:
-    """R (N, 3, 3) @ C (3, 3) as one BLAS product."""
-    return (R.reshape(-1, 3) @ C).reshape(R.shape)
+@jit
+def chain_work(chain: Chain) -> tuple:
+    """Scratch of :func:`chain_row`: node rotations (n, 3, 3), positions (n, 3), and one
+    local transform."""
+    n = chain.node_parent.size
+    return np.empty((n, 3, 3)), np.empty((n, 3)), np.empty((3, 3)), np.empty(3)
+
+
+@jit
+def _poses(
+    chain: Chain, q: FloatArray, want: np.ndarray, jacobians: bool,
+    position: FloatArray, rotation: FloatArray, jac: FloatArray,
+) -> None:  # fmt: skip
+    """:func:`chain_row` for every row of q (N, A) into (N, ...) outputs."""
+    work = chain_work(chain)
+    scratch = np.zeros((chain.frame_node.size, 6, q.shape[1]))
+    for r in range(q.shape[0]):
+        chain_row(
+            chain, q[r], want, jacobians, work, position[r], rotation[r],
+            jac[r] if jacobians else scratch,
+        )  # fmt: skip

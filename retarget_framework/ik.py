@@ -12,6 +12,7 @@ joints to lower the stage's objective within the joint limits.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import multiprocessing
 import os
@@ -22,7 +23,7 @@ from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController, threadpool_limits
 
 from retarget_framework.errors import ConfigError, SolverError
 from retarget_framework.objective import (
@@ -434,6 +435,13 @@ def _init_worker(
     _WORKER_STATE = (solver, robot)
 
 
+@functools.cache
+def _blas_threads() -> ThreadpoolController:
+    """The process's BLAS thread pools, found once: finding them scans the loaded
+    libraries, which took ~2 ms per sequence with torch and Pinocchio loaded."""
+    return ThreadpoolController()
+
+
 def _solve_chunk_in_worker(targets: GeometricTargets, start: int, stop: int) -> IKResult:
     """Pool task: frames ``start:stop`` of ``targets`` with the worker's solver."""
     assert _WORKER_STATE is not None, "the pool initializer sets the worker's solver"
@@ -538,7 +546,7 @@ class ChunkedIKSolver(IKSolver):
         # The solvers' linear algebra is many tiny systems (A×A per frame), where BLAS
         # threads only add synchronisation (measured: 2 threads took 1.9× the CPU time of
         # one for the same result). The cores go to the worker processes instead.
-        with threadpool_limits(limits=1, user_api="blas"):
+        with _blas_threads().limit(limits=1, user_api="blas"):
             return self._solve(targets, robot)
 
     def _solve(self, targets: GeometricTargets, robot: RobotKinematics) -> IKResult:

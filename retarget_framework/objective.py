@@ -130,7 +130,7 @@ def _unit(v: FloatArray, Jv: FloatArray, jac: bool, n: FloatArray, Jn: FloatArra
 
 
 @jit
-def _put(r: FloatArray, J: FloatArray, row: int, value: FloatArray, Jv: FloatArray,
+def put_rows(r: FloatArray, J: FloatArray, row: int, value: FloatArray, Jv: FloatArray,
          weight: float, jac: bool) -> int:  # fmt: skip
     """Rows ``sqrt(weight) · value`` (k,) and ``sqrt(weight) · Jv`` (k, A) at ``row``;
     returns the next row (nothing for weight <= 0)."""
@@ -146,68 +146,92 @@ def _put(r: FloatArray, J: FloatArray, row: int, value: FloatArray, Jv: FloatArr
 
 
 @jit
-def _arm_rows(
+def _unit_difference(
+    a: FloatArray, b: FloatArray, Ja: FloatArray, Jb: FloatArray, jac: bool,
+    d: FloatArray, Jd: FloatArray, n: FloatArray, Jn: FloatArray,
+) -> None:  # fmt: skip
+    """n = unit(a - b) and, if ``jac``, its Jacobian from Ja - Jb (d, Jd: scratch)."""
+    for i in range(3):
+        d[i] = a[i] - b[i]
+        if jac:
+            for j in range(Ja.shape[1]):
+                Jd[i, j] = Ja[i, j] - Jb[i, j]
+    _unit(d, Jd, jac, n, Jn)
+
+
+@jit
+def _put_difference(r: FloatArray, J: FloatArray, row: int, x: FloatArray, target: FloatArray,
+                    offset: int, Jx: FloatArray, weight: float, jac: bool) -> int:  # fmt: skip
+    """:func:`put_rows` of ``x - target[offset:offset + 3]`` (3,) and ``Jx`` (3, A)."""
+    if weight <= 0.0:
+        return row
+    s = math.sqrt(weight)
+    for i in range(3):
+        r[row + i] = s * (x[i] - target[offset + i])
+        if jac:
+            for j in range(Jx.shape[1]):
+                J[row + i, j] = s * Jx[i, j]
+    return row + 3
+
+
+@jit
+def arm_rows(
     pS: FloatArray, pE: FloatArray, pW: FloatArray,
     JS: FloatArray, JE: FloatArray, JW: FloatArray, jac: bool,
-    target: FloatArray, weight: FloatArray, r: FloatArray, J: FloatArray,
+    target: FloatArray, weight: FloatArray, work: tuple, r: FloatArray, J: FloatArray,
 ) -> int:  # fmt: skip
     """The arm terms of one side (see :meth:`FrameObjective.evaluate`): positions (3,),
     linear Jacobians (3, A) of shoulder, elbow and wrist, ``target``
     (:data:`ARM_ROW_TARGETS`,) and ``weight`` (6,) per term (0 = off), into ``r`` and
-    ``J`` from row 0; returns the rows written. Compiled: it ran ~10⁵ times per sequence
-    as small numpy operations."""
+    ``J`` from row 0; returns the rows written. ``work`` is :func:`arm_rows_work`'s
+    scratch, allocated once by the caller (the kernel runs ~10⁵-10⁶ times per sequence)."""
     A = JS.shape[1]
-    u, f, g, b = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
-    d, value = np.empty(3), np.empty(3)
-    Ju, Jf, Jg, Jb = np.empty((3, A)), np.empty((3, A)), np.empty((3, A)), np.empty((3, A))
-    Jd, Jt = np.empty((3, A)), np.empty((1, A))
-    for i in range(3):
-        d[i] = pE[i] - pS[i]
-    if jac:
-        Jd[:] = JE - JS
-    _unit(d, Jd, jac, u, Ju)
-    for i in range(3):
-        d[i] = pW[i] - pE[i]
-    if jac:
-        Jd[:] = JW - JE
-    _unit(d, Jd, jac, f, Jf)
+    u, f, g, b, d, value, Ju, Jf, Jg, Jb, Jd, Jt = work
     row = 0
-    value[:] = u - target[0:3]
-    row = _put(r, J, row, value, Ju, weight[0], jac)
-    value[:] = f - target[3:6]
-    row = _put(r, J, row, value, Jf, weight[1], jac)
-    c = min(1.0, max(-1.0, u[0] * f[0] + u[1] * f[1] + u[2] * f[2]))
-    if weight[2] > 0.0:
-        sin_t = math.sqrt(max(0.0, 1.0 - c * c))
-        if sin_t > MIN_SIN_FLEXION:
+    # Element-wise loops, no array expressions: each would allocate a temporary, and
+    # allocation dominated the kernel's time.
+    if weight[0] > 0.0 or weight[1] > 0.0 or weight[2] > 0.0 or weight[3] > 0.0:
+        _unit_difference(pE, pS, JE, JS, jac, d, Jd, u, Ju)
+        _unit_difference(pW, pE, JW, JE, jac, d, Jd, f, Jf)
+        row = _put_difference(r, J, row, u, target, 0, Ju, weight[0], jac)
+        row = _put_difference(r, J, row, f, target, 3, Jf, weight[1], jac)
+        c = min(1.0, max(-1.0, u[0] * f[0] + u[1] * f[1] + u[2] * f[2]))
+        if weight[2] > 0.0:
+            sin_t = math.sqrt(max(0.0, 1.0 - c * c))
+            if sin_t > MIN_SIN_FLEXION:
+                if jac:
+                    for j in range(A):
+                        Jt[0, j] = -(
+                            f[0] * Ju[0, j] + f[1] * Ju[1, j] + f[2] * Ju[2, j]
+                            + u[0] * Jf[0, j] + u[1] * Jf[1, j] + u[2] * Jf[2, j]
+                        ) / sin_t  # fmt: skip
+                value[0] = math.acos(c) - target[6]
+                row = put_rows(r, J, row, value[:1], Jt, weight[2], jac)
+        if weight[3] > 0.0:
+            for i in range(3):
+                g[i] = f[i] - c * u[i]
             if jac:
                 for j in range(A):
-                    Jt[0, j] = -(
+                    s = (
                         f[0] * Ju[0, j] + f[1] * Ju[1, j] + f[2] * Ju[2, j]
                         + u[0] * Jf[0, j] + u[1] * Jf[1, j] + u[2] * Jf[2, j]
-                    ) / sin_t  # fmt: skip
-            value[0] = math.acos(c) - target[6]
-            row = _put(r, J, row, value[:1], Jt, weight[2], jac)
-    if weight[3] > 0.0:
-        for i in range(3):
-            g[i] = f[i] - c * u[i]
-        if jac:
-            for j in range(A):
-                s = (
-                    f[0] * Ju[0, j] + f[1] * Ju[1, j] + f[2] * Ju[2, j]
-                    + u[0] * Jf[0, j] + u[1] * Jf[1, j] + u[2] * Jf[2, j]
-                )  # fmt: skip
-                for i in range(3):
-                    Jg[i, j] = Jf[i, j] - u[i] * s - c * Ju[i, j]
-        norm = _unit(g, Jg, jac, b, Jb)
-        if norm > MIN_SIN_FLEXION:
-            value[:] = b - target[7:10]
-            row = _put(r, J, row, value, Jb, weight[3], jac)
-    value[:] = pW - target[10:13]
-    row = _put(r, J, row, value, JW, weight[4], jac)
-    value[:] = pE - target[13:16]
-    row = _put(r, J, row, value, JE, weight[5], jac)
+                    )  # fmt: skip
+                    for i in range(3):
+                        Jg[i, j] = Jf[i, j] - u[i] * s - c * Ju[i, j]
+            norm = _unit(g, Jg, jac, b, Jb)
+            if norm > MIN_SIN_FLEXION:
+                row = _put_difference(r, J, row, b, target, 7, Jb, weight[3], jac)
+    row = _put_difference(r, J, row, pW, target, 10, JW, weight[4], jac)
+    row = _put_difference(r, J, row, pE, target, 13, JE, weight[5], jac)
     return row
+
+
+@jit
+def arm_rows_work(A: int) -> tuple:
+    """Scratch of :func:`arm_rows` for A arm joints."""
+    return (np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3),
+            np.empty((3, A)), np.empty((3, A)), np.empty((3, A)), np.empty((3, A)),
+            np.empty((3, A)), np.empty((1, A)))  # fmt: skip
 
 
 class FrameObjective:
@@ -251,6 +275,7 @@ class FrameObjective:
             np.empty(ARM_ROWS_MAX),  # rows written by the kernel (copied out per side)
             np.empty((ARM_ROWS_MAX, A)),
             np.zeros((3, A)),  # the Jacobian argument of a cost-only evaluation
+            arm_rows_work(A),
         )
 
     # -- kinematics -----------------------------------------------------------------------
@@ -315,7 +340,7 @@ class FrameObjective:
 
         wrists: dict[int, tuple[FloatArray, FloatArray | None]] = {}
         # Buffers of the compiled arm terms, allocated once (evaluate runs ~10⁵ times).
-        arm_target, arm_weight, arm_r, arm_J, no_jacobian = self._arm_buffers
+        arm_target, arm_weight, arm_r, arm_J, no_jacobian, arm_work = self._arm_buffers
         for side in (LEFT, RIGHT):
             if not ft.active[side]:
                 continue
@@ -342,12 +367,12 @@ class FrameObjective:
                 arm_weight[3] = 0.0
             else:
                 arm_weight[3] *= float(ft.bend_weight[side])
-            n = _arm_rows(
+            n = arm_rows(
                 np.ascontiguousarray(pS), np.ascontiguousarray(pE), np.ascontiguousarray(pW),
                 no_jacobian if JS is None else np.ascontiguousarray(JS[:3]),
                 no_jacobian if JE is None else np.ascontiguousarray(JE[:3]),
                 no_jacobian if JW is None else np.ascontiguousarray(JW[:3]),
-                jacobians, arm_target, arm_weight, arm_r, arm_J,
+                jacobians, arm_target, arm_weight, arm_work, arm_r, arm_J,
             )  # fmt: skip
             if n:
                 rows.append(arm_r[:n].copy())

@@ -25,13 +25,20 @@ Results agree with ``pinocchio`` frame by frame up to floating-point summation o
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 
-from retarget_framework.batch_kinematics import FRAME_ROLES, BatchKinematics, frame_index
-from retarget_framework.geometry import EPS_LENGTH
+from retarget_framework.batch_kinematics import (
+    FRAME_ROLES,
+    BatchKinematics,
+    Chain,
+    chain_row,
+    chain_work,
+    frame_index,
+)
 from retarget_framework.ik import (
     COST_TIE,
     DISTAL_DISTINCT_RAD,
@@ -45,12 +52,17 @@ from retarget_framework.ik import (
     nearest_entries,
     stage_tolerance,
 )
+from retarget_framework.jit import jit
 from retarget_framework.objective import (
     ALL_TERMS,
+    ARM_ROW_TARGETS,
+    ARM_ROWS_MAX,
     ARM_TERMS,
-    MIN_SIN_FLEXION,
     FrameObjective,
     ObjectiveWeights,
+    arm_rows,
+    arm_rows_work,
+    put_rows,
 )
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.types import LEFT, N_HANDS, RIGHT, FloatArray, GeometricTargets, IKResult
@@ -65,6 +77,9 @@ AT_LIMIT_RAD = 1e-12  # a joint this close to a bound is "at" it (as in ``pinocc
 CHUNK_FRAMES = 256  # frames solved together: bounds memory, keeps arrays in cache
 SMALL_ANGLE_RAD = 1e-6  # below this, log3/Jlog3 use their Taylor series [rad]
 NEAR_PI_RAD = 1e-6  # within this of π, log3 reads the axis from the symmetric part [rad]
+# Role indices of the frame axis (frame = role · H + side), constants of the kernels.
+SHOULDER_FRAME, ELBOW_FRAME = FRAME_ROLES.index("shoulder"), FRAME_ROLES.index("elbow")
+WRIST_FRAME, PALM_FRAME = FRAME_ROLES.index("wrist"), FRAME_ROLES.index("palm")
 ARM_ROLE_TERMS = set(ARM_TERMS)  # terms that differentiate the shoulder, elbow and wrist
 STAGE_TERMS = {
     "arm": ARM_TERMS,
@@ -105,63 +120,79 @@ def _finite_targets(targets: GeometricTargets, start: int, stop: int) -> np.ndar
     return ok
 
 
-# -- SO(3) helpers, batched ------------------------------------------------------------------
-def _hat(v: FloatArray) -> FloatArray:
-    """Skew matrices (..., 3, 3) of vectors (..., 3)."""
-    out = np.zeros((*v.shape[:-1], 3, 3))
-    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
-    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
-    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
-    return out
+# -- SO(3) helpers, compiled --------------------------------------------------------------
+@jit
+def _log3_row(R: FloatArray, out: FloatArray) -> None:
+    """Rotation vector (3,) of a rotation (3, 3), like ``pinocchio.log3``."""
+    cos = min(1.0, max(-1.0, (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) / 2.0))
+    theta = math.acos(cos)
+    v0, v1, v2 = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
+    if theta < SMALL_ANGLE_RAD:
+        factor = 0.5 + theta * theta / 12.0
+    else:
+        factor = theta / (2.0 * math.sin(theta))
+    out[0], out[1], out[2] = factor * v0, factor * v1, factor * v2
+    if theta <= math.pi - NEAR_PI_RAD:
+        return
+    # sin θ ≈ 0 here: the axis comes from R + Rᵀ = 2 cos θ I + 2 (1 - cos θ) a aᵀ.
+    a2 = np.empty(3)
+    for i in range(3):
+        a2[i] = max((R[i, i] - cos) / (1.0 - cos), 0.0)
+    k = int(np.argmax(a2))
+    ref_k = R[k, k]  # row k of the symmetric part ∝ a_k a: fixes the relative signs
+    sign_k = 1.0 if ref_k > 0.0 else (-1.0 if ref_k < 0.0 else 0.0)
+    axis = np.empty(3)
+    for j in range(3):
+        axis[j] = math.copysign(math.sqrt(a2[j]), 0.5 * (R[k, j] + R[j, k]) * sign_k)
+    dot = axis[0] * v0 + axis[1] * v1 + axis[2] * v2
+    sign = -1.0 if dot < 0.0 else 1.0
+    for j in range(3):
+        out[j] = theta * axis[j] * sign
+
+
+@jit
+def _jlog3_row(w: FloatArray, out: FloatArray) -> None:
+    """Jacobian (3, 3) of log3 w.r.t. a local perturbation at rotation vector w (3,)
+    (``pinocchio.Jlog3``): I + ½[w]× + (1/θ² − (1 + cos θ)/(2 θ sin θ)) [w]×²."""
+    theta = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    if theta < SMALL_ANGLE_RAD:
+        alpha = 1.0 / 12.0
+    else:
+        alpha = 1.0 / theta**2 - (1.0 + math.cos(theta)) / (2.0 * theta * math.sin(theta))
+    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    for i in range(3):
+        for j in range(3):
+            KK = K[i, 0] * K[0, j] + K[i, 1] * K[1, j] + K[i, 2] * K[2, j]
+            out[i, j] = (1.0 if i == j else 0.0) + 0.5 * K[i, j] + alpha * KK
+
+
+@jit
+def _log3_rows(R: FloatArray, out: FloatArray) -> None:
+    for n in range(R.shape[0]):
+        _log3_row(R[n], out[n])
+
+
+@jit
+def _jlog3_rows(w: FloatArray, out: FloatArray) -> None:
+    for n in range(w.shape[0]):
+        _jlog3_row(w[n], out[n])
 
 
 def log3(R: FloatArray) -> FloatArray:
     """Rotation vectors (N, 3) of rotations (N, 3, 3), like ``pinocchio.log3``."""
-    cos = np.clip((np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
-    theta = np.arccos(cos)
-    vee = np.stack(
-        [R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=-1
-    )
-    sin = np.sin(theta)
-    small = theta < SMALL_ANGLE_RAD
-    factor = np.where(small, 0.5 + theta**2 / 12.0, theta / (2.0 * np.where(small, 1.0, sin)))
-    out = factor[:, None] * vee
-    near_pi = theta > np.pi - NEAR_PI_RAD
-    if np.any(near_pi):
-        # sin θ ≈ 0 there: the axis comes from R + Rᵀ = 2 cos θ I + 2 (1 - cos θ) a aᵀ.
-        Rn, th = R[near_pi], theta[near_pi]
-        diag = np.diagonal(Rn, axis1=-2, axis2=-1)
-        a2 = np.clip((diag - cos[near_pi, None]) / (1.0 - cos[near_pi, None]), 0.0, None)
-        axis = np.sqrt(a2)
-        k = np.argmax(a2, axis=-1)
-        sym = 0.5 * (Rn + np.swapaxes(Rn, -1, -2))
-        ref = sym[np.arange(k.size), k]  # row k ∝ a_k a: fixes the relative signs
-        axis = np.copysign(axis, ref * np.sign(ref[np.arange(k.size), k])[:, None])
-        sign = np.sign(np.sum(axis * vee[near_pi], axis=-1))
-        axis *= np.where(sign == 0.0, 1.0, sign)[:, None]
-        out[near_pi] = th[:, None] * axis
+    R = np.ascontiguousarray(R, dtype=np.float64)
+    out = np.empty((R.shape[0], 3))
+    _log3_rows(R, out)
     return out
 
 
 def jlog3(w: FloatArray) -> FloatArray:
     """Jacobians (N, 3, 3) of log3 w.r.t. a local perturbation, at rotation vectors (N, 3)
-    (``pinocchio.Jlog3``): I + ½[w]× + (1/θ² − (1 + cos θ)/(2 θ sin θ)) [w]×²."""
-    theta = np.linalg.norm(w, axis=-1)
-    small = theta < SMALL_ANGLE_RAD
-    th = np.where(small, 1.0, theta)
-    alpha = np.where(small, 1.0 / 12.0, 1.0 / th**2 - (1.0 + np.cos(th)) / (2.0 * th * np.sin(th)))
-    K = _hat(w)
-    return np.eye(3) + 0.5 * K + alpha[:, None, None] * (K @ K)
-
-
-def _unit_jacobian(v: FloatArray, Jv: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Batched unit vectors (N, 3), their Jacobians (N, 3, A) and the norms (N,)."""
-    norm = np.linalg.norm(v, axis=-1)
-    ok = norm >= EPS_LENGTH
-    safe = np.where(ok, norm, 1.0)
-    n = np.where(ok[:, None], v / safe[:, None], 0.0)
-    Jn = (Jv - n[:, :, None] * np.einsum("ni,nia->na", n, Jv)[:, None, :]) / safe[:, None, None]
-    return n, np.where(ok[:, None, None], Jn, 0.0), norm
+    (``pinocchio.Jlog3``)."""
+    w = np.ascontiguousarray(w, dtype=np.float64)
+    out = np.empty((w.shape[0], 3, 3))
+    _jlog3_rows(w, out)
+    return out
 
 
 # -- targets and objective ---------------------------------------------------------------
@@ -258,11 +289,204 @@ class RowTargets(NamedTuple):
         )
 
 
-class BatchObjective:
-    """:class:`~retarget_framework.objective.FrameObjective` over a row axis ``N``.
+# Residual blocks of one frame, in the order of the term switches ``on`` (TERM_BLOCKS,):
+# per side the arm terms (objective.arm_rows) and the palm, then the two bilateral rows.
+TERM_BLOCKS = ("upper_arm", "forearm", "flexion", "bend", "wrist", "elbow", "palm",
+               "bilateral_x", "bilateral_y")  # fmt: skip
+ROW_RESIDUALS_MAX = N_HANDS * (ARM_ROWS_MAX + 3) + 2  # residual rows one frame can have
 
-    :meth:`evaluate` returns the residual blocks without the regularization; the
-    regularization's contribution (diagonal, known in closed form) is added by the solver.
+
+def term_switches(terms: tuple[str, ...]) -> FloatArray:
+    """(TERM_BLOCKS,) 1.0 for the blocks of objective ``terms``, 0.0 for the others."""
+    on = {"position": ("wrist", "elbow"), "bilateral": ("bilateral_x", "bilateral_y")}
+    blocks = {block for term in terms for block in on.get(term, (term,))}
+    return np.array([1.0 if block in blocks else 0.0 for block in TERM_BLOCKS])
+
+
+@jit
+def _frame_residuals(
+    chain: Chain, q: FloatArray, rt: RowTargets, i: int, on: FloatArray, want: np.ndarray,
+    jacobians: bool, shoulder_width: float, kin: tuple, arm: tuple,
+    r: FloatArray, J: FloatArray, row_side: np.ndarray,
+) -> int:  # fmt: skip
+    """Residuals of row ``i`` of ``rt`` at q (A,) into r (ROW_RESIDUALS_MAX,) and, if
+    ``jacobians``, J (ROW_RESIDUALS_MAX, A); returns the rows written. The terms are those
+    of :meth:`FrameObjective.evaluate` (its compiled arm rows, the palm's log map, the
+    bilateral relation), weighted by ``rt``'s per-row weights times ``on``; a term of
+    weight 0 writes no row, as a block the per-frame objective omits. ``row_side`` gets
+    each row's arm (-1: both). ``kin`` and ``arm`` are the scratch of :func:`_scratch`."""
+    chain_scratch, position, rotation, jac = kin
+    target, weight, work, palm_e, palm_J, Jl, rel, value, Jv = arm
+    chain_row(chain, q, want, jacobians, chain_scratch, position, rotation, jac)
+    A = q.size
+    m = 0
+    for h in range(N_HANDS):
+        first = m
+        fS, fE = SHOULDER_FRAME * N_HANDS + h, ELBOW_FRAME * N_HANDS + h
+        fW, fP = WRIST_FRAME * N_HANDS + h, PALM_FRAME * N_HANDS + h
+        for k in range(3):
+            target[k] = rt.upper_arm[i, h, k]
+            target[3 + k] = rt.forearm[i, h, k]
+            target[7 + k] = rt.bend_dir[i, h, k]
+            target[10 + k] = rt.wrist_position[i, h, k]
+            target[13 + k] = rt.elbow_position[i, h, k]
+        target[6] = rt.flexion[i, h]
+        weight[0] = on[0] * rt.w_upper_arm[i, h]
+        weight[1] = on[1] * rt.w_forearm[i, h]
+        weight[2] = on[2] * rt.w_flexion[i, h]
+        weight[3] = on[3] * rt.w_bend[i, h]
+        weight[4] = on[4] * rt.w_position_wrist[i, h]
+        weight[5] = on[5] * rt.w_position_elbow[i, h]
+        m += arm_rows(
+            position[fS], position[fE], position[fW],
+            jac[fS, :3], jac[fE, :3], jac[fW, :3], jacobians,
+            target, weight, work, r[m:], J[m:],
+        )  # fmt: skip
+        w_palm = on[6] * rt.w_palm[i, h]
+        if w_palm > 0.0:
+            R, P = rotation[fP], rt.palm_rotation[i, h]
+            for a in range(3):  # rel = Pᵀ R
+                for b in range(3):
+                    rel[a, b] = P[0, a] * R[0, b] + P[1, a] * R[1, b] + P[2, a] * R[2, b]
+            _log3_row(rel, palm_e)
+            if jacobians:  # d log / dq = Jlog3 · Rᵀ · J_ω
+                _jlog3_row(palm_e, Jl)
+                for a in range(3):
+                    for b in range(3):
+                        rel[a, b] = Jl[a, 0] * R[b, 0] + Jl[a, 1] * R[b, 1] + Jl[a, 2] * R[b, 2]
+                for a in range(3):
+                    for j in range(A):
+                        palm_J[a, j] = (
+                            rel[a, 0] * jac[fP, 3, j] + rel[a, 1] * jac[fP, 4, j]
+                            + rel[a, 2] * jac[fP, 5, j]
+                        )  # fmt: skip
+            m = put_rows(r, J, m, palm_e, palm_J, w_palm, jacobians)
+        row_side[first:m] = h
+    w_x, w_y = on[7] * rt.w_bilateral_x[i], on[8] * rt.w_bilateral_y[i]
+    if w_x > 0.0 or w_y > 0.0:
+        first = m
+        fL, fR = WRIST_FRAME * N_HANDS + LEFT, WRIST_FRAME * N_HANDS + RIGHT
+        d = shoulder_width
+        dy = position[fR, 1] - position[fL, 1]
+        dz = position[fR, 2] - position[fL, 2]
+        sign = 1.0 if dy >= 0.0 else -1.0
+        if jacobians:
+            for j in range(A):
+                Jv[0, j] = sign * (jac[fR, 1, j] - jac[fL, 1, j]) / d
+        value[0] = abs(dy) / d - rt.relation[i, 0]
+        m = put_rows(r, J, m, value, Jv, w_x, jacobians)
+        if jacobians:
+            for j in range(A):
+                Jv[0, j] = (jac[fR, 2, j] - jac[fL, 2, j]) / d
+        value[0] = dz / d - rt.relation[i, 1]
+        m = put_rows(r, J, m, value, Jv, w_y, jacobians)
+        row_side[first:m] = -1
+    return m
+
+
+@jit
+def _scratch(chain: Chain, A: int) -> tuple[tuple, tuple]:
+    """Work arrays of :func:`_frame_residuals`, allocated once per kernel call."""
+    F = chain.frame_node.size
+    kin = (chain_work(chain), np.empty((F, 3)), np.empty((F, 3, 3)), np.zeros((F, 6, A)))
+    arm = (np.zeros(ARM_ROW_TARGETS), np.zeros(6), arm_rows_work(A), np.empty(3),
+           np.empty((3, A)), np.empty((3, 3)), np.empty((3, 3)), np.empty(1),
+           np.empty((1, A)))  # fmt: skip
+    return kin, arm
+
+
+@jit
+def _residuals(
+    chain: Chain, q: FloatArray, rt: RowTargets, rows: np.ndarray, on: FloatArray,
+    want: np.ndarray, jacobians: bool, shoulder_width: float, r: FloatArray, J: FloatArray,
+) -> None:  # fmt: skip
+    """:func:`_frame_residuals` for rows q (N, A) of targets ``rt[rows]`` into r (N, M) and
+    J (N, M, A), M = ROW_RESIDUALS_MAX, rows past a frame's residuals left zero."""
+    A = q.shape[1]
+    kin, arm = _scratch(chain, A)
+    rn, Jn = np.empty(ROW_RESIDUALS_MAX), np.empty((ROW_RESIDUALS_MAX, A))
+    row_side = np.empty(ROW_RESIDUALS_MAX, dtype=np.int64)
+    for n in range(q.shape[0]):
+        m = _frame_residuals(
+            chain, q[n], rt, rows[n], on, want, jacobians, shoulder_width, kin, arm,
+            rn, Jn, row_side,
+        )  # fmt: skip
+        r[n, :m] = rn[:m]
+        if jacobians:
+            J[n, :m] = Jn[:m]
+
+
+@jit
+def _normal_equations(
+    chain: Chain, q: FloatArray, rt: RowTargets, rows: np.ndarray, on: FloatArray,
+    want: np.ndarray, jacobians: bool, shoulder_width: float,
+    cols: np.ndarray, free: FloatArray, anchor: FloatArray, w_reg: float,
+    side_columns: np.ndarray, cost: FloatArray, g: FloatArray, H: FloatArray,
+) -> None:  # fmt: skip
+    """Per row of q (N, A): the cost rᵀr + w_reg |reg|² (N,) and, if ``jacobians``, the
+    gradient Jᵀr + w_reg reg (N, c) and Gauss-Newton matrix JᵀJ + w_reg diag(free)
+    (N, c, c) over the joints ``cols`` (c,), with J's columns masked by ``free`` (N, c)
+    (0/1) and reg = (q[cols] - anchor) · free; ``side_columns`` (H, A) marks the joints
+    that move each arm's frames. Forming them per row, without stacking J, is what the
+    LM stage needs."""
+    A, c = q.shape[1], cols.size
+    kin, arm = _scratch(chain, A)
+    r, J = np.empty(ROW_RESIDUALS_MAX), np.empty((ROW_RESIDUALS_MAX, A))
+    row_side = np.empty(ROW_RESIDUALS_MAX, dtype=np.int64)
+    reg, g_sum, H_sum = np.empty(c), np.empty(c), np.empty((c, c))
+    # A residual row of one arm has nonzero Jacobian entries only in the joints that move
+    # that arm's frames: its outer product is accumulated over those (ascending) alone.
+    index = np.empty((N_HANDS + 1, c), dtype=np.int64)
+    count = np.zeros(N_HANDS + 1, dtype=np.int64)
+    for j in range(c):
+        for h in range(N_HANDS):
+            if side_columns[h, cols[j]]:
+                index[h, count[h]] = j
+                count[h] += 1
+        index[N_HANDS, j] = j  # rows of both arms (bilateral): every joint
+    count[N_HANDS] = c
+    for n in range(q.shape[0]):
+        m = _frame_residuals(
+            chain, q[n], rt, rows[n], on, want, jacobians, shoulder_width, kin, arm,
+            r, J, row_side,
+        )  # fmt: skip
+        total = 0.0
+        for k in range(m):
+            total += r[k] * r[k]
+        for j in range(c):
+            reg[j] = (q[n, cols[j]] - anchor[j]) * free[n, j]
+            total += w_reg * reg[j] * reg[j]
+        cost[n] = total
+        if not jacobians:
+            continue
+        g_sum[:] = 0.0
+        H_sum[:, :] = 0.0
+        for k in range(m):
+            side = row_side[k] if row_side[k] >= 0 else N_HANDS
+            for p in range(count[side]):
+                j = index[side, p]
+                x = J[k, cols[j]]
+                if x == 0.0:
+                    continue
+                g_sum[j] += x * r[k]
+                for p2 in range(p, count[side]):
+                    i = index[side, p2]
+                    H_sum[j, i] += x * J[k, cols[i]]
+        for j in range(c):
+            fj = free[n, j]
+            g[n, j] = g_sum[j] * fj + w_reg * reg[j] * fj
+            for i in range(j, c):
+                H[n, j, i] = H_sum[j, i] * fj * free[n, i]
+                H[n, i, j] = H[n, j, i]
+            H[n, j, j] += w_reg * fj
+
+
+class BatchObjective:
+    """:class:`~retarget_framework.objective.FrameObjective` over a row axis ``N``,
+    evaluated by compiled kernels (:func:`_frame_residuals`) one row at a time.
+
+    :meth:`evaluate` returns the residuals without the regularization; :meth:`normal_equations`
+    adds it (diagonal, known in closed form), as the LM stage needs.
     """
 
     def __init__(self, robot: RobotKinematics, weights: ObjectiveWeights) -> None:
@@ -271,154 +495,78 @@ class BatchObjective:
         self.weights = weights
         self.kinematics = BatchKinematics(robot)
         self.shoulder_width = robot.shoulder_width
+        support = self.kinematics.support  # (F, A)
+        self.side_columns = np.array(  # (H, A): the joints that move each arm's frames
+            [support[[frame_index(r, h) for r in FRAME_ROLES]].any(axis=0) for h in range(N_HANDS)]
+        )
+
+    @staticmethod
+    def _roles(terms: tuple[str, ...]) -> tuple[str, ...]:
+        """The frame roles whose Jacobians the ``terms`` need."""
+        arm, used = ARM_ROLE_TERMS & set(terms), set(terms)
+        return tuple(
+            role
+            for role, needed in (
+                ("shoulder", bool(arm)),
+                ("elbow", bool(arm)),
+                ("wrist", bool(arm or "bilateral" in used)),
+                ("palm", "palm" in used),
+            )
+            if needed
+        )
 
     def evaluate(
-        self,
-        q_arms: FloatArray,
-        rt: RowTargets,
-        terms: tuple[str, ...],
-        jacobians: bool = True,
+        self, q_arms: FloatArray, rt: RowTargets, terms: tuple[str, ...], jacobians: bool = True
     ) -> tuple[FloatArray, FloatArray | None]:
-        """Residuals r (N, m) and, if asked, Jacobians (N, m, A); rows of weight 0 are 0."""
-        r, J, _ = self.evaluate_blocks(q_arms, rt, terms, jacobians)
-        return r, J
+        """Residuals r (N, M) and, if asked, Jacobians (N, M, A), M = ROW_RESIDUALS_MAX: a
+        row's residuals first, then zeros (rᵀr, Jᵀr and JᵀJ are those of the frame)."""
+        q = np.ascontiguousarray(q_arms, dtype=np.float64)
+        N, A = q.shape
+        r = np.zeros((N, ROW_RESIDUALS_MAX))
+        J = np.zeros((N, ROW_RESIDUALS_MAX, A) if jacobians else (0, 0, 0))
+        _residuals(
+            self.kinematics.chain, q, rt, np.arange(N), term_switches(terms),
+            BatchKinematics.wanted(self._roles(terms)), jacobians, self.shoulder_width, r, J,
+        )  # fmt: skip
+        return r, (J if jacobians else None)
 
-    def evaluate_blocks(
+    def normal_equations(
         self,
         q_arms: FloatArray,
         rt: RowTargets,
+        rows: np.ndarray,
         terms: tuple[str, ...],
+        cols: np.ndarray,
+        free: FloatArray,
         jacobians: bool = True,
-        blocks: frozenset[str] | None = None,
-    ) -> tuple[FloatArray, FloatArray | None, frozenset[str]]:
-        """:meth:`evaluate` with control of the residual layout.
-
-        A block (a term, both arms) that no row weighs is left out: its rows would be
-        exactly zero in every row's residual and normal equations (the absolute-position
-        terms of the relative-geometry method, the bilateral rows of one-arm frames).
-        ``blocks`` fixes which blocks are stacked instead, so that evaluations of
-        different row subsets share one layout (an LM stage carries trial Jacobians);
-        the blocks used are returned.
-        """
-        roles = tuple(
-            role
-            for role, used in (
-                ("shoulder", bool(ARM_ROLE_TERMS & set(terms))),
-                ("elbow", bool(ARM_ROLE_TERMS & set(terms))),
-                ("wrist", bool((ARM_ROLE_TERMS | {"bilateral"}) & set(terms))),
-                ("palm", "palm" in terms),
-            )
-            if used
-        )
-        poses = self.kinematics.poses(q_arms, jacobians, roles)
-        N, A = q_arms.shape
-        H = N_HANDS
-        # Both arms at once: frame k = role · H + side, so the frame axis splits into
-        # (role, side); per-arm quantities are flattened to NH = N · H rows.
-        pos = poses.position.reshape(N, len(FRAME_ROLES), H, 3)
-        rot = poses.rotation.reshape(N, len(FRAME_ROLES), H, 3, 3)
-        jac = (
-            None if poses.jacobian is None else poses.jacobian.reshape(N, len(FRAME_ROLES), H, 6, A)
-        )
-        NH = N * H
-        r_blocks: list[FloatArray] = []
-        J_blocks: list[FloatArray] = []
-        used: list[str] = []
-        zero = np.zeros((NH, 3, A))
-
-        def include(key: str, weight: FloatArray) -> bool:
-            if not (np.any(weight > 0.0) if blocks is None else key in blocks):
-                return False
-            used.append(key)
-            return True
-
-        def add(key: str, r: FloatArray, J: FloatArray | None, weight: FloatArray) -> None:
-            """Per-arm block: r (NH, k), J (NH, k, A), weight (N, H)."""
-            if not include(key, weight):
-                return
-            s = np.sqrt(weight).reshape(NH)
-            # Residuals and Jacobians are finite (targets NaN-free, unit vectors guarded),
-            # so s = 0 leaves a row exactly 0 without a select.
-            k = r.shape[1]
-            r_blocks.append((s[:, None] * r).reshape(N, H * k))
-            if jacobians:
-                assert J is not None
-                J_blocks.append((s[:, None, None] * J).reshape(N, H * k, A))
-
-        def add_pair(key: str, r: FloatArray, J: FloatArray | None, weight: FloatArray) -> None:
-            """Bilateral block: r (N, 1), J (N, 1, A), weight (N,)."""
-            if not include(key, weight):
-                return
-            s = np.sqrt(weight)
-            r_blocks.append(s[:, None] * r)
-            if jacobians:
-                assert J is not None
-                J_blocks.append(s[:, None, None] * J)
-
-        def role(k: int) -> tuple[FloatArray, FloatArray]:
-            role_J = zero if jac is None else jac[:, k, :, :3].reshape(NH, 3, A)
-            return pos[:, k].reshape(NH, 3), role_J
-
-        def flat(a: FloatArray) -> FloatArray:
-            return a.reshape(NH, *a.shape[2:])
-
-        (pS, JS), (pE, JE), (pW, JW) = role(0), role(1), role(2)
-        u, Ju, _ = _unit_jacobian(pE - pS, JE - JS)
-        f, Jf, _ = _unit_jacobian(pW - pE, JW - JE)
-        if "upper_arm" in terms:
-            add("upper_arm", u - flat(rt.upper_arm), Ju, rt.w_upper_arm)
-        if "forearm" in terms:
-            add("forearm", f - flat(rt.forearm), Jf, rt.w_forearm)
-        c = np.clip(np.sum(u * f, axis=-1), -1.0, 1.0)
-        dc = np.einsum("ni,nia->na", f, Ju) + np.einsum("ni,nia->na", u, Jf)  # (NH, A)
-        if "flexion" in terms:
-            sin_t = np.sqrt(np.maximum(0.0, 1.0 - c * c))
-            ok = (sin_t > MIN_SIN_FLEXION).reshape(N, H)
-            Jtheta = -dc / np.where(ok.reshape(NH), sin_t, 1.0)[:, None]
-            theta = np.arccos(c) - flat(rt.flexion)
-            add("flexion", theta[:, None], Jtheta[:, None, :], np.where(ok, rt.w_flexion, 0.0))
-        if "bend" in terms:
-            g = f - c[:, None] * u
-            Jg = Jf - u[:, :, None] * dc[:, None, :] - c[:, None, None] * Ju
-            b, Jb, g_norm = _unit_jacobian(g, Jg)
-            ok = (g_norm > MIN_SIN_FLEXION).reshape(N, H)
-            add("bend", b - flat(rt.bend_dir), Jb, np.where(ok, rt.w_bend, 0.0))
-        if "position" in terms:
-            add("wrist", pW - flat(rt.wrist_position), JW, rt.w_position_wrist)
-            add("elbow", pE - flat(rt.elbow_position), JE, rt.w_position_elbow)
-        if "palm" in terms:
-            R = rot[:, 3].reshape(NH, 3, 3)
-            rel = np.swapaxes(flat(rt.palm_rotation), -1, -2) @ R
-            e = log3(rel)
-            Je = None
-            if jac is not None:
-                Je = jlog3(e) @ (np.swapaxes(R, -1, -2) @ jac[:, 3, :, 3:].reshape(NH, 3, A))
-            add("palm", e, Je, rt.w_palm)
-        if "bilateral" in terms:
-            pL, pR = pos[:, 2, LEFT], pos[:, 2, RIGHT]
-            d = self.shoulder_width
-            dy, dz = pR[:, 1] - pL[:, 1], pR[:, 2] - pL[:, 2]
-            sign = np.where(dy >= 0.0, 1.0, -1.0)
-            Jx = Jz = None
-            if jac is not None:
-                JL, JR = jac[:, 2, LEFT, :3], jac[:, 2, RIGHT, :3]
-                Jx = (sign[:, None] * (JR[:, 1] - JL[:, 1]) / d)[:, None, :]
-                Jz = ((JR[:, 2] - JL[:, 2]) / d)[:, None, :]
-            bx = (np.abs(dy) / d - rt.relation[:, 0])[:, None]
-            add_pair("bilateral_x", bx, Jx, rt.w_bilateral_x)
-            add_pair("bilateral_y", (dz / d - rt.relation[:, 1])[:, None], Jz, rt.w_bilateral_y)
-        r = np.concatenate(r_blocks, axis=1) if r_blocks else np.zeros((N, 0))
-        if not jacobians:
-            return r, None, frozenset(used)
-        J = np.concatenate(J_blocks, axis=1) if J_blocks else np.zeros((N, 0, A))
-        return r, J, frozenset(used)
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Cost (N,), gradient (N, c) and Gauss-Newton matrix (N, c, c) of rows q (N, A)
+        with targets ``rt[rows]``, over joints ``cols`` (c,) masked by ``free`` (N, c) 0/1,
+        regularised toward the reference (:func:`_normal_equations`)."""
+        q = np.ascontiguousarray(q_arms, dtype=np.float64)
+        N, c = q.shape[0], cols.size
+        cost = np.empty(N)
+        g = np.empty((N, c) if jacobians else (0, c))
+        H = np.empty((N, c, c) if jacobians else (0, c, c))
+        _normal_equations(
+            self.kinematics.chain, q, rt, np.ascontiguousarray(rows, dtype=np.int64),
+            term_switches(terms), BatchKinematics.wanted(self._roles(terms)), jacobians,
+            self.shoulder_width, np.ascontiguousarray(cols, dtype=np.int64),
+            np.ascontiguousarray(free, dtype=np.float64), self.q_anchor[cols],
+            max(self.weights.regularization, 0.0), self.side_columns, cost, g, H,
+        )  # fmt: skip
+        return cost, g, H
 
     def cost(
         self, q_arms: FloatArray, rt: RowTargets, terms: tuple[str, ...] = ALL_TERMS
     ) -> FloatArray:
         """(N,) full-objective values without regularization, as ``FrameObjective.cost``."""
-        r, _ = self.evaluate(q_arms, rt, terms, jacobians=False)
-        return np.einsum("nm,nm->n", r, r)
+        N = np.shape(q_arms)[0]
+        none = np.zeros(0, dtype=np.int64)
+        cost, _, _ = self.normal_equations(
+            q_arms, rt, np.arange(N), terms, none, np.zeros((N, 0)), jacobians=False
+        )
+        return cost
 
 
 # -- the solver --------------------------------------------------------------------------
@@ -720,17 +868,18 @@ def _lm_stage(
 ) -> tuple[FloatArray, np.ndarray]:
     """Projected LM of ``PinocchioSolver.run_stage`` on rows q (N, A); (q, converged).
 
-    Every row follows the per-frame solver's sequence exactly: a trial step with damping
-    μ; a rejected trial leaves the row where it is with 10 μ (its residual and Jacobian
-    unchanged), an accepted one moves it with μ / 10 and counts as an iteration; the row
-    stops on a small decrease or step, on a rejection at the largest damping (a local
-    minimum), when no joint is free to move, or after ``max_iterations`` accepted steps
-    (not converged). The per-frame solver retries a rejected step inside its iteration;
-    here the retry is the row's next pass, so retries of a few rows share one kinematics
-    evaluation with every other row's next step instead of costing one each.
+    Every row follows the per-frame solver's sequence exactly: a trial step with damping μ;
+    a rejected trial leaves the row where it is with 10 μ (its cost, gradient and Gauss-
+    Newton matrix unchanged), an accepted one moves it with μ / 10 and counts as an
+    iteration; the row stops on a small decrease or step, on a rejection at the largest
+    damping (a local minimum), when no joint is free to move, or after ``max_iterations``
+    accepted steps (not converged). The per-frame solver retries a rejected step inside its
+    iteration; here the retry is the row's next pass, so retries of a few rows share one
+    kinematics evaluation with every other row's next step instead of costing one each.
 
-    The normal equations are formed only over the joints some row of the stage may move
-    (``c`` of the A columns); every other column of J is zero for every row.
+    The normal equations are formed, row by row in a compiled kernel
+    (:meth:`BatchObjective.normal_equations`), only over the joints some row of the stage
+    may move (``c`` of the A columns); every other column of J is zero for every row.
     """
     robot = objective.robot
     N = q.shape[0]
@@ -741,53 +890,40 @@ def _lm_stage(
     if live.size == 0:
         return q, converged
     lo, hi = robot.arm_lower[cols], robot.arm_upper[cols]
-    anchor = np.broadcast_to(objective.q_anchor[cols], (N, cols.size))  # (N, c): the reference
     free_c = stage_free[:, cols]
     freef = free_c.astype(np.float64)
-    w_reg = max(objective.weights.regularization, 0.0)
     eye = np.eye(cols.size)
-    blocks: frozenset[str] | None = None  # the stage's residual layout, fixed by its start
 
-    def evaluate(
-        q_full: FloatArray, sub: RowTargets, rows: np.ndarray
-    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        nonlocal blocks
-        r, J, blocks = objective.evaluate_blocks(q_full, sub, terms, True, blocks)
-        assert J is not None
-        reg = (q_full[:, cols] - anchor[rows]) * freef[rows]
-        cost = np.einsum("nm,nm->n", r, r) + w_reg * np.einsum("na,na->n", reg, reg)
-        return r, J[:, :, cols] * freef[rows, None, :], cost, reg
+    def evaluate(q_full: FloatArray, rows: np.ndarray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Cost, gradient and Gauss-Newton matrix (regularised) of rows ``rows``."""
+        return objective.normal_equations(q_full, rt, rows, terms, cols, freef[rows])
 
-    sub = rt.take(live)
-    r, J, cost, reg = evaluate(q[live], sub, live)
+    cost, g, H = evaluate(q[live], live)
     mu = np.full(live.size, DAMPING_INITIAL)
     steps = np.zeros(live.size, dtype=np.int64)  # accepted steps per row
     # Each pass either moves a row or raises its damping (at most log10(max/min) times
     # in a row), so this bounds the passes without ever binding before max_iterations.
     for _ in range(max_iterations * (2 + int(np.log10(DAMPING_MAX / DAMPING_MIN)))):
         q_live = q[live]
-        qc, fl = q_live[:, cols], freef[live]
-        Jt = np.swapaxes(J, 1, 2)  # (n, c, m)
-        g = (Jt @ r[:, :, None])[:, :, 0] + w_reg * reg * fl
+        qc = q_live[:, cols]
         at_lower = (qc <= lo + AT_LIMIT_RAD) & (g > 0)
         at_upper = (qc >= hi - AT_LIMIT_RAD) & (g < 0)
         free = free_c[live] & ~at_lower & ~at_upper
         stuck = ~free.any(axis=1)  # no joint may move: done, converged
-        H = Jt @ J + w_reg * (fl[:, :, None] * eye)
         fixed = ~free
         # A joint that may not move gets an identity row and column: its step is exactly 0
         # and the free block is the system the per-frame solver solves.
-        H = np.where(fixed[:, :, None] | fixed[:, None, :], 0.0, H) + fixed[:, :, None] * eye
+        system = np.where(fixed[:, :, None] | fixed[:, None, :], 0.0, H) + fixed[:, :, None] * eye
         trial = np.flatnonzero(~stuck)
         accept = np.zeros(live.size, dtype=bool)
         at_max = np.zeros(live.size, dtype=bool)
         small = np.zeros(live.size, dtype=bool)
         if trial.size:
             g_free = np.where(free[trial], g[trial], 0.0)
-            step = -_solve(H[trial] + mu[trial, None, None] * eye, g_free)
+            step = -_solve(system[trial] + mu[trial, None, None] * eye, g_free)
             q_try = q_live[trial]
             q_try[:, cols] = np.clip(qc[trial] + step, lo, hi)
-            r_try, J_try, c_try, reg_try = evaluate(q_try, sub.take(trial), live[trial])
+            c_try, g_try, H_try = evaluate(q_try, live[trial])
             ok = c_try < cost[trial]
             accept[trial] = ok
             at_max[trial] = ~ok & (mu[trial] >= DAMPING_MAX)
@@ -795,10 +931,10 @@ def _lm_stage(
             small[took] = (cost[took] - c_try[ok] < tolerance) | (
                 np.max(np.abs(q_try[ok] - q_live[took]), axis=1) < STEP_TOLERANCE_RAD
             )
-            # Trials carry their residuals and Jacobians (as in ``pinocchio``): an
-            # accepted row needs J there next, so it costs one kinematics pass, not two.
+            # Trials carry their gradients and matrices (as ``pinocchio`` carries its
+            # Jacobians): an accepted row needs them next, so it costs one evaluation.
             q[live[took]] = q_try[ok]
-            r[took], J[took], cost[took], reg[took] = r_try[ok], J_try[ok], c_try[ok], reg_try[ok]
+            cost[took], g[took], H[took] = c_try[ok], g_try[ok], H_try[ok]
         rejected = ~stuck & ~accept & ~at_max
         mu = np.where(accept, np.maximum(mu / 10.0, DAMPING_MIN), mu)
         mu = np.where(rejected, np.minimum(mu * 10.0, DAMPING_MAX), mu)
@@ -806,8 +942,8 @@ def _lm_stage(
         budget = accept & ~small & (steps >= max_iterations)
         converged[live[budget]] = False
         keep = np.flatnonzero(~(stuck | at_max | small | budget))
-        live, mu, steps, sub = live[keep], mu[keep], steps[keep], sub.take(keep)
-        r, J, cost, reg = r[keep], J[keep], cost[keep], reg[keep]
+        live, mu, steps = live[keep], mu[keep], steps[keep]
+        cost, g, H = cost[keep], g[keep], H[keep]
         if live.size == 0:
             break
     converged[live] = False
