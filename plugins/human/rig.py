@@ -41,6 +41,7 @@ effective angle stays within its anatomical range.
 from __future__ import annotations
 
 import functools
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
@@ -49,7 +50,7 @@ import torch
 
 from retarget_framework.errors import ConfigError, InputError
 from retarget_framework.plugins import ConfigEntry
-from retarget_framework.stages.human_model import HumanLandmarks, HumanModel
+from retarget_framework.stages.human_model import HumanLandmarks, HumanModel, LandmarksVJP
 from retarget_framework.types import (
     BODY_KEYPOINTS,
     HAND_INDEX,
@@ -617,6 +618,35 @@ class RigHumanModel(HumanModel):
         return self.landmarks_from_angles(
             angles["arms"], angles["hand_dofs"], params["root_rotation"], params["root_translation"]
         )
+
+    def forward_vjp(
+        self, params: Mapping[str, np.ndarray], wrt: tuple[str, ...]
+    ) -> tuple[np.ndarray, np.ndarray, LandmarksVJP]:
+        """:meth:`forward` and its vector-Jacobian product on arrays, straight through the
+        compiled kernels (:class:`~.rig_kinematics.JointAngles`, then
+        :class:`~.rig_kinematics.RigKinematics`), with no torch in between."""
+        unknown = set(wrt) - {"arms", "hands"}
+        if unknown:
+            raise InputError(
+                f"rig forward_vjp differentiates 'arms' and 'hands', not {sorted(unknown)}"
+            )
+        arms, blocks = np.asarray(params["arms"]), np.asarray(params["hands"])
+        T = arms.shape[0]
+        joint_angles, kinematics = _joint_angle_map(), self._kinematics()
+        q, d, angle_tape = joint_angles.forward(
+            arms.reshape(T, 2, N_ARM), blocks.reshape(T, 2, hand_block.N_HAND_BLOCK)
+        )
+        R = np.ascontiguousarray(params["root_rotation"], dtype=np.float64)
+        t = np.asarray(params["root_translation"], dtype=np.float64)
+        body, hands, tape = kinematics.landmarks(q, d, R, t)
+
+        def vjp(g_body: np.ndarray, g_hands: np.ndarray) -> dict[str, np.ndarray]:
+            g_q, g_d, _, _ = kinematics.landmarks_vjp(tape, R, g_body, g_hands)
+            g_arms, g_blocks = joint_angles.vjp(angle_tape, g_q, g_d)
+            grads = {"arms": g_arms.reshape(arms.shape), "hands": g_blocks.reshape(blocks.shape)}
+            return {name: grads[name] for name in wrt}
+
+        return body, hands, vjp
 
     # -- initialisation ----------------------------------------------------------------
 

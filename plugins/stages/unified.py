@@ -63,6 +63,7 @@ import numpy as np
 import torch
 from omegaconf import MISSING
 
+from retarget_framework import lbfgs
 from retarget_framework.errors import ConfigError, InputError, choices
 from retarget_framework.plugins import ConfigEntry
 from retarget_framework.stages.human_model import BODY_LANDMARKS, HumanLandmarks, HumanModel
@@ -78,9 +79,9 @@ from retarget_plugins.stages.unified_terms import (
     MIN_DEPTH_M,
     PALM_SCALE_EPS_M,
     ROBUST_CODES,
-    LandmarkTerms,
     TermEvidence,
     TermSettings,
+    landmark_terms,
 )
 
 CAM_INCREMENTS = "cam_increments"  # (T, 3) [m] per-frame camera-translation increments
@@ -497,15 +498,11 @@ class Unified(Reconstructor):
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, list[tuple[float, float]]]:
         """One window's optimised arms (T, 2, A), hands (T, 2, H), camera increments
         (T, 3) [m] and each stage's (start, end) objective."""
-        dtype = init["arms"].dtype
         T = ev.body_2d.shape[0]
-        arms0 = init["arms"].detach().reshape(T, 2, -1)
-        hands0 = init["hands"].detach().reshape(T, 2, -1)
-        fixed = {k: v.detach() for k, v in init.items() if k not in ("arms", "hands")}
-        arms = arms0.clone().requires_grad_(True)
-        hands = hands0.clone()
-        # Optimised in units of the prior spread so L-BFGS's scalar initial Hessian fits.
-        cam_scaled = torch.zeros(T, 3, dtype=dtype, requires_grad=True)
+        dtype = init["arms"].detach().numpy().dtype  # the model's inputs keep their dtype
+        arms0 = init["arms"].detach().numpy().reshape(T, 2, -1).astype(np.float64)
+        hands0 = init["hands"].detach().numpy().reshape(T, 2, -1).astype(np.float64)
+        fixed = {k: v.detach().numpy() for k, v in init.items() if k not in ("arms", "hands")}
         sc, w = self.scales, self.weights
 
         # The evidence as float64 arrays once, for the compiled landmark terms.
@@ -529,69 +526,89 @@ class Unified(Reconstructor):
             )
             for hand_stage in (False, True)
         }
+        n_arms, n_hands = arms0.size, hands0.size
+        state = {"arms": arms0.copy(), "hands": hands0.copy(), "cam": np.zeros((T, 3))}
 
-        def objective(hand_stage: bool) -> torch.Tensor:
-            cam = cam_scaled * sc.cam_m
-            lm = self.human.forward({**fixed, "arms": arms, "hands": hands})
+        def split(x: np.ndarray, hand_stage: bool) -> tuple[np.ndarray, ...]:
+            """(arms, hands, camera increments in prior units) from the stage's vector."""
+            arms = x[:n_arms].reshape(arms0.shape)
+            hands = x[n_arms : n_arms + n_hands].reshape(hands0.shape) if hand_stage else None
+            cam_scaled = x[x.size - 3 * T :].reshape(T, 3)
+            return arms, (state["hands"] if hands is None else hands), cam_scaled
+
+        def objective(hand_stage: bool, x: np.ndarray) -> tuple[float, np.ndarray]:
+            """Eq. (4) divided by T and its gradient, the stage's variables flattened
+            (arms, [hands,] camera increments in units of their prior spread, so that
+            L-BFGS's scalar initial Hessian fits)."""
+            arms, hands, cam_scaled = split(x, hand_stage)
+            wrt = ("arms", "hands") if hand_stage else ("arms",)
+            body, hand_points, vjp = self.human.forward_vjp(
+                {**fixed, "arms": arms.astype(dtype), "hands": hands.astype(dtype)}, wrt
+            )
             # Reprojection, local hand and landmark/camera second differences (eq. 4).
-            total = LandmarkTerms.apply(lm.body, lm.hands, cam, ev_np, settings[hand_stage])
+            total, g_body, g_points, g_cam = landmark_terms(
+                body, hand_points, cam_scaled * sc.cam_m, ev_np, settings[hand_stage]
+            )
+            grads = vjp(g_body, g_points)
+            g_arms = grads["arms"].reshape(arms0.shape)
+            g_hands = grads["hands"].reshape(hands0.shape) if hand_stage else None
+            g_cam_scaled = g_cam * sc.cam_m
             if w.prior > 0:
-                prior = ((arms - arms0) ** 2).sum() / sc.arm_rad**2 + (cam_scaled**2).sum()
-                if hand_stage:
-                    prior = prior + ((hands - hands0) ** 2).sum() / sc.hand_block**2
-                total = total + w.prior * prior
+                total += w.prior * (
+                    float(np.sum((arms - arms0) ** 2)) / sc.arm_rad**2
+                    + float(np.sum(cam_scaled**2))
+                )
+                g_arms = g_arms + w.prior * 2.0 * (arms - arms0) / sc.arm_rad**2
+                g_cam_scaled = g_cam_scaled + w.prior * 2.0 * cam_scaled
+                if g_hands is not None:
+                    total += w.prior * float(np.sum((hands - hands0) ** 2)) / sc.hand_block**2
+                    g_hands = g_hands + w.prior * 2.0 * (hands - hands0) / sc.hand_block**2
             if w.temporal > 0 and T >= 3:
-                angles = (second_difference(arms) ** 2).sum() / sc.accel_arm_rad**2
-                total = total + w.temporal * angles
+                D = second_difference(arms)
+                total += w.temporal * float(np.sum(D**2)) / sc.accel_arm_rad**2
+                gD = w.temporal * 2.0 * D / sc.accel_arm_rad**2
+                g_arms = g_arms.copy()
+                g_arms[:-2] += gD
+                g_arms[1:-1] -= 2.0 * gD
+                g_arms[2:] += gD
             # Invalid frames keep only priors and temporal terms (their observation weights
             # are zero); dividing by T keeps the λ independent of the length.
-            return total / T
+            parts = [g_arms] if g_hands is None else [g_arms, g_hands]
+            grad = np.concatenate([g.ravel() for g in (*parts, g_cam_scaled)])
+            return total / T, grad / T
 
-        stages = [(False, [arms, cam_scaled], self.arm_iterations)]
+        stages = [(False, self.arm_iterations)]
         if self._hands_released:
-            stages.append((True, [arms, hands, cam_scaled], self.hand_iterations))
+            stages.append((True, self.hand_iterations))
         values = []
-        for hand_stage, variables, iterations in stages:
+        for hand_stage, iterations in stages:
             if iterations == 0:
                 continue
-            for v in variables:
-                v.requires_grad_(True)
-            values.append(_lbfgs(functools.partial(objective, hand_stage), variables, iterations))
-        return arms.detach(), hands.detach(), (cam_scaled * sc.cam_m).detach(), values
+            parts = [state["arms"], state["hands"]] if hand_stage else [state["arms"]]
+            x0 = np.concatenate([v.ravel() for v in (*parts, state["cam"])])
+            result = lbfgs.minimize(
+                functools.partial(objective, hand_stage),
+                x0,
+                max_iter=iterations,
+                max_eval=int(iterations * 1.5) + 5,
+                history_size=LBFGS_HISTORY,
+                tolerance_grad=1e-10,
+                tolerance_change=1e-14,
+            )
+            state["arms"], state["hands"], state["cam"] = (
+                np.array(v) for v in split(result.x, hand_stage)
+            )
+            values.append((result.start_value, result.value))
+        tensors = (
+            torch.from_numpy(state["arms"].astype(dtype)),
+            torch.from_numpy(state["hands"].astype(dtype)),
+            torch.from_numpy((state["cam"] * sc.cam_m).astype(dtype)),
+        )
+        return (*tensors, values)
 
     # Stage 2 (hands released) runs for the full objective; the video-level baseline
     # keeps the hands at their initialisation.
     _hands_released = True
-
-
-def _lbfgs(
-    objective: Callable[[], torch.Tensor], variables: list[torch.Tensor], iterations: int
-) -> tuple[float, float]:
-    """Minimise with L-BFGS (strong Wolfe) for a fixed budget; (start, end) values."""
-    opt = torch.optim.LBFGS(
-        variables,
-        max_iter=iterations,
-        max_eval=int(iterations * 1.5) + 5,
-        history_size=LBFGS_HISTORY,
-        line_search_fn="strong_wolfe",
-        tolerance_grad=1e-10,
-        tolerance_change=1e-14,
-    )
-    with torch.no_grad():
-        start = float(objective())
-
-    def closure() -> torch.Tensor:
-        opt.zero_grad()
-        value = objective()
-        value.backward()
-        return value
-
-    opt.step(closure)
-    with torch.no_grad():
-        end = float(objective())
-    for v in variables:
-        v.requires_grad_(False)
-    return start, end
 
 
 def _summary(values: list[tuple[float, float]]) -> str:

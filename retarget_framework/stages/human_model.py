@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping
 from typing import NamedTuple
 
+import numpy as np
 import torch
 
 from retarget_framework.types import Observations
@@ -26,6 +28,10 @@ class HumanLandmarks(NamedTuple):
 
     body: torch.Tensor  # (T, 7, 3): BODY_LANDMARKS (neck, L/R shoulder, L/R elbow, L/R wrist)
     hands: torch.Tensor  # (T, 2, 21, 3) OpenPose order; landmark 0 is the wrist
+
+
+# Gradients of a scalar w.r.t. body (T, 7, 3) and hands (T, 2, 21, 3) -> w.r.t. inputs.
+LandmarksVJP = Callable[[np.ndarray, np.ndarray], dict[str, np.ndarray]]
 
 
 class HumanModel(ABC):
@@ -53,6 +59,43 @@ class HumanModel(ABC):
         Raises :class:`~retarget_framework.errors.InputError` when the observations lack
         what the model needs, naming the sequence and the missing part.
         """
+
+    def forward_vjp(
+        self, params: Mapping[str, np.ndarray], wrt: tuple[str, ...]
+    ) -> tuple[np.ndarray, np.ndarray, LandmarksVJP]:
+        """:meth:`forward` on arrays, and its vector-Jacobian product.
+
+        Returns the body (T, 7, 3) and hands (T, 2, 21, 3) [m] as float64 arrays and a
+        function mapping a scalar's gradients with respect to them to its gradients with
+        respect to the inputs named in ``wrt`` (arrays shaped like those inputs, float64).
+        This is how optimisers that run on numpy (:mod:`retarget_framework.lbfgs`) use a
+        model. The default goes through torch autograd on :meth:`forward`, in the dtype of
+        the arrays given; a model with compiled derivatives overrides it.
+        """
+        tensors = {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in params.items()}
+        for name in wrt:
+            tensors[name].requires_grad_(True)
+        with torch.enable_grad():
+            landmarks = self.forward(tensors)
+
+        def vjp(g_body: np.ndarray, g_hands: np.ndarray) -> dict[str, np.ndarray]:
+            outputs = (landmarks.body, landmarks.hands)
+            grads = torch.autograd.grad(
+                outputs,
+                [tensors[name] for name in wrt],
+                [
+                    torch.from_numpy(np.ascontiguousarray(g)).to(o.dtype)
+                    for g, o in zip((g_body, g_hands), outputs, strict=True)
+                ],
+                allow_unused=True,
+            )
+            return {
+                name: (np.zeros(tensors[name].shape) if g is None else g.numpy().astype(np.float64))
+                for name, g in zip(wrt, grads, strict=True)
+            }
+
+        body, hands = (x.detach().numpy().astype(np.float64) for x in landmarks)
+        return body, hands, vjp
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.parameter_sizes()})"

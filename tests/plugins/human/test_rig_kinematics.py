@@ -15,7 +15,8 @@ import pytest
 import torch
 from test_rig import random_params
 
-from retarget_framework.stages.human_model import HumanLandmarks
+from retarget_framework.errors import InputError
+from retarget_framework.stages.human_model import HumanLandmarks, HumanModel
 from retarget_plugins.human import hand_block as hb
 from retarget_plugins.human.rig import RigHumanModel, _joint_angle_map
 from retarget_plugins.human.rig_kinematics import (
@@ -132,3 +133,27 @@ def test_joint_angles_backward(rng) -> None:
     assert torch.autograd.gradcheck(
         lambda x, y: JointAnglesFunction.apply(_joint_angle_map(), x, y), xs
     )
+
+
+@pytest.mark.parametrize("wrt", [("arms",), ("arms", "hands")])
+def test_forward_vjp_equals_autograd_through_forward(model: RigHumanModel, rng, wrt) -> None:
+    """The rig's compiled forward_vjp against the base class's (torch autograd through
+    the model's forward): same landmarks, same input gradients for random cotangents."""
+    params = {k: v.numpy() for k, v in random_params(rng, 9).items()}
+    body, hands, vjp = model.forward_vjp(params, wrt)
+    want_body, want_hands, want_vjp = HumanModel.forward_vjp(model, params, wrt)
+    np.testing.assert_allclose(body, want_body, atol=ROUNDING)
+    np.testing.assert_allclose(hands, want_hands, atol=ROUNDING)
+    g_body, g_hands = rng.normal(size=body.shape), rng.normal(size=hands.shape)
+    got, want = vjp(g_body, g_hands), want_vjp(g_body, g_hands)
+    assert set(got) == set(wrt) == set(want)
+    for name in wrt:
+        assert got[name].shape == params[name].shape
+        scale = np.abs(want[name]).max()
+        np.testing.assert_allclose(got[name], want[name], atol=GRAD_TOL * scale, err_msg=name)
+
+
+def test_forward_vjp_rejects_inputs_it_does_not_differentiate(model: RigHumanModel, rng) -> None:
+    params = {k: v.numpy() for k, v in random_params(rng, 2).items()}
+    with pytest.raises(InputError, match="root_rotation"):
+        model.forward_vjp(params, ("arms", "root_rotation"))
