@@ -48,6 +48,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch
 
+from retarget_framework import lbfgs
 from retarget_framework.errors import ConfigError, InputError
 from retarget_framework.plugins import ConfigEntry
 from retarget_framework.stages.human_model import HumanLandmarks, HumanModel, LandmarksVJP
@@ -71,6 +72,7 @@ from retarget_plugins.human.rig_kinematics import (
     JointAnglesFunction,
     RigKinematics,
     RigLandmarksFunction,
+    soft_limits,
 )
 from retarget_plugins.human.rotations import (
     axis_angle_to_matrix,
@@ -950,47 +952,69 @@ class _Fitter:
         than :data:`POLISH_TOLERANCE` off (noise, limits). The frames' problems are
         independent, so one LBFGS over their sum is a batched per-frame solve; each frame
         keeps the polished values only if they lower its own error."""
-        body_obs = arm_obs.transpose(1, 2).reshape(-1, 6, 3)  # BODY_LANDMARKS rows 1..6
         c = self.c
+        kinematics = self.model._kinematics()
+        arm_limits = tuple(v.numpy() for v in (c.arm_lo, c.arm_hi, c.arm_m))
+        dof_limits = tuple(v.numpy() for v in hand_block._limit_tensors(dofs_raw))
 
-        def frame_errors(a: torch.Tensor, d: torch.Tensor, sel: torch.Tensor) -> torch.Tensor:
-            """(n,) squared error [mm²] summed over each selected frame's landmarks."""
-            angles = hand_block.soft_limit(a, c.arm_lo, c.arm_hi, c.arm_m)
-            lm = self.model.landmarks_from_angles(
-                angles, hand_block.limit_dofs(d), R_root[sel], t_root[sel]
+        def f64(x: torch.Tensor) -> np.ndarray:
+            return np.ascontiguousarray(x.detach().numpy(), dtype=np.float64)
+
+        body_obs = f64(arm_obs.transpose(1, 2).reshape(-1, 6, 3))  # BODY_LANDMARKS rows 1..6
+        hands_obs, R, t = f64(hand_obs), f64(R_root), f64(t_root)
+        ok, mask = f64(frame_ok), f64(hand_mask)
+
+        def frame_errors(
+            a: np.ndarray, d: np.ndarray, sel: np.ndarray, gradient: bool = False
+        ) -> tuple[np.ndarray, np.ndarray | None]:
+            """(n,) squared error [mm²] summed over each selected frame's landmarks and,
+            if asked, the gradient of their mean w.r.t. (a, d) flattened."""
+            q, dq = soft_limits(a, *arm_limits)
+            dofs, ddofs = soft_limits(d, *dof_limits)
+            body, hands, tape = kinematics.landmarks(q, dofs, R[sel], t[sel])
+            w_body, w_hand = ok[sel, None], mask[sel, :, None]
+            r_body, r_hand = body[:, 1:] - body_obs[sel], hands - hands_obs[sel]
+            errors = 1e6 * (
+                ((r_body**2).sum(-1) * w_body).sum(-1) + ((r_hand**2).sum(-1) * w_hand).sum((1, 2))
             )
-            e_body = ((lm.body[:, 1:] - body_obs[sel]) ** 2).sum(-1) * frame_ok[sel, None]
-            e_hand = ((lm.hands - hand_obs[sel]) ** 2).sum(-1) * hand_mask[sel, :, None]
-            return 1e6 * (e_body.sum(-1) + e_hand.sum((-1, -2)))
+            if not gradient:
+                return errors, None
+            n = sel.size
+            g_body = np.zeros_like(body)
+            g_body[:, 1:] = 2e6 / n * r_body * w_body[..., None]
+            g_hands = 2e6 / n * r_hand * w_hand[..., None]
+            g_q, g_d, _, _ = kinematics.landmarks_vjp(tape, R[sel], g_body, g_hands)
+            return errors, np.concatenate([(g_q * dq).ravel(), (g_d * ddofs).ravel()])
 
-        everything = torch.arange(arms.shape[0])
-        with torch.no_grad():
-            worst = frame_errors(arms, dofs_raw, everything)
+        a_all, d_all = f64(arms), f64(dofs_raw)
+        everything = np.arange(a_all.shape[0])
+        worst, _ = frame_errors(a_all, d_all, everything)
         sel = everything[worst > (1e3 * POLISH_TOLERANCE) ** 2]
-        if self.model.fit_iterations == 0 or sel.numel() == 0:
+        if self.model.fit_iterations == 0 or sel.size == 0:
             return arms, dofs_raw
-        x_arms = arms[sel].clone().requires_grad_(True)
-        x_dofs = dofs_raw[sel].clone().requires_grad_(True)
-        opt = torch.optim.LBFGS(
-            [x_arms, x_dofs],
+        n_arms = a_all[sel].size
+
+        def objective(x: np.ndarray) -> tuple[float, np.ndarray]:
+            a = x[:n_arms].reshape(a_all[sel].shape)
+            errors, grad = frame_errors(a, x[n_arms:].reshape(d_all[sel].shape), sel, True)
+            assert grad is not None
+            return float(errors.mean()), grad
+
+        # torch.optim.LBFGS's defaults (history 100, max_eval = 1.25 max_iter), on numpy.
+        result = lbfgs.minimize(
+            objective,
+            np.concatenate([a_all[sel].ravel(), d_all[sel].ravel()]),
             max_iter=self.model.fit_iterations,
-            line_search_fn="strong_wolfe",
             tolerance_grad=1e-9,
             tolerance_change=1e-12,
         )
-
-        def closure() -> torch.Tensor:
-            opt.zero_grad()
-            value = frame_errors(x_arms, x_dofs, sel).mean()
-            value.backward()
-            return value
-
-        opt.step(closure)
-        with torch.no_grad():
-            better = frame_errors(x_arms, x_dofs, sel) < worst[sel]
+        x_arms = result.x[:n_arms].reshape(a_all[sel].shape)
+        x_dofs = result.x[n_arms:].reshape(d_all[sel].shape)
+        better = frame_errors(x_arms, x_dofs, sel)[0] < worst[sel]
         arms, dofs_raw = arms.clone(), dofs_raw.clone()
-        arms[sel[better]] = x_arms.detach()[better]
-        dofs_raw[sel[better]] = x_dofs.detach()[better]
+        keep = torch.as_tensor(sel[better])
+        arms[keep] = torch.as_tensor(x_arms[better], dtype=arms.dtype)
+        dofs_raw[keep] = torch.as_tensor(x_dofs[better], dtype=dofs_raw.dtype)
         return arms, dofs_raw
 
 

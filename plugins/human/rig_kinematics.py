@@ -443,6 +443,27 @@ def _soft_limit(x: float, lo: float, hi: float, m: float) -> tuple[float, float]
 
 
 @jit
+def _soft_limits(
+    x: np.ndarray, lo: np.ndarray, hi: np.ndarray, m: np.ndarray, y: np.ndarray, dy: np.ndarray
+) -> None:
+    for n in range(x.shape[0]):
+        for k in range(x.shape[1]):
+            y[n, k], dy[n, k] = _soft_limit(x[n, k], lo[k], hi[k], m[k])
+
+
+def soft_limits(
+    x: np.ndarray, lo: np.ndarray, hi: np.ndarray, m: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`~.hand_block.soft_limit` of x (..., K) with limits (K,) each, and its
+    element-wise derivative, float64."""
+    flat = np.ascontiguousarray(x, dtype=np.float64).reshape(-1, x.shape[-1])
+    y, dy = np.empty_like(flat), np.empty_like(flat)
+    lo, hi, m = (np.ascontiguousarray(v, dtype=np.float64) for v in (lo, hi, m))
+    _soft_limits(flat, lo, hi, m, y, dy)
+    return y.reshape(x.shape), dy.reshape(x.shape)
+
+
+@jit
 def _atan2_grad(a: float, b: float) -> tuple[float, float]:
     """(∂/∂a, ∂/∂b) of atan2(a, b)."""
     n = a * a + b * b

@@ -215,7 +215,7 @@ class Perception:
                 or foreign cache entry; the caller recomputes it).
         """
         width, height = (int(v) for v in data["size"])
-        fps, seconds = float(data["fps"]), float(data["seconds"])
+        fps, seconds = (_scalar(data, name) for name in ("fps", "seconds"))
         if width <= 0 or height <= 0 or not (np.isfinite(fps) and fps > 0):
             raise ValueError(f"invalid size {width}x{height} or frame rate {fps}")
         arrays = {name: np.asarray(data[name]) for name in _CACHE_SHAPES}
@@ -919,3 +919,11 @@ def assign_hands(
                     side[t, d] = s
                     taken.add(s)
     return side
+
+
+def _scalar(data: Any, name: str) -> float:
+    """The one number stored as ``data[name]`` (ValueError for any other shape)."""
+    value = np.asarray(data[name], dtype=np.float64)
+    if value.size != 1:
+        raise ValueError(f"{name} holds {value.size} values, not one")
+    return float(value.reshape(()))

@@ -4,13 +4,14 @@ over every frame × initialization candidate of a sequence at once.
 Frames are independent and all start from the same candidates, so the per-frame solve
 is a map over rows ``(frame, candidate)``. This solver runs that map as array operations:
 
-- :class:`~retarget_framework.batch_kinematics.BatchKinematics` gives the arm frames and
-  their analytic Jacobians for all rows in one pass (no per-row Pinocchio call);
 - :class:`BatchObjective` is :class:`~retarget_framework.objective.FrameObjective` with a
-  leading row axis: the same residual blocks, weights, singular-point rules and Jacobians.
-  A term that does not apply to a row (inactive arm, absent target, straight arm) has
-  weight 0, which leaves its residual and normal-equation contribution exactly zero, as
-  omitting the block does per frame;
+  leading row axis: the same residual blocks, weights, singular-point rules and Jacobians,
+  evaluated by one compiled kernel over the rows. Per row it runs the arm chains' forward
+  kinematics and analytic Jacobians (:func:`~retarget_framework.batch_kinematics.chain_row`,
+  no Pinocchio call), the residuals (the per-frame objective's own compiled arm rows, the
+  palm's log map, the bilateral relation) and the LM's normal equations. A term that does
+  not apply to a row (inactive arm, absent target, straight arm) has weight 0 and writes
+  no residual, as omitting the block does per frame;
 - :func:`_lm_stage` is :meth:`PinocchioSolver.run_stage
   <retarget_plugins.solvers.pinocchio_solver.PinocchioSolver.run_stage>` row-wise: the same
   damping schedule, active set at the limits, projection and stopping rules, with rows

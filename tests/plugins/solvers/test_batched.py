@@ -64,17 +64,17 @@ def _frame_targets_as_sequence(ft_list) -> GeometricTargets:
     )
 
 
-def test_batched_fk_and_jacobians_match_pinocchio(haier, rng):
-    q = rng.uniform(haier.arm_lower, haier.arm_upper, size=(30, haier.arm_dof))
-    poses = haier.batch.poses(q, jacobians=True)
+def _assert_matches_pinocchio(robot, q) -> None:
+    """Batched placements and world-aligned Jacobians at q (N, A) equal Pinocchio's."""
+    poses = robot.batch.poses(q, jacobians=True)
     assert poses.jacobian is not None
-    model, data = haier.model, haier.model.createData()
+    model, data = robot.model, robot.model.createData()
     for n in range(q.shape[0]):
-        pin.computeJointJacobians(model, data, haier.configuration_from_arms(q[n]))
+        pin.computeJointJacobians(model, data, robot.configuration_from_arms(q[n]))
         pin.updateFramePlacements(model, data)
         for role in FRAME_ROLES:
             for side in range(N_HANDS):
-                fid, k = haier.frame_ids[role][side], frame_index(role, side)
+                fid, k = robot.frame_ids[role][side], frame_index(role, side)
                 np.testing.assert_allclose(
                     poses.position[n, k], data.oMf[fid].translation, atol=FK_TOLERANCE
                 )
@@ -83,8 +83,42 @@ def test_batched_fk_and_jacobians_match_pinocchio(haier, rng):
                 )
                 J = pin.getFrameJacobian(model, data, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
                 np.testing.assert_allclose(
-                    poses.jacobian[n, k], J[:, haier.arm_v_index], atol=FK_TOLERANCE
+                    poses.jacobian[n, k], J[:, robot.arm_v_index], atol=FK_TOLERANCE
                 )
+
+
+def test_batched_fk_and_jacobians_match_pinocchio(haier, rng):
+    q = rng.uniform(haier.arm_lower, haier.arm_upper, size=(30, haier.arm_dof))
+    _assert_matches_pinocchio(haier, q)
+
+
+def test_batched_fk_handles_prismatic_and_unaligned_joints(haier, rng, tmp_path):
+    """A robot whose left elbow is prismatic and whose right shoulder yaw turns about an
+    unaligned axis: the compiled chain still matches Pinocchio (read from the model, not
+    the joint type names)."""
+    import dataclasses
+
+    from retarget_framework.robot import RobotKinematics
+
+    urdf = haier.description.urdf_path.read_text()
+    urdf = urdf.replace(
+        '<joint name="left_elbow_joint" type="revolute">',
+        '<joint name="left_elbow_joint" type="prismatic">',
+    )
+    start = urdf.index('<joint name="right_shoulder_yaw_joint"')
+    axis = urdf.index("<axis ", start)
+    urdf = urdf[:axis] + '<axis xyz="0.3 -0.5 0.81" />' + urdf[urdf.index("/>", axis) + 2 :]
+    path = tmp_path / "modified.urdf"
+    path.write_text(urdf)
+    robot = RobotKinematics(dataclasses.replace(haier.description, urdf_path=path))
+
+    def joint_type(name: str) -> str:
+        return robot.model.joints[robot.model.getJointId(name)].shortname()
+
+    assert joint_type("left_elbow_joint").startswith("JointModelP")
+    assert "Unaligned" in joint_type("right_shoulder_yaw_joint")
+    q = rng.uniform(robot.arm_lower, robot.arm_upper, size=(12, robot.arm_dof))
+    _assert_matches_pinocchio(robot, q)
 
 
 def test_batched_jacobians_match_finite_differences(haier, rng):
