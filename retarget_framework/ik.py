@@ -12,7 +12,6 @@ joints to lower the stage's objective within the joint limits.
 
 from __future__ import annotations
 
-import functools
 import itertools
 import multiprocessing
 import os
@@ -23,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 import numpy as np
-from threadpoolctl import ThreadpoolController, threadpool_limits
+from threadpoolctl import threadpool_limits
 
 from retarget_framework.errors import ConfigError, SolverError
 from retarget_framework.objective import (
@@ -37,6 +36,7 @@ from retarget_framework.objective import (
 from retarget_framework.progress import progress
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.stages.ik_solver import IKSolver
+from retarget_framework.threads import single_threaded_blas
 from retarget_framework.types import N_HANDS, FloatArray, GeometricTargets, IKResult
 
 STAGE_NAMES = ("arm", "bilateral", "palm", "full")
@@ -435,13 +435,6 @@ def _init_worker(
     _WORKER_STATE = (solver, robot)
 
 
-@functools.cache
-def _blas_threads() -> ThreadpoolController:
-    """The process's BLAS thread pools, found once: finding them scans the loaded
-    libraries, which took ~2 ms per sequence with torch and Pinocchio loaded."""
-    return ThreadpoolController()
-
-
 def _solve_chunk_in_worker(targets: GeometricTargets, start: int, stop: int) -> IKResult:
     """Pool task: frames ``start:stop`` of ``targets`` with the worker's solver."""
     assert _WORKER_STATE is not None, "the pool initializer sets the worker's solver"
@@ -546,7 +539,7 @@ class ChunkedIKSolver(IKSolver):
         # The solvers' linear algebra is many tiny systems (A×A per frame), where BLAS
         # threads only add synchronisation (measured: 2 threads took 1.9× the CPU time of
         # one for the same result). The cores go to the worker processes instead.
-        with _blas_threads().limit(limits=1, user_api="blas"):
+        with single_threaded_blas():
             return self._solve(targets, robot)
 
     def _solve(self, targets: GeometricTargets, robot: RobotKinematics) -> IKResult:

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from retarget_framework.jit import jit
 from retarget_framework.types import FloatArray
 
 Objective = Callable[[FloatArray], tuple[float, FloatArray]]
@@ -153,6 +154,35 @@ def _strong_wolfe(
     return bracket_f[low_pos], bracket_g[low_pos], bracket[low_pos], ls_func_evals
 
 
+@jit
+def _two_loop(
+    g: FloatArray, S: FloatArray, Y: FloatArray, ro: FloatArray, al: FloatArray,
+    head: int, count: int, H_diag: float, d: FloatArray,
+) -> None:  # fmt: skip
+    """d = -H g by the two-loop recursion over the ``count`` pairs (s, y) of the ring
+    buffer S, Y (history, n) starting at slot ``head`` (oldest first)."""
+    h, n = S.shape
+    q = -g
+    for i in range(count - 1, -1, -1):
+        k = (head + i) % h
+        dot = 0.0
+        for j in range(n):
+            dot += S[k, j] * q[j]
+        al[i] = dot * ro[k]
+        for j in range(n):
+            q[j] -= al[i] * Y[k, j]
+    for j in range(n):
+        d[j] = q[j] * H_diag
+    for i in range(count):
+        k = (head + i) % h
+        dot = 0.0
+        for j in range(n):
+            dot += Y[k, j] * d[j]
+        be = dot * ro[k]
+        for j in range(n):
+            d[j] += (al[i] - be) * S[k, j]
+
+
 def minimize(
     fun: Objective,
     x0: FloatArray,
@@ -173,10 +203,11 @@ def minimize(
     current_evals = 1
     if np.max(np.abs(flat_grad), initial=0.0) <= tolerance_grad:
         return LBFGSResult(x, loss, start, current_evals)
-    old_dirs: list[FloatArray] = []
-    old_stps: list[FloatArray] = []
-    ro: list[float] = []
-    al = [0.0] * history_size
+    # The history as a ring buffer (torch keeps lists and pops the oldest pair).
+    n = x.size
+    S, Y = np.empty((history_size, n)), np.empty((history_size, n))
+    ro, al = np.empty(history_size), np.empty(history_size)
+    head = count = 0  # slot of the oldest pair; pairs held
     H_diag = 1.0
     d = -flat_grad
     t = 0.0
@@ -191,23 +222,14 @@ def minimize(
             s = d * t
             ys = float(y @ s)
             if ys > CURVATURE_MIN:
-                if len(old_dirs) == history_size:
-                    old_dirs.pop(0)
-                    old_stps.pop(0)
-                    ro.pop(0)
-                old_dirs.append(y)
-                old_stps.append(s)
-                ro.append(1.0 / ys)
+                if count == history_size:
+                    slot, head = head, (head + 1) % history_size
+                else:
+                    slot, count = (head + count) % history_size, count + 1
+                S[slot], Y[slot], ro[slot] = s, y, 1.0 / ys
                 H_diag = ys / float(y @ y)
-            # Two-loop recursion: d = -H g with the compact inverse-Hessian estimate.
-            q = -flat_grad
-            for i in range(len(old_dirs) - 1, -1, -1):
-                al[i] = float(old_stps[i] @ q) * ro[i]
-                q -= al[i] * old_dirs[i]
-            d = q * H_diag
-            for i in range(len(old_dirs)):
-                be_i = float(old_dirs[i] @ d) * ro[i]
-                d += (al[i] - be_i) * old_stps[i]
+            d = np.empty(n)
+            _two_loop(flat_grad, S, Y, ro, al, head, count, H_diag, d)
         prev_flat_grad = flat_grad.copy()
         prev_loss = loss
         t = min(1.0, 1.0 / float(np.sum(np.abs(flat_grad)))) * lr if n_iter == 1 else lr
