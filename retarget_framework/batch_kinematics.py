@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from retarget_framework.errors import RobotDescriptionError
-from retarget_framework.jit import jit
+from retarget_framework.jit import jit, jit_inline
 from retarget_framework.types import N_HANDS, FloatArray
 
 if TYPE_CHECKING:
@@ -244,7 +244,7 @@ class Chain(NamedTuple):
     arm_node: np.ndarray  # (A,) int64 node of each arm joint, -1 if it moves no frame
 
 
-@jit
+@jit_inline
 def chain_row(
     chain: Chain, q: FloatArray, want: np.ndarray, jacobians: bool, work: tuple,
     position: FloatArray, rotation: FloatArray, jac: FloatArray,

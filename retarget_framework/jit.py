@@ -24,7 +24,22 @@ def jit(fn: F) -> F:
     directory) numba refuses ``cache=True`` when the function is decorated; the kernel is
     then compiled in memory in every process instead of failing the import.
     """
+    return _compile(fn)
+
+
+def jit_inline(fn: F) -> F:
+    """:func:`jit`, and inlined (numba IR level) into the compiled functions that call it.
+
+    For small helpers called per row of a kernel: a call between compiled functions
+    passes every array argument (and each array in a tuple argument) with reference
+    counting, ~0.5 µs for a helper taking a dozen arrays, which was most of the batched
+    solver's per-row cost. Inlined, those counts are gone. Still callable from Python.
+    """
+    return _compile(fn, inline="always")
+
+
+def _compile(fn: F, **options: Any) -> F:
     try:
-        return cast(F, numba.njit(cache=True, nogil=True, error_model="numpy")(fn))
+        return cast(F, numba.njit(cache=True, nogil=True, error_model="numpy", **options)(fn))
     except RuntimeError:
-        return cast(F, numba.njit(cache=False, nogil=True, error_model="numpy")(fn))
+        return cast(F, numba.njit(cache=False, nogil=True, error_model="numpy", **options)(fn))

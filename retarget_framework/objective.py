@@ -28,7 +28,7 @@ from typing import NamedTuple
 import numpy as np
 
 from retarget_framework.geometry import EPS_LENGTH
-from retarget_framework.jit import jit
+from retarget_framework.jit import jit, jit_inline
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.types import LEFT, N_HANDS, RIGHT, FloatArray, GeometricTargets
 
@@ -109,7 +109,7 @@ ARM_ROW_TARGETS = 16  # u* (3), f* (3), θ* (1), b* (3), wrist p* (3), elbow p* 
 ARM_ROWS_MAX = 16  # residual rows the arm terms of one side can produce
 
 
-@jit
+@jit_inline
 def _unit(v: FloatArray, Jv: FloatArray, jac: bool, n: FloatArray, Jn: FloatArray) -> float:
     """n = v/|v| and, if ``jac``, dn/dq = (I - n nᵀ) Jv / |v| (zeros below EPS_LENGTH);
     returns |v|."""
@@ -129,7 +129,7 @@ def _unit(v: FloatArray, Jv: FloatArray, jac: bool, n: FloatArray, Jn: FloatArra
     return norm
 
 
-@jit
+@jit_inline
 def put_rows(r: FloatArray, J: FloatArray, row: int, value: FloatArray, Jv: FloatArray,
          weight: float, jac: bool) -> int:  # fmt: skip
     """Rows ``sqrt(weight) · value`` (k,) and ``sqrt(weight) · Jv`` (k, A) at ``row``;
@@ -145,7 +145,7 @@ def put_rows(r: FloatArray, J: FloatArray, row: int, value: FloatArray, Jv: Floa
     return row + value.shape[0]
 
 
-@jit
+@jit_inline
 def _unit_difference(
     a: FloatArray, b: FloatArray, Ja: FloatArray, Jb: FloatArray, jac: bool,
     d: FloatArray, Jd: FloatArray, n: FloatArray, Jn: FloatArray,
@@ -159,7 +159,7 @@ def _unit_difference(
     _unit(d, Jd, jac, n, Jn)
 
 
-@jit
+@jit_inline
 def _put_difference(r: FloatArray, J: FloatArray, row: int, x: FloatArray, target: FloatArray,
                     offset: int, Jx: FloatArray, weight: float, jac: bool) -> int:  # fmt: skip
     """:func:`put_rows` of ``x - target[offset:offset + 3]`` (3,) and ``Jx`` (3, A)."""
@@ -174,7 +174,7 @@ def _put_difference(r: FloatArray, J: FloatArray, row: int, x: FloatArray, targe
     return row + 3
 
 
-@jit
+@jit_inline
 def arm_rows(
     pS: FloatArray, pE: FloatArray, pW: FloatArray,
     JS: FloatArray, JE: FloatArray, JW: FloatArray, jac: bool,

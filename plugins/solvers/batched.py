@@ -53,7 +53,7 @@ from retarget_framework.ik import (
     nearest_entries,
     stage_tolerance,
 )
-from retarget_framework.jit import jit
+from retarget_framework.jit import jit, jit_inline
 from retarget_framework.objective import (
     ALL_TERMS,
     ARM_ROW_TARGETS,
@@ -122,7 +122,7 @@ def _finite_targets(targets: GeometricTargets, start: int, stop: int) -> np.ndar
 
 
 # -- SO(3) helpers, compiled --------------------------------------------------------------
-@jit
+@jit_inline
 def _log3_row(R: FloatArray, out: FloatArray) -> None:
     """Rotation vector (3,) of a rotation (3, 3), like ``pinocchio.log3``."""
     cos = min(1.0, max(-1.0, (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) / 2.0))
@@ -151,7 +151,7 @@ def _log3_row(R: FloatArray, out: FloatArray) -> None:
         out[j] = theta * axis[j] * sign
 
 
-@jit
+@jit_inline
 def _jlog3_row(w: FloatArray, out: FloatArray) -> None:
     """Jacobian (3, 3) of log3 w.r.t. a local perturbation at rotation vector w (3,)
     (``pinocchio.Jlog3``): I + ½[w]× + (1/θ² − (1 + cos θ)/(2 θ sin θ)) [w]×²."""
@@ -304,7 +304,7 @@ def term_switches(terms: tuple[str, ...]) -> FloatArray:
     return np.array([1.0 if block in blocks else 0.0 for block in TERM_BLOCKS])
 
 
-@jit
+@jit_inline
 def _frame_residuals(
     chain: Chain, q: FloatArray, rt: RowTargets, i: int, on: FloatArray, want: np.ndarray,
     jacobians: bool, shoulder_width: float, kin: tuple, arm: tuple,
