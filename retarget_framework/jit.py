@@ -1,20 +1,38 @@
-"""The project's numba decorator for compiled kernels.
+"""The project's numba decorators for compiled kernels.
 
 Kernels are compiled on first use and cached on disk next to their module (numba falls
 back to a user-wide cache directory where that is not writable), so only the first run
-on a machine pays the compilation (about 10 s for the rig); later processes load them in
-well under a second. ``nogil`` lets callers run kernels in threads; ``error_model="numpy"``
-gives IEEE results (inf/nan) instead of exceptions on division by zero, like numpy.
+on a machine pays the compilation (about 20 s for every kernel of the pipeline); later
+processes load them in well under a second. ``nogil`` lets callers run kernels in
+threads; ``error_model="numpy"`` gives IEEE results (inf/nan) instead of exceptions on
+division by zero, like numpy.
+
+Cache freshness. numba keys a cached kernel on its own source file only, so a kernel
+that calls or inlines a compiled function of another module would keep the old machine
+code after that module changes (numba documents this limitation). Here the key of a
+kernel also covers every kernel module (a ``.py`` file using these decorators) of its
+top-level package and of ``retarget_framework``: editing or upgrading any of them
+recompiles the kernels that might depend on it.
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
+import importlib
+import os
+import sys
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar, cast
 
 import numba
+import numba.core.caching as caching
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+KERNEL_MARKER = "@jit"  # a module whose source holds this defines kernels (@jit, @jit_inline)
+_OURS: set[tuple[str, str]] = set()  # (module, qualname) of the functions decorated here
 
 
 def jit(fn: F) -> F:
@@ -39,7 +57,78 @@ def jit_inline(fn: F) -> F:
 
 
 def _compile(fn: F, **options: Any) -> F:
+    _OURS.add((fn.__module__, fn.__qualname__))
     try:
         return cast(F, numba.njit(cache=True, nogil=True, error_model="numpy", **options)(fn))
     except RuntimeError:
         return cast(F, numba.njit(cache=False, nogil=True, error_model="numpy", **options)(fn))
+
+
+# -- cache freshness ---------------------------------------------------------------------
+def _package_root(module: str) -> Path | None:
+    """The directory of ``module``'s top-level package (None for a lone module)."""
+    top = sys.modules.get(module.split(".")[0]) or importlib.import_module(module.split(".")[0])
+    paths = list(getattr(top, "__path__", []))
+    return Path(paths[0]) if paths else None
+
+
+@functools.cache
+def _package_stamp(root: Path) -> str:
+    """Digest of the path, size and modification time of every kernel module under
+    ``root``."""
+    digest = hashlib.sha1()
+    for path in sorted(root.rglob("*.py")):
+        try:
+            if KERNEL_MARKER not in path.read_text(encoding="utf-8", errors="ignore"):
+                continue
+            st = path.stat()
+        except OSError:
+            continue
+        digest.update(f"{path}:{st.st_size}:{st.st_mtime_ns};".encode())
+    return digest.hexdigest()
+
+
+def dependency_stamp(module: str) -> tuple[str, ...]:
+    """The part of a kernel's cache key beyond its own file (see the module docstring)."""
+    roots = {Path(__file__).parent}
+    own = _package_root(module)
+    if own is not None:
+        roots.add(own)
+    return tuple(_package_stamp(r) for r in sorted(roots))
+
+
+def _covering(base: type) -> type:
+    """``base`` (a numba cache locator) for the functions decorated here, with the
+    source stamp extended by :func:`dependency_stamp`."""
+
+    class Locator(base):
+        def __init__(self, py_func: Callable[..., Any], py_file: str) -> None:
+            super().__init__(py_func, py_file)
+            self._module = py_func.__module__
+
+        def get_source_stamp(self) -> Any:
+            return (super().get_source_stamp(), dependency_stamp(self._module))
+
+        @classmethod
+        def from_function(cls, py_func: Callable[..., Any], py_file: str) -> Any:
+            if (py_func.__module__, py_func.__qualname__) not in _OURS:
+                return None  # another library's function: numba's own locators
+            return super().from_function(py_func, py_file)
+
+    Locator.__name__ = Locator.__qualname__ = f"Covering{base.__name__}"
+    return Locator
+
+
+def _install_locators() -> None:
+    """Put the covering locators first, in numba's own order of preference."""
+    classes: list[Any] = caching.CacheImpl._locator_classes
+    if any(getattr(c, "__name__", "").startswith("Covering") for c in classes):
+        return
+    bases = [caching.UserProvidedCacheLocator, caching.InTreeCacheLocator]
+    bases.append(caching.UserWideCacheLocator)
+    if os.environ.get("NUMBA_CACHE_LOCATOR_CLASSES"):
+        return  # the user chose the locators
+    classes[:0] = [_covering(b) for b in bases]
+
+
+_install_locators()

@@ -1,0 +1,55 @@
+"""Kernel caches go stale with nothing they depend on: a kernel that inlines a helper
+from another module is recompiled when that module changes (plain numba would load the
+old machine code, keyed on the caller's file alone)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+HELPER = """
+from retarget_framework.jit import jit_inline
+
+
+@jit_inline
+def step(x):
+    return x + {increment}
+"""
+KERNEL = """
+from retarget_framework.jit import jit
+from kernelpkg.helper import step
+
+
+@jit
+def twice(x):
+    return step(step(x))
+"""
+
+
+def _run(root: Path) -> str:
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    env.pop("NUMBA_CACHE_DIR", None)
+    code = "from kernelpkg.kernel import twice; print(twice(1.0))"
+    done = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    return done.stdout.strip()
+
+
+def test_editing_an_inlined_helper_recompiles_its_callers(tmp_path: Path) -> None:
+    pkg = tmp_path / "kernelpkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "kernel.py").write_text(textwrap.dedent(KERNEL))
+    helper = pkg / "helper.py"
+    helper.write_text(textwrap.dedent(HELPER.format(increment="1.0")))
+    assert _run(tmp_path) == "3.0"
+    assert list((pkg / "__pycache__").glob("kernel.twice-*.nbi")), "the kernel was cached"
+    assert _run(tmp_path) == "3.0"  # loaded from the cache
+    helper.write_text(textwrap.dedent(HELPER.format(increment="10.0")))
+    stat = helper.stat()
+    os.utime(helper, ns=(stat.st_atime_ns, stat.st_mtime_ns + 10**9))
+    assert _run(tmp_path) == "21.0"  # kernel.py is unchanged; its cache is not used
