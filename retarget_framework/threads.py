@@ -11,18 +11,25 @@ threads spinning, 2,113 without).
 
 from __future__ import annotations
 
-import functools
+import sys
 from contextlib import AbstractContextManager
 from typing import Any
 
 from threadpoolctl import ThreadpoolController
 
+_found: tuple[int, ThreadpoolController] | None = None  # (modules imported, controller)
 
-@functools.cache
+
 def _controller() -> ThreadpoolController:
-    """The process's BLAS thread pools, found once: finding them scans the loaded
-    libraries (~2 ms with torch and Pinocchio loaded)."""
-    return ThreadpoolController()
+    """The process's BLAS thread pools. Finding them scans the loaded libraries (~2 ms
+    with torch and Pinocchio loaded), so the result is kept until a new module is
+    imported: BLAS libraries arrive with extension modules (numpy, scipy, torch), and a
+    library loaded after the scan would otherwise keep its threads."""
+    global _found
+    imported = len(sys.modules)
+    if _found is None or _found[0] != imported:
+        _found = (imported, ThreadpoolController())
+    return _found[1]
 
 
 def single_threaded_blas() -> AbstractContextManager[Any]:
