@@ -37,9 +37,13 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import numpy as np
+from retarget_framework.threads import no_blas_thread_pool
 
-from retarget_framework.engine import TIMED_STAGES
+no_blas_thread_pool()  # what the `retarget` command does, before numpy loads
+
+import numpy as np  # noqa: E402
+
+from retarget_framework.engine import TIMED_STAGES  # noqa: E402
 
 STAGES = tuple(TIMED_STAGES)  # whatever stages the engine times today
 # The "retargeting stage": targets → IK → hands (with their clearance pass) → filters.

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from retarget_framework.errors import ConfigError, RetargetError, choices
+from retarget_framework.threads import no_blas_thread_pool
 
 log = logging.getLogger("retarget")
 
@@ -192,6 +193,7 @@ def default_gl_backend() -> None:
 def main() -> None:
     """Entry point of ``retarget``."""
     default_gl_backend()
+    no_blas_thread_pool()
     import hydra
 
     from retarget_framework.plugins import register_configs

@@ -50,7 +50,7 @@ from retarget_framework.stages import (
     TargetExtractor,
     Validator,
 )
-from retarget_framework.threads import single_threaded_blas
+from retarget_framework.threads import single_threaded
 from retarget_framework.types import (
     HandCommands,
     Observations,
@@ -165,7 +165,7 @@ def run_sequence(
     pipe: Pipeline, observations: Observations, clock: _Clock, out_dir: Path, settings: dict
 ) -> dict[str, Any]:
     """Run every stage after observation on one sequence and write its outputs."""
-    with single_threaded_blas():  # see retarget_framework.threads
+    with single_threaded():  # see retarget_framework.threads
         return _run_sequence(pipe, observations, clock, out_dir, settings)
 
 

@@ -36,7 +36,7 @@ from retarget_framework.objective import (
 from retarget_framework.progress import progress
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.stages.ik_solver import IKSolver
-from retarget_framework.threads import single_threaded_blas
+from retarget_framework.threads import single_threaded
 from retarget_framework.types import N_HANDS, FloatArray, GeometricTargets, IKResult
 
 STAGE_NAMES = ("arm", "bilateral", "palm", "full")
@@ -431,7 +431,7 @@ def _init_worker(
     solver = solver_ref()
     assert solver is not None, "the forked copy of the solver is alive in the worker"
     progress_module.set_enabled(False)
-    threadpool_limits(limits=1, user_api="blas")  # for the worker's lifetime (see solve)
+    threadpool_limits(limits=1)  # for the worker's lifetime (see solve)
     _WORKER_STATE = (solver, robot)
 
 
@@ -539,7 +539,7 @@ class ChunkedIKSolver(IKSolver):
         # The solvers' linear algebra is many tiny systems (A×A per frame), where BLAS
         # threads only add synchronisation (measured: 2 threads took 1.9× the CPU time of
         # one for the same result). The cores go to the worker processes instead.
-        with single_threaded_blas():
+        with single_threaded():
             return self._solve(targets, robot)
 
     def _solve(self, targets: GeometricTargets, robot: RobotKinematics) -> IKResult:

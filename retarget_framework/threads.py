@@ -1,16 +1,22 @@
-"""BLAS threading policy: the pipeline's linear algebra runs on one BLAS thread.
+"""Threading policy: the pipeline's stages run their math libraries on one thread.
 
 Every stage works on small arrays (3×3 rotations, 14×14 normal equations, vectors of a
-few thousand entries), where BLAS threads buy nothing; the cores go to the solvers'
-worker processes instead. Multi-threaded BLAS also costs those workers directly: after
-each parallel call OpenBLAS keeps its idle threads spinning for a while, and on a 2-core
-machine a spinning thread next to two IK workers took a whole core (measured on the demo:
-the ``batched`` solver's two workers ran at 1,137 frames/s with the main process's BLAS
-threads spinning, 2,113 without).
+few thousand entries), where BLAS or OpenMP threads buy nothing; the cores go to the
+solvers' worker processes instead. Library threads also cost those workers directly:
+after each parallel call, OpenBLAS and OpenMP (torch's intra-op pool) keep their idle
+threads spinning for a while, and on a 2-core machine a spinning thread next to two IK
+workers takes a core. Measured: the ``batched`` solver's two workers ran the demo at
+1,137 frames/s with the main process's BLAS threads spinning, 2,113 without; on the
+10,000-frame scaling run OpenMP threads took 2.81 → 3.48 s of IK and made the hands stage
+use 0.43 CPU-s in 0.30 s (0.22 s alone).
+
+Perception runs outside this policy (its models use their threads); a stage that wants
+threads sets them inside (``reconstruction.threads``).
 """
 
 from __future__ import annotations
 
+import os
 import sys
 from contextlib import AbstractContextManager
 from typing import Any
@@ -21,10 +27,10 @@ _found: tuple[int, ThreadpoolController] | None = None  # (modules imported, con
 
 
 def _controller() -> ThreadpoolController:
-    """The process's BLAS thread pools. Finding them scans the loaded libraries (~2 ms
-    with torch and Pinocchio loaded), so the result is kept until a new module is
-    imported: BLAS libraries arrive with extension modules (numpy, scipy, torch), and a
-    library loaded after the scan would otherwise keep its threads."""
+    """The process's BLAS and OpenMP thread pools. Finding them scans the loaded
+    libraries (~2 ms with torch and Pinocchio loaded), so the result is kept until a new
+    module is imported: the libraries arrive with extension modules (numpy, scipy,
+    torch), and one loaded after the scan would otherwise keep its threads."""
     global _found
     imported = len(sys.modules)
     if _found is None or _found[0] != imported:
@@ -32,6 +38,22 @@ def _controller() -> ThreadpoolController:
     return _found[1]
 
 
-def single_threaded_blas() -> AbstractContextManager[Any]:
-    """Context in which BLAS calls of this process run on one thread."""
-    return _controller().limit(limits=1, user_api="blas")
+def single_threaded() -> AbstractContextManager[Any]:
+    """Context in which this process's BLAS and OpenMP libraries run on one thread."""
+    return _controller().limit(limits=1)
+
+
+def no_blas_thread_pool() -> bool:
+    """Before numpy loads (entry points call this first): OpenBLAS starts without worker
+    threads (``OPENBLAS_NUM_THREADS=1`` unless the user set it); True if it took effect.
+
+    :func:`single_threaded` already keeps the stages' BLAS on one thread, but the pool
+    threads themselves are re-created by OpenBLAS in the parent after every fork (the
+    solver's worker pool) and spin at birth: on the 10,000-frame run they took 2 × 60 ms
+    of CPU from the stage after the IK, which then ran 1.2× slower per frame than on 1,000
+    frames. Without the pool there is nothing to re-create.
+    """
+    if "numpy" in sys.modules or "OPENBLAS_NUM_THREADS" in os.environ:
+        return False
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"
+    return True

@@ -1,38 +1,76 @@
-"""The BLAS threading policy: one thread inside, the previous setting restored after."""
+"""The threading policy: BLAS and OpenMP on one thread inside, the previous setting
+restored after."""
 
 from __future__ import annotations
 
 import numpy as np
+import torch
 from threadpoolctl import threadpool_info, threadpool_limits
 
-from retarget_framework.threads import single_threaded_blas
+from retarget_framework.threads import single_threaded
 
 
-def _blas_threads() -> list[int]:
-    return [p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"]
+def _threads() -> dict[str, list[int]]:
+    pools: dict[str, list[int]] = {}
+    for p in threadpool_info():
+        pools.setdefault(p["user_api"], []).append(p["num_threads"])
+    return pools
 
 
 def test_single_threaded_inside_and_restored_after() -> None:
     np.ones((64, 64)) @ np.ones((64, 64))  # numpy's BLAS is loaded
-    with threadpool_limits(limits=2, user_api="blas"):
-        before = _blas_threads()
-        assert before and all(n <= 2 for n in before)
-        with single_threaded_blas():
-            assert set(_blas_threads()) == {1}
-        assert _blas_threads() == before
+    torch.ones(64, 64) @ torch.ones(64, 64)  # and torch's OpenMP
+    with threadpool_limits(limits=2):
+        before = _threads()
+        assert before.get("blas") and before.get("openmp")
+        with single_threaded():
+            inside = _threads()
+            assert {n for pools in inside.values() for n in pools} == {1}
+            assert torch.get_num_threads() == 1
+        assert _threads() == before
 
 
 def test_the_engine_runs_its_stages_single_threaded(monkeypatch, tmp_path) -> None:
-    """run_sequence enters the policy around every stage (a stage sees one BLAS thread)."""
+    """run_sequence enters the policy around every stage (a stage sees one thread)."""
     from retarget_framework import engine
 
-    seen: list[list[int]] = []
+    seen: list[dict[str, list[int]]] = []
 
     def fake_run(*args: object) -> dict:
-        seen.append(_blas_threads())
+        seen.append(_threads())
         return {}
 
     monkeypatch.setattr(engine, "_run_sequence", fake_run)
-    with threadpool_limits(limits=2, user_api="blas"):
+    with threadpool_limits(limits=2):
         engine.run_sequence(None, None, None, tmp_path, {})  # type: ignore[arg-type]
-    assert seen and set(seen[0]) == {1}
+    assert seen and {n for pools in seen[0].values() for n in pools} == {1}
+
+
+def _python(code: str, **env: str) -> str:
+    import os
+    import subprocess
+    import sys
+
+    base = {k: v for k, v in os.environ.items() if k not in ("OPENBLAS_NUM_THREADS",)}
+    done = subprocess.run(
+        [sys.executable, "-c", code], env={**base, **env}, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    return done.stdout.strip()
+
+
+PROBE = """
+from retarget_framework.threads import no_blas_thread_pool
+took = no_blas_thread_pool()
+import numpy
+from threadpoolctl import threadpool_info
+print(took, sorted({p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"}))
+"""
+
+
+def test_entry_points_start_openblas_without_a_thread_pool() -> None:
+    assert _python(PROBE) == "True [1]"
+    # A user's setting wins, and once numpy is loaded the call changes nothing.
+    assert _python(PROBE, OPENBLAS_NUM_THREADS="2") == "False [2]"
+    late = "import numpy\n" + PROBE
+    assert _python(late).startswith("False")
