@@ -536,9 +536,9 @@ class ChunkedIKSolver(IKSolver):
         return max(1, min(available_cores(), frames // self.min_frames_per_worker))
 
     def solve(self, targets: GeometricTargets, robot: RobotKinematics) -> IKResult:
-        # The solvers' linear algebra is many tiny systems (A×A per frame), where BLAS
-        # threads only add synchronisation (measured: 2 threads took 1.9× the CPU time of
-        # one for the same result). The cores go to the worker processes instead.
+        # Tiny A×A systems: library threads only add synchronisation (2 BLAS threads took
+        # 1.9× the CPU of one); the cores go to the workers (retarget_framework.threads).
+        # Entered here too, for solvers used outside the engine.
         with single_threaded():
             return self._solve(targets, robot)
 

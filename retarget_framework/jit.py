@@ -116,18 +116,20 @@ def _covering(base: type) -> type:
             return super().from_function(py_func, py_file)
 
     Locator.__name__ = Locator.__qualname__ = f"Covering{base.__name__}"
+    Locator.covering = True
     return Locator
 
 
 def _install_locators() -> None:
-    """Put the covering locators first, in numba's own order of preference."""
+    """Put the covering locators first, in numba's own order of preference (unless the
+    user chose the locators with ``NUMBA_CACHE_LOCATOR_CLASSES``)."""
     classes: list[Any] = caching.CacheImpl._locator_classes
-    if any(getattr(c, "__name__", "").startswith("Covering") for c in classes):
+    if os.environ.get("NUMBA_CACHE_LOCATOR_CLASSES") or any(
+        getattr(c, "covering", False) for c in classes
+    ):
         return
-    bases = [caching.UserProvidedCacheLocator, caching.InTreeCacheLocator]
-    bases.append(caching.UserWideCacheLocator)
-    if os.environ.get("NUMBA_CACHE_LOCATOR_CLASSES"):
-        return  # the user chose the locators
+    bases = (caching.UserProvidedCacheLocator, caching.InTreeCacheLocator,
+             caching.UserWideCacheLocator)  # fmt: skip
     classes[:0] = [_covering(b) for b in bases]
 
 
