@@ -7,7 +7,8 @@ that records each stage, on fixed workloads:
   and once per registered option of the other swappable stages (reconstruction, repair,
   hands, filter), so every installed plugin is measured;
 - ``scaling``: one demo sequence stretched in time (``observer.frames_scale``) to about
-  1,000 and 10,000 frames, every stage timed and its peak traced memory recorded;
+  1,000 and 10,000 frames, measured in alternation (short, long, short, ...), every
+  stage timed and its peak traced memory recorded;
 - ``video``: end to end from a video file (``observer=video``) when that observer is
   registered: perception's time (MediaPipe, its cache disabled) against everything after
   it.
@@ -130,7 +131,17 @@ def run_once(pipe: Any, settings: dict, trace_memory: bool = False) -> tuple[Sta
     return clock, frames
 
 
-def measure(overrides: list[str], warmup: int, repeats: int, memory: bool = False) -> dict:
+def peak_memory(pipe: Any, settings: dict) -> dict[str, int]:
+    """Peak traced bytes of each stage over one more pass (tracemalloc slows the pass)."""
+    tracemalloc.start()
+    try:
+        clock, _ = run_once(pipe, settings, trace_memory=True)
+    finally:
+        tracemalloc.stop()
+    return dict(clock.peak_bytes)
+
+
+def measure(overrides: list[str], warmup: int, repeats: int) -> dict:
     pipe, settings = build(overrides)
     for _ in range(warmup):
         run_once(pipe, settings)
@@ -169,11 +180,6 @@ def measure(overrides: list[str], warmup: int, repeats: int, memory: bool = Fals
         "main_process_cpu_s_per_repeat": cpu / repeats,
         "load_average_after": os.getloadavg() if hasattr(os, "getloadavg") else None,
     }
-    if memory:
-        tracemalloc.start()
-        clock, _ = run_once(pipe, settings, trace_memory=True)
-        tracemalloc.stop()
-        result["peak_traced_bytes"] = clock.peak_bytes
     return result
 
 
@@ -250,66 +256,84 @@ def demo_workload(args: argparse.Namespace) -> dict:
     return out
 
 
-def _average(a: dict, b: dict) -> dict:
-    """Two measurements of one configuration as one: stage medians averaged, peak memory
-    the larger."""
-    out = json.loads(json.dumps(a))
-    for stage, value in out["stages"].items():
-        for key in ("median_s", "cpu_median_s"):
-            value[key] = 0.5 * (a["stages"][stage][key] + b["stages"][stage][key])
-        value["frames_per_s"] = out["frames"] / value["median_s"] if value["median_s"] else None
-    out["peak_traced_bytes"] = {
-        k: max(v, b["peak_traced_bytes"].get(k, 0)) for k, v in a["peak_traced_bytes"].items()
-    }
-    out["measurements"] = 2
-    return out
+def _pass_figures(clocks: list[tuple[StageClock, int]]) -> dict:
+    """Per-stage medians of wall and CPU seconds over passes, as ``measure`` reports them."""
+    frames = clocks[0][1]
+    stages = {}
+    for stage in STAGES:
+        wall = [c.seconds[stage] for c, _ in clocks]
+        cpu = [c.cpu_seconds[stage] for c, _ in clocks]
+        median = float(np.median(wall))
+        stages[stage] = {
+            "median_s": median,
+            "iqr_s": float(np.subtract(*np.percentile(wall, [75, 25]))),
+            "frames_per_s": frames / median if median > 0 else None,
+            "cpu_median_s": float(np.median(cpu)),
+            "passes_s": wall,
+        }
+    return {"frames": frames, "passes": len(clocks), "stages": stages}
 
 
 def scaling_workload(args: argparse.Namespace) -> dict:
+    """The short and the long sequence measured in alternation: short, long, short, ...,
+    short. Each long pass is compared with the two short passes around it (their mean),
+    so a drift of the shared machine's speed over the minutes the long passes take
+    affects both sides of a ratio alike; the reported ratio is the median over the long
+    passes, with its range. Peak memory comes from one more traced pass of each."""
     from retarget_plugins.observers.demo import DemoObserver
 
     base = DemoObserver(sequence=SCALING_SEQUENCE).observe(SCALING_SEQUENCE).frames
     out: dict[str, Any] = {"sequence": SCALING_SEQUENCE, "runs": {}}
-    solvers = args.scaling_solvers.split(",")
-    for solver in solvers:
-
-        def run(frames: int, warmup: int, repeats: int, solver: str = solver) -> dict:
-            print(f"[scaling] solver={solver} frames~{frames}", flush=True)
-            return measure(
+    short, long = SCALING_FRAMES
+    for solver in args.scaling_solvers.split(","):
+        pipes = {
+            n: build(
                 [
                     f"+robot={args.robot}",
                     f"+solver={solver}",
                     f"observer.sequence={SCALING_SEQUENCE}",
-                    f"observer.frames_scale={frames / base}",
-                ],
-                warmup=warmup,
-                repeats=repeats,
-                memory=True,
+                    f"observer.frames_scale={n / base}",
+                ]
             )
+            for n in SCALING_FRAMES
+        }
 
-        short, long = SCALING_FRAMES
-        # The short run's stages last milliseconds and the shared machine's speed drifts
-        # within minutes: it is measured before and after the long run (three passes
-        # each) and the two medians are averaged.
-        before = run(short, 1, max(3, args.scaling_repeats))
-        out["runs"][f"{solver}@{long}"] = run(long, 0, args.scaling_repeats)
-        after = run(short, 0, max(3, args.scaling_repeats))
-        out["runs"][f"{solver}@{short}"] = _average(before, after)
-        small, large = (out["runs"][f"{solver}@{n}"] for n in SCALING_FRAMES)
+        def one(n: int, solver: str = solver, pipes: dict = pipes) -> tuple[StageClock, int]:
+            print(f"[scaling] solver={solver} frames~{n}", flush=True)
+            return run_once(*pipes[n])
+
+        one(short)  # warm-up: kernels, model loading
+        smalls, larges = [one(short)], []
+        for _ in range(max(1, args.scaling_repeats)):
+            larges.append(one(long))
+            smalls.append(one(short))
+        runs = {n: _pass_figures(c) for n, c in ((short, smalls), (long, larges))}
+        for n, (pipe, settings) in pipes.items():
+            runs[n]["peak_traced_bytes"] = peak_memory(pipe, settings)
+            runs[n]["load_average_after"] = os.getloadavg() if hasattr(os, "getloadavg") else None
+        out["runs"].update({f"{solver}@{n}": r for n, r in runs.items()})
+        n_small, n_large = smalls[0][1], larges[0][1]
         ratios = {}
         for stage in STAGES:
-            per_frame_small = small["stages"][stage]["median_s"] / small["frames"]
-            per_frame_large = large["stages"][stage]["median_s"] / large["frames"]
-            mem_small = small["peak_traced_bytes"][stage] / small["frames"]
-            mem_large = large["peak_traced_bytes"][stage] / large["frames"]
-            cpu_small = small["stages"][stage]["cpu_median_s"] / small["frames"]
-            cpu_large = large["stages"][stage]["cpu_median_s"] / large["frames"]
+            paired: dict[str, list[float]] = {"seconds": [], "cpu_seconds": []}
+            for i, (large, _) in enumerate(larges):
+                for key, values in paired.items():
+                    around = [getattr(smalls[j][0], key)[stage] for j in (i, i + 1)]
+                    small = float(np.mean(around)) / n_small
+                    if small > 0:
+                        values.append(getattr(large, key)[stage] / n_large / small)
+            mem = [runs[n]["peak_traced_bytes"][stage] / runs[n]["frames"] for n in SCALING_FRAMES]
             ratios[stage] = {
-                "time_per_frame_ratio": per_frame_large / per_frame_small
-                if per_frame_small
+                "time_per_frame_ratio": float(np.median(paired["seconds"]))
+                if paired["seconds"]
                 else None,
-                "cpu_time_per_frame_ratio": cpu_large / cpu_small if cpu_small else None,
-                "memory_per_frame_ratio": mem_large / mem_small if mem_small else None,
+                "time_per_frame_ratio_range": [min(paired["seconds"]), max(paired["seconds"])]
+                if paired["seconds"]
+                else None,
+                "cpu_time_per_frame_ratio": float(np.median(paired["cpu_seconds"]))
+                if paired["cpu_seconds"]
+                else None,
+                "memory_per_frame_ratio": mem[1] / mem[0] if mem[0] else None,
             }
         out[f"ratios_{solver}"] = ratios
     return out
@@ -347,6 +371,10 @@ def fmt(x: float) -> str:
 
 def ratio(x: float | None) -> str:
     return "—" if x is None else f"{x:.2f}"
+
+
+def _range(bounds: list[float] | None) -> str:
+    return "" if not bounds or bounds[0] == bounds[1] else f" [{bounds[0]:.2f}–{bounds[1]:.2f}]"
 
 
 def markdown(results: dict) -> str:
@@ -408,6 +436,11 @@ def markdown(results: dict) -> str:
                 f"## Scaling ({solver}): {small['frames']} vs {large['frames']} frames of "
                 f"`{scaling['sequence']}` stretched in time",
                 "",
+                f"{large['passes']} long passes, each between two short ones ({small['passes']} "
+                "short passes); seconds are medians over passes. A ratio is the long pass's "
+                "time per frame ÷ the mean of the two short passes around it: the median over "
+                "the long passes [range].",
+                "",
                 "| stage | s (small) | s (large) | time/frame ratio (≤ 1.15 = linear) "
                 "| CPU s (small) | CPU s (large) | CPU time/frame ratio "
                 "| peak MiB (small) | peak MiB (large) | memory/frame ratio |",
@@ -419,7 +452,8 @@ def markdown(results: dict) -> str:
                 memory_ratio = ratios[stage]["memory_per_frame_ratio"]
                 lines.append(
                     f"| {stage} | {small['stages'][stage]['median_s']:.3f} | "
-                    f"{large['stages'][stage]['median_s']:.3f} | {ratio(time_ratio)} | "
+                    f"{large['stages'][stage]['median_s']:.3f} | {ratio(time_ratio)}"
+                    f"{_range(ratios[stage].get('time_per_frame_ratio_range'))} | "
                     f"{small['stages'][stage].get('cpu_median_s', float('nan')):.3f} | "
                     f"{large['stages'][stage].get('cpu_median_s', float('nan')):.3f} | "
                     f"{ratio(cpu_ratio)} | "
@@ -476,7 +510,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--robot", default=DEFAULT_ROBOT)
     parser.add_argument("--warmup", type=int, default=1)
     parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--scaling-repeats", type=int, default=1)
+    parser.add_argument(
+        "--scaling-repeats", type=int, default=3, help="long passes, each between two short"
+    )
     parser.add_argument("--video", default=str(DEFAULT_VIDEO))
     parser.add_argument(
         "--solver-upstream",

@@ -152,6 +152,7 @@ PLANE_EPS = 1e-9  # below this the flexion plane of a straight finger is undefin
 # Table I figures on the 16 demo sequences are the same either way (hand 2D 3.08/6.18 vs
 # 3.08/6.23 px, fingertip 40.1 vs 40.2 mm), while the polish was over half its time.
 FIT_POLISH_ITERATIONS = 30
+FIT_POLISH_CHUNK_FRAMES = 256
 # Clavicle rolls about the neck->shoulder line tried by the closed-form fit [rad].
 POLISH_TOLERANCE = 2e-4  # [m] frames whose worst closed-form landmark error is below this
 # (squared, summed over the frame) skip the polish
@@ -453,11 +454,17 @@ class RigConfig:
     Attributes:
         dtype: torch dtype of forward and fit, ``float64`` or ``float32``.
         fit_iterations: LBFGS iterations polishing the closed-form fit.
+        fit_chunk_frames: the polish solves the frames it refines in groups of at most
+            this many, one LBFGS each: a frame's result then does not depend on the
+            sequence's length (a fixed iteration budget spread over one problem of every
+            frame refines each frame less the longer the sequence), and time and memory
+            (LBFGS keeps 100 steps of every variable) grow linearly with it.
     """
 
     _target_: str = "retarget_plugins.human.rig.RigHumanModel"
     dtype: str = "float64"
     fit_iterations: int = FIT_POLISH_ITERATIONS
+    fit_chunk_frames: int = FIT_POLISH_CHUNK_FRAMES
 
 
 _DTYPES = {"float64": torch.float64, "float32": torch.float32}
@@ -483,13 +490,19 @@ class RigHumanModel(HumanModel):
         dtype: str = "float64",
         fit_iterations: int = FIT_POLISH_ITERATIONS,
         shape: RigShape | None = None,
+        fit_chunk_frames: int = FIT_POLISH_CHUNK_FRAMES,
     ) -> None:
         if dtype not in _DTYPES:
             raise ConfigError(f"human.dtype={dtype!r} is not one of {sorted(_DTYPES)}")
         if fit_iterations < 0:
             raise ConfigError(f"human.fit_iterations must be >= 0, got {fit_iterations}")
+        if int(fit_chunk_frames) != fit_chunk_frames or fit_chunk_frames < 1:
+            raise ConfigError(
+                f"human.fit_chunk_frames must be an integer >= 1, got {fit_chunk_frames}"
+            )
         self.dtype = _DTYPES[dtype]
         self.fit_iterations = int(fit_iterations)
+        self.fit_chunk_frames = int(fit_chunk_frames)
         self._shape = shape if shape is not None else RigShape.default()
         self._cache: dict[torch.dtype, _Constants] = {}
         self._kernel: RigKinematics | None = None
@@ -510,6 +523,7 @@ class RigHumanModel(HumanModel):
             dtype=str(self.dtype).removeprefix("torch."),
             fit_iterations=self.fit_iterations,
             shape=shape,
+            fit_chunk_frames=self.fit_chunk_frames,
         )
 
     def _const(self, dtype: torch.dtype) -> _Constants:
@@ -689,7 +703,8 @@ class RigHumanModel(HumanModel):
     def __repr__(self) -> str:
         return (
             f"RigHumanModel(dtype={str(self.dtype).removeprefix('torch.')}, "
-            f"fit_iterations={self.fit_iterations}, scale={self._shape.scale:g})"
+            f"fit_iterations={self.fit_iterations}, fit_chunk_frames={self.fit_chunk_frames}, "
+            f"scale={self._shape.scale:g})"
         )
 
 
@@ -950,8 +965,9 @@ class _Fitter:
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """LBFGS on the squared landmark error of the frames the closed form leaves more
         than :data:`POLISH_TOLERANCE` off (noise, limits). The frames' problems are
-        independent, so one LBFGS over their sum is a batched per-frame solve; each frame
-        keeps the polished values only if they lower its own error."""
+        independent, so one LBFGS over the sum of a chunk of them (at most
+        ``fit_chunk_frames``) is a batched per-frame solve; each frame keeps the polished
+        values only if they lower its own error."""
         c = self.c
         kinematics = self.model._kinematics()
         arm_limits = tuple(v.numpy() for v in (c.arm_lo, c.arm_hi, c.arm_m))
@@ -992,24 +1008,31 @@ class _Fitter:
         sel = everything[worst > (1e3 * POLISH_TOLERANCE) ** 2]
         if self.model.fit_iterations == 0 or sel.size == 0:
             return arms, dofs_raw
-        n_arms = a_all[sel].size
+        x_arms, x_dofs = a_all[sel], d_all[sel]
+        chunk = self.model.fit_chunk_frames
+        for start in range(0, sel.size, chunk):
+            part = sel[start : start + chunk]
+            n_arms = a_all[part].size
 
-        def objective(x: np.ndarray) -> tuple[float, np.ndarray]:
-            a = x[:n_arms].reshape(a_all[sel].shape)
-            errors, grad = frame_errors(a, x[n_arms:].reshape(d_all[sel].shape), sel, True)
-            assert grad is not None
-            return float(errors.mean()), grad
+            def objective(
+                x: np.ndarray, part: np.ndarray = part, n_arms: int = n_arms
+            ) -> tuple[float, np.ndarray]:
+                a = x[:n_arms].reshape(a_all[part].shape)
+                errors, grad = frame_errors(a, x[n_arms:].reshape(d_all[part].shape), part, True)
+                assert grad is not None
+                return float(errors.mean()), grad
 
-        # torch.optim.LBFGS's defaults (history 100, max_eval = 1.25 max_iter), on numpy.
-        result = lbfgs.minimize(
-            objective,
-            np.concatenate([a_all[sel].ravel(), d_all[sel].ravel()]),
-            max_iter=self.model.fit_iterations,
-            tolerance_grad=1e-9,
-            tolerance_change=1e-12,
-        )
-        x_arms = result.x[:n_arms].reshape(a_all[sel].shape)
-        x_dofs = result.x[n_arms:].reshape(d_all[sel].shape)
+            # torch.optim.LBFGS's defaults (history 100, max_eval = 1.25 max_iter), on numpy.
+            result = lbfgs.minimize(
+                objective,
+                np.concatenate([a_all[part].ravel(), d_all[part].ravel()]),
+                max_iter=self.model.fit_iterations,
+                tolerance_grad=1e-9,
+                tolerance_change=1e-12,
+            )
+            rows = slice(start, start + part.size)
+            x_arms[rows] = result.x[:n_arms].reshape(a_all[part].shape)
+            x_dofs[rows] = result.x[n_arms:].reshape(d_all[part].shape)
         better = frame_errors(x_arms, x_dofs, sel)[0] < worst[sel]
         arms, dofs_raw = arms.clone(), dofs_raw.clone()
         keep = torch.as_tensor(sel[better])

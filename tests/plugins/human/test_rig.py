@@ -191,6 +191,27 @@ def test_fit_with_noise_stays_at_the_noise_level(model: RigHumanModel, rng) -> N
         assert np.linalg.norm(fitted.numpy() - clean, axis=-1).mean() < 1.6 * sigma
 
 
+def test_fit_of_a_frame_depends_on_its_chunk_only(rng) -> None:
+    """The polish solves chunks of ``fit_chunk_frames`` frames: a frame's fit is the same
+    in a longer sequence (one LBFGS over every frame would couple them all)."""
+    T, sigma = 24, 0.003  # [m] noise: every frame needs the polish
+    body, hands = observed(random_params(rng, T), RigHumanModel())
+    body += sigma * rng.normal(size=body.shape)
+    hands += sigma * rng.normal(size=hands.shape)
+    half, ok = T // 2, np.ones(T, dtype=bool)
+    alone = RigHumanModel(fit_chunk_frames=half).fit_to_landmarks(
+        body[:half], hands[:half], ok[:half]
+    )
+    chunked = RigHumanModel(fit_chunk_frames=half).fit_to_landmarks(body, hands, ok)
+    joint = RigHumanModel(fit_chunk_frames=T).fit_to_landmarks(body, hands, ok)
+    for key in ("arms", "hands"):
+        # (batched closed-form arithmetic rounds differently by batch size)
+        torch.testing.assert_close(chunked[key][:half], alone[key], rtol=0, atol=1e-9)
+        assert not torch.allclose(joint[key][:half], alone[key], rtol=0, atol=1e-6)
+    with pytest.raises(ConfigError, match="fit_chunk_frames must be an integer >= 1"):
+        RigHumanModel(fit_chunk_frames=0)
+
+
 def test_fit_without_hands_and_with_invalid_frames(model: RigHumanModel, rng) -> None:
     T = 10
     body, _ = observed(random_params(rng, T), model)
