@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -32,8 +32,12 @@ from retarget_framework.jit import jit, jit_inline
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.types import LEFT, N_HANDS, RIGHT, FloatArray, GeometricTargets
 
+if TYPE_CHECKING:
+    from retarget_framework.batch_objective import BatchObjective, RowTargets
+
 ARM_TERMS = ("upper_arm", "forearm", "bend", "flexion", "position")
 ALL_TERMS = (*ARM_TERMS, "palm", "bilateral")
+ROW_TARGET_CACHE = 4  # FrameTargets objects whose compiled-kernel form ``stage_cost`` keeps
 MIN_SIN_FLEXION = 1e-6  # below this dθ/dq is undefined (arm straight); the term is dropped
 
 
@@ -269,6 +273,10 @@ class FrameObjective:
         self.shoulder_width = robot.shoulder_width
         self._eye_A = np.eye(robot.arm_dof)  # regularization Jacobian: columns masked by free
         A = robot.arm_dof
+        self._batch: BatchObjective | None = None  # compiled, cost only (``stage_cost``)
+        self._row_targets: list[tuple[FrameTargets, RowTargets]] = []
+        self._row_zero = np.zeros(1, dtype=np.int64)
+        self._all_columns = np.arange(A, dtype=np.int64)
         self._arm_buffers = (
             np.zeros(ARM_ROW_TARGETS),  # targets of one side's arm terms
             np.zeros(6),  # their weights (0 = off)
@@ -414,8 +422,53 @@ class FrameObjective:
         J[:, ~free] = 0.0
         return r, J
 
+    # -- cost only, compiled ---------------------------------------------------------------
     def cost(self, q_arms: FloatArray, ft: FrameTargets, terms: Iterable[str] = ALL_TERMS) -> float:
         """Full-objective value (no regularization) — the residual every solver reports."""
-        free = np.ones(self.robot.arm_dof, dtype=bool)
-        r, _ = self.evaluate(q_arms, ft, terms, free, q_arms, jacobians=False, regularize=False)
-        return float(r @ r)
+        A = self.robot.arm_dof
+        return self.stage_cost(q_arms, ft, terms, np.zeros(A, dtype=bool), q_arms)
+
+    def stage_cost(
+        self,
+        q_arms: FloatArray,
+        ft: FrameTargets,
+        terms: Iterable[str],
+        free: np.ndarray,
+        anchor: FloatArray,
+    ) -> float:
+        """rᵀr of :meth:`evaluate` (q_arms, ft, terms, free, anchor) without Jacobians.
+
+        Computed by the compiled row kernel of :mod:`retarget_framework.batch_objective`
+        (the same terms, on the robot's chains instead of Pinocchio: equal to rounding,
+        ~10x faster): the per-frame solvers evaluate it ~70 times per frame, for step
+        acceptance and candidate ranking.
+        """
+        batch, rt = self._compiled(ft)
+        A = self.robot.arm_dof
+        cost, _, _ = batch.normal_equations(
+            np.asarray(q_arms, dtype=np.float64).reshape(1, A),
+            rt,
+            self._row_zero,
+            tuple(terms),
+            self._all_columns,
+            np.asarray(free, dtype=np.float64).reshape(1, A),
+            jacobians=False,
+            anchor=np.asarray(anchor, dtype=np.float64),
+        )
+        return float(cost[0])
+
+    def _compiled(self, ft: FrameTargets) -> tuple[BatchObjective, RowTargets]:
+        """The compiled objective (built on first use) and ``ft`` as its one-row targets,
+        converted once per FrameTargets object (a frame's solve reuses a few of them)."""
+        # Imported here: batch_objective builds on this module.
+        from retarget_framework.batch_objective import BatchObjective, RowTargets
+
+        if self._batch is None:
+            self._batch = BatchObjective(self.robot, self.weights)
+        for known, rt in self._row_targets:
+            if known is ft:
+                return self._batch, rt
+        rt = RowTargets.from_frame(ft, self.weights)
+        # Holding ``ft`` keeps its identity unique while it is cached.
+        self._row_targets = [(ft, rt), *self._row_targets[: ROW_TARGET_CACHE - 1]]
+        return self._batch, rt

@@ -416,8 +416,7 @@ class PlacoSolver(FrameIKSolver):
         self._set_state(q)
 
         def stage_cost(q_arms: FloatArray) -> float:
-            r, _ = objective.evaluate(q_arms, ft, stage.terms, stage.free, anchor, jacobians=False)
-            return float(r @ r)
+            return objective.stage_cost(q_arms, ft, stage.terms, stage.free, anchor)
 
         cost = stage_cost(q)
         tolerance = stage_tolerance(self.config, stage.name)

@@ -17,19 +17,13 @@ from solver_cases import (
 from test_pinocchio_solver import random_frame_targets, well_conditioned
 
 from retarget_framework.batch_kinematics import FRAME_ROLES, frame_index
+from retarget_framework.batch_objective import BatchObjective, RowTargets, jlog3, log3
 from retarget_framework.geometry import angle_between_deg, arm_geometry, rotation_angle_deg
 from retarget_framework.ik import ChunkedIKSolver
 from retarget_framework.objective import ALL_TERMS, FrameObjective, ObjectiveWeights
 from retarget_framework.types import N_HANDS, RIGHT, GeometricTargets
 from retarget_plugins.solvers import retarget_framework_register
-from retarget_plugins.solvers.batched import (
-    BatchedSolver,
-    BatchedSolverConfig,
-    BatchObjective,
-    RowTargets,
-    jlog3,
-    log3,
-)
+from retarget_plugins.solvers.batched import BatchedSolver, BatchedSolverConfig
 from retarget_plugins.solvers.pinocchio_solver import PinocchioSolver
 
 FK_TOLERANCE = 1e-9  # batched vs Pinocchio placements and Jacobians
@@ -185,6 +179,32 @@ def test_batched_objective_matches_frame_objective(haier, rng):
             np.testing.assert_allclose(r[n] @ r[n], rf @ rf, rtol=1e-12, atol=1e-14, err_msg=term)
             np.testing.assert_allclose(J[n].T @ r[n], Jf.T @ rf, atol=1e-10, err_msg=term)
             np.testing.assert_allclose(J[n].T @ J[n], Jf.T @ Jf, atol=1e-10, err_msg=term)
+
+
+def test_frame_objective_stage_cost_is_the_compiled_evaluate(haier, rng):
+    """FrameObjective.stage_cost and cost (compiled row kernel) equal rᵀr of evaluate
+    (Pinocchio) for every term, free mask and anchor, one-armed targets, and targets with
+    NaN: NaN on an active arm's term gives NaN, on an inactive arm nothing."""
+    frame = FrameObjective(haier, ObjectiveWeights())
+    A = haier.arm_dof
+    checked = 0
+    for _ in range(12):
+        q, ft = rng.uniform(haier.arm_lower, haier.arm_upper), random_frame_targets(rng)
+        one_arm = ft._replace(active=np.array([False, True]))
+        broken = ft._replace(upper_arm=np.where([[True], [False]], np.nan, ft.upper_arm))
+        for targets in (ft, one_arm, broken, one_arm._replace(upper_arm=broken.upper_arm)):
+            free = rng.uniform(size=A) < 0.7
+            anchor = rng.uniform(haier.arm_lower, haier.arm_upper)
+            for terms in [*((t,) for t in ALL_TERMS), ALL_TERMS]:
+                r, _ = frame.evaluate(q, targets, terms, free, anchor, jacobians=False)
+                got = frame.stage_cost(q, targets, terms, free, anchor)
+                np.testing.assert_allclose(got, r @ r, rtol=1e-12, atol=1e-14, err_msg=terms)
+                checked += 1
+            r, _ = frame.evaluate(q, targets, ALL_TERMS, free, q, jacobians=False, regularize=False)
+            np.testing.assert_allclose(frame.cost(q, targets), r @ r, rtol=1e-12, atol=1e-14)
+    assert checked == 12 * 4 * (len(ALL_TERMS) + 1)
+    assert np.isnan(frame.cost(q, broken))
+    assert np.isfinite(frame.cost(q, broken._replace(active=np.array([False, True]))))
 
 
 def _direction_and_palm_gap_deg(robot, a, b) -> dict[str, np.ndarray]:
