@@ -95,7 +95,7 @@ def palm_axes(landmarks: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray
     distal = _unit(landmarks[..., HAND_MIDDLE[0], :] - landmarks[..., HAND_WRIST, :])
     across = landmarks[..., HAND_LITTLE[0], :] - landmarks[..., HAND_INDEX[0], :]
     lateral = _unit(across - np.sum(across * distal, axis=-1, keepdims=True) * distal)
-    return distal, lateral, np.cross(distal, lateral)
+    return distal, lateral, np.asarray(np.cross(distal, lateral), dtype=np.float64)
 
 
 def hand_features(landmarks: FloatArray, valid: BoolArray | None = None) -> HandFeatures:

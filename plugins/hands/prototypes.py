@@ -233,7 +233,7 @@ _RIG_EXTENDED_FINGERS = {
 
 
 def _rig_pose(state: str) -> FloatArray:
-    fingers = []
+    fingers: list[float] = []
     for finger in RIG_FINGERS:
         if state == GRASP_STATE:
             fingers += _RIG_GRASP[finger]
@@ -373,7 +373,7 @@ def apply_overrides(
                         f"hands.prototypes.{state}.{key} names unknown feature {name!r}; "
                         f"valid: {choices(FEATURE_NAMES)}"
                     )
-                v = float(value)  # type: ignore[arg-type]
+                v = float(value)
                 if not np.isfinite(v) or (key == "std" and v <= 0):
                     raise ConfigError(
                         f"hands.prototypes.{state}.{key}.{name} must be a finite number"

@@ -360,10 +360,11 @@ class RigKinematics:
         hands = np.empty((T, 2, N_HAND_LANDMARKS, 3), dtype=dtype)
         pts = np.empty((T, 2, N_POINTS, 3), dtype=dtype)
         axes = np.empty((T, 2, N_DOFS, 3), dtype=dtype)
-        _forward(
+        args: tuple[Any, ...] = (  # one tuple: mypy cannot match splats to the parameters
             q, d, R, t, *self._c(dtype), CHAIN_EULER_DOFS, CHAIN_HINGE_DOFS, CHAIN_LANDMARKS,
             body, hands, pts, axes,
         )  # fmt: skip
+        _forward(*args)
         return body, hands, (pts, axes)
 
     def landmarks_vjp(
@@ -634,7 +635,9 @@ class JointAngles:
         q, dq = np.empty_like(arms), np.empty_like(arms)
         d = np.empty((arms.shape[0], 2, N_HAND_DOFS))
         dd = np.empty_like(d)
-        _joint_angles(arms, blocks, *self._limits, *self._layout, self._eps, q, d, dq, dd)
+        # One tuple: mypy cannot match splatted tuples against the kernel's parameters.
+        args: tuple[Any, ...] = (arms, blocks, *self._limits, *self._layout, self._eps)
+        _joint_angles(*(*args, q, d, dq, dd))
         return q, d, (blocks, dq, dd)
 
     def vjp(self, tape: tuple, g_q: np.ndarray, g_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -642,7 +645,8 @@ class JointAngles:
         g_arms = np.empty_like(dq)
         g_blocks = np.empty_like(blocks)
         g_q, g_d = (np.ascontiguousarray(g, dtype=np.float64) for g in (g_q, g_d))
-        _joint_angles_vjp(g_q, g_d, blocks, dq, dd, *self._layout, self._eps, g_arms, g_blocks)
+        args: tuple[Any, ...] = (g_q, g_d, blocks, dq, dd, *self._layout, self._eps)
+        _joint_angles_vjp(*(*args, g_arms, g_blocks))  # one tuple, as in forward
         return g_arms, g_blocks
 
 

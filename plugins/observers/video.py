@@ -825,7 +825,7 @@ def _solve_frames(A: FloatArray, b: FloatArray) -> FloatArray:
     singular or not finite (degenerate points, overflowing weights) instead of failing
     every frame of the batch."""
     try:
-        return np.linalg.solve(A, b[..., None])[..., 0]
+        return np.asarray(np.linalg.solve(A, b[..., None])[..., 0], dtype=np.float64)
     except np.linalg.LinAlgError:
         out = np.full(b.shape, np.nan)
         for t in range(A.shape[0]):

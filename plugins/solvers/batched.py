@@ -112,8 +112,8 @@ class BatchedSolver(ChunkedIKSolver):
             q_arms=np.concatenate([p.q_arms for p in parts]),
             residual=np.concatenate([p.residual for p in parts]),
             converged=np.concatenate([p.converged for p in parts]),
-            stage_residuals=np.concatenate([p.stage_residuals for p in parts]),  # type: ignore[misc]
-            fallback=np.concatenate([p.fallback for p in parts]),  # type: ignore[misc]
+            stage_residuals=np.concatenate([p.stage_residuals for p in parts]),
+            fallback=np.concatenate([p.fallback for p in parts]),
         )
 
     def _solve_chunk(
@@ -324,13 +324,13 @@ class BatchedSolver(ChunkedIKSolver):
                 for used in picks[side]:
                     gap = np.max(np.abs(cand - library.q[used][:, None, cols]), axis=-1)
                     distinct &= gap > DISTAL_DISTINCT_RAD
-                found = distinct.any(axis=1)
+                found = np.asarray(distinct.any(axis=1))
                 entry = order[np.arange(rows.size), np.argmax(distinct, axis=1)]
                 entry = np.where(found, entry, picks[side][0])  # no alternative: reuse
                 picks[side].append(entry)
-                sub = alternative[rows]
-                sub[found[:, None] & cols[None]] = library.q[entry[found]][:, cols].reshape(-1)
-                alternative[rows] = sub
+                block = alternative[rows]
+                block[found[:, None] & cols[None]] = library.q[entry[found]][:, cols].reshape(-1)
+                alternative[rows] = block
                 changed[rows[found]] = True
             starts.append(alternative)
             exists.append(changed)
@@ -452,7 +452,7 @@ def _lm_stage(
 def _solve(system: FloatArray, rhs: FloatArray) -> FloatArray:
     """Batched solve of (n, A, A) x = (n, A), falling back row-wise on singular systems."""
     try:
-        return np.linalg.solve(system, rhs[..., None])[..., 0]
+        return np.asarray(np.linalg.solve(system, rhs[..., None])[..., 0], dtype=np.float64)
     except np.linalg.LinAlgError:
         out = np.zeros_like(rhs)
         for i in range(rhs.shape[0]):

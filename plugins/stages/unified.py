@@ -57,7 +57,7 @@ import functools
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 import torch
@@ -90,6 +90,7 @@ SHAPE_PREFIX = "shape."  # per-sequence model constants stored in params (see re
 NON_MODEL_KEYS = (CAM_INCREMENTS, HAND_CONFIDENCE)
 
 LBFGS_HISTORY = 20
+ArrayOrTensor = TypeVar("ArrayOrTensor", np.ndarray, torch.Tensor)
 MIN_WINDOW_FRAMES = 16  # shorter windows leave the temporal terms too little context
 # Model rows of BODY_LANDMARKS -> the observers' BODY_KEYPOINTS columns.
 _BODY_OBS = tuple(BODY_KEYPOINTS.index(name) for name in BODY_LANDMARKS)
@@ -278,7 +279,7 @@ def smooth_root(init: dict[str, torch.Tensor], sigma_frames: float) -> dict[str,
     return out
 
 
-def second_difference(x: torch.Tensor) -> torch.Tensor:
+def second_difference(x: ArrayOrTensor) -> ArrayOrTensor:
     """(T−2, ...) P_{t+1} − 2 P_t + P_{t−1} along the first axis."""
     return x[2:] - 2.0 * x[1:-1] + x[:-2]
 
@@ -339,6 +340,8 @@ def _torch_threads(n: int) -> Iterator[None]:
 
 class Unified(Reconstructor):
     """Joint optimisation of arms, hands and camera increments (module docstring)."""
+
+    weights: UnifiedWeights
 
     def __init__(
         self,

@@ -243,7 +243,11 @@ def landmark_terms(
     s = settings
     scalars = [float(v) for v in s[:10]]  # one compiled specialisation: floats, not ints
     switches = (int(s.robust), int(s.hand_points), bool(s.local_term), bool(s.hand_temporal))
-    value = _terms(body, hands, cam, *evidence, *scalars, *switches, _MCP, g_body, g_hands, g_cam)
+    # One tuple: mypy cannot match splatted lists against the kernel's parameters.
+    args: tuple[Any, ...] = (
+        body, hands, cam, *evidence, *scalars, *switches, _MCP, g_body, g_hands, g_cam,
+    )  # fmt: skip
+    value = _terms(*args)
     return float(value), g_body, g_hands, g_cam
 
 
