@@ -459,7 +459,9 @@ class FrameObjective:
 
     def _compiled(self, ft: FrameTargets) -> tuple[BatchObjective, RowTargets]:
         """The compiled objective (built on first use) and ``ft`` as its one-row targets,
-        converted once per FrameTargets object (a frame's solve reuses a few of them)."""
+        converted once per FrameTargets object (a frame's solve reuses a few of them). A
+        FrameTargets is treated as immutable: make a new one (``ft._replace``) to change
+        targets, as the solvers do, rather than writing into its arrays."""
         # Imported here: batch_objective builds on this module.
         from retarget_framework.batch_objective import BatchObjective, RowTargets
 
