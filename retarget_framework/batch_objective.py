@@ -276,8 +276,10 @@ class RowTargets(NamedTuple):
         wrist, has_w = term(wrist_position, (N, N_HANDS, 3))
         elbow, has_e = term(elbow_position, (N, N_HANDS, 3))
         rel, has_r = term(relation, (N, 2))
-        palm_w = np.ones((N, N_HANDS)) if palm_weight is None else np.asarray(palm_weight)
-        bil = np.zeros(N) if bilateral_weight is None else np.asarray(bilateral_weight)
+        palm_w = (
+            np.ones((N, N_HANDS)) if palm_weight is None else np.asarray(palm_weight, np.float64)
+        )
+        bil = np.zeros(N) if bilateral_weight is None else np.asarray(bilateral_weight, np.float64)
         bil = np.where(has_r & (bil > 0.0) & active.all(axis=1), bil, 0.0)
         return cls(
             upper_arm=upper,

@@ -274,9 +274,10 @@ class FrameObjective:
         self._eye_A = np.eye(robot.arm_dof)  # regularization Jacobian: columns masked by free
         A = robot.arm_dof
         self._batch: BatchObjective | None = None  # compiled, cost only (``stage_cost``)
-        self._row_targets: list[tuple[FrameTargets, RowTargets]] = []
+        self._row_targets: list[tuple[FrameTargets, RowTargets, bool]] = []
         self._row_zero = np.zeros(1, dtype=np.int64)
         self._all_columns = np.arange(A, dtype=np.int64)
+        self._no_columns, self._no_free = np.zeros(0, dtype=np.int64), np.zeros((1, 0))
         self._arm_buffers = (
             np.zeros(ARM_ROW_TARGETS),  # targets of one side's arm terms
             np.zeros(6),  # their weights (0 = off)
@@ -425,8 +426,7 @@ class FrameObjective:
     # -- cost only, compiled ---------------------------------------------------------------
     def cost(self, q_arms: FloatArray, ft: FrameTargets, terms: Iterable[str] = ALL_TERMS) -> float:
         """Full-objective value (no regularization) — the residual every solver reports."""
-        A = self.robot.arm_dof
-        return self.stage_cost(q_arms, ft, terms, np.zeros(A, dtype=bool), q_arms)
+        return self._compiled_cost(q_arms, ft, terms, None, None)
 
     def stage_cost(
         self,
@@ -440,36 +440,61 @@ class FrameObjective:
 
         Computed by the compiled row kernel of :mod:`retarget_framework.batch_objective`
         (the same terms, on the robot's chains instead of Pinocchio: equal to rounding,
-        ~10x faster): the per-frame solvers evaluate it ~70 times per frame, for step
+        ~4x faster): the per-frame solvers evaluate it ~70 times per frame, for step
         acceptance and candidate ranking.
         """
-        batch, rt = self._compiled(ft)
+        return self._compiled_cost(q_arms, ft, terms, free, anchor)
+
+    def _compiled_cost(
+        self,
+        q_arms: FloatArray,
+        ft: FrameTargets,
+        terms: Iterable[str],
+        free: np.ndarray | None,
+        anchor: FloatArray | None,
+    ) -> float:
+        """``free`` None: no regularization at all (no joint columns, so a non-finite
+        joint no term uses stays out of the sum, as in ``evaluate(regularize=False)``)."""
+        batch, rt, nan_palm = self._compiled(ft)
+        terms = tuple(terms)
+        if nan_palm and "palm" in terms:
+            return math.nan  # evaluate adds an active arm's palm rows with a NaN weight
         A = self.robot.arm_dof
+        if free is None:
+            cols, free_rows = self._no_columns, self._no_free
+        else:
+            cols, free_rows = self._all_columns, np.asarray(free, dtype=np.float64).reshape(1, A)
         cost, _, _ = batch.normal_equations(
             np.asarray(q_arms, dtype=np.float64).reshape(1, A),
             rt,
             self._row_zero,
-            tuple(terms),
-            self._all_columns,
-            np.asarray(free, dtype=np.float64).reshape(1, A),
+            terms,
+            cols,
+            free_rows,
             jacobians=False,
-            anchor=np.asarray(anchor, dtype=np.float64),
+            anchor=None if anchor is None else np.asarray(anchor, dtype=np.float64),
         )
         return float(cost[0])
 
-    def _compiled(self, ft: FrameTargets) -> tuple[BatchObjective, RowTargets]:
-        """The compiled objective (built on first use) and ``ft`` as its one-row targets,
-        converted once per FrameTargets object (a frame's solve reuses a few of them). A
-        FrameTargets is treated as immutable: make a new one (``ft._replace``) to change
-        targets, as the solvers do, rather than writing into its arrays."""
+    def _compiled(self, ft: FrameTargets) -> tuple[BatchObjective, RowTargets, bool]:
+        """The compiled objective (built on first use), ``ft`` as its one-row targets, and
+        whether an active arm has a NaN palm weight; converted once per FrameTargets
+        object (a frame's solve reuses a few of them). A FrameTargets is treated as
+        immutable: make a new one (``ft._replace``) to change targets, as the solvers do,
+        rather than writing into its arrays."""
         # Imported here: batch_objective builds on this module.
         from retarget_framework.batch_objective import BatchObjective, RowTargets
 
         if self._batch is None:
             self._batch = BatchObjective(self.robot, self.weights)
-        for known, rt in self._row_targets:
+        for known, rt, nan_palm in self._row_targets:
             if known is ft:
-                return self._batch, rt
+                return self._batch, rt, nan_palm
+        rt = RowTargets.from_frame(ft, self.weights)
+        nan_palm = bool(np.any(np.asarray(ft.active, dtype=bool) & np.isnan(ft.palm_weight)))
+        # Holding ``ft`` keeps its identity unique while it is cached.
+        self._row_targets = [(ft, rt, nan_palm), *self._row_targets[: ROW_TARGET_CACHE - 1]]
+        return self._batch, rt, nan_palm
         rt = RowTargets.from_frame(ft, self.weights)
         # Holding ``ft`` keeps its identity unique while it is cached.
         self._row_targets = [(ft, rt), *self._row_targets[: ROW_TARGET_CACHE - 1]]

@@ -454,11 +454,11 @@ class RigConfig:
     Attributes:
         dtype: torch dtype of forward and fit, ``float64`` or ``float32``.
         fit_iterations: LBFGS iterations polishing the closed-form fit.
-        fit_chunk_frames: the polish solves the frames it refines in groups of at most
-            this many, one LBFGS each: a frame's result then does not depend on the
-            sequence's length (a fixed iteration budget spread over one problem of every
-            frame refines each frame less the longer the sequence), and time and memory
-            (LBFGS keeps 100 steps of every variable) grow linearly with it.
+        fit_chunk_frames: the polish solves the frames it refines in consecutive groups of
+            at most this many, one LBFGS each: a frame's result depends on its group only,
+            not on the sequence's length (a fixed iteration budget spread over one problem
+            of every frame refines each frame less the longer the sequence), and time and
+            memory (LBFGS keeps 100 steps of every variable) grow linearly with it.
     """
 
     _target_: str = "retarget_plugins.human.rig.RigHumanModel"
@@ -496,7 +496,12 @@ class RigHumanModel(HumanModel):
             raise ConfigError(f"human.dtype={dtype!r} is not one of {sorted(_DTYPES)}")
         if fit_iterations < 0:
             raise ConfigError(f"human.fit_iterations must be >= 0, got {fit_iterations}")
-        if int(fit_chunk_frames) != fit_chunk_frames or fit_chunk_frames < 1:
+        if (
+            isinstance(fit_chunk_frames, bool)
+            or not isinstance(fit_chunk_frames, int | float)
+            or int(fit_chunk_frames) != fit_chunk_frames
+            or fit_chunk_frames < 1
+        ):
             raise ConfigError(
                 f"human.fit_chunk_frames must be an integer >= 1, got {fit_chunk_frames}"
             )

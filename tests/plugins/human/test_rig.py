@@ -208,8 +208,9 @@ def test_fit_of_a_frame_depends_on_its_chunk_only(rng) -> None:
         # (batched closed-form arithmetic rounds differently by batch size)
         torch.testing.assert_close(chunked[key][:half], alone[key], rtol=0, atol=1e-9)
         assert not torch.allclose(joint[key][:half], alone[key], rtol=0, atol=1e-6)
-    with pytest.raises(ConfigError, match="fit_chunk_frames must be an integer >= 1"):
-        RigHumanModel(fit_chunk_frames=0)
+    for bad in (0, 2.5, True, "64"):
+        with pytest.raises(ConfigError, match="fit_chunk_frames must be an integer >= 1"):
+            RigHumanModel(fit_chunk_frames=bad)  # type: ignore[arg-type]
 
 
 def test_fit_without_hands_and_with_invalid_frames(model: RigHumanModel, rng) -> None:

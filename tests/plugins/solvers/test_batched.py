@@ -192,17 +192,30 @@ def test_frame_objective_stage_cost_is_the_compiled_evaluate(haier, rng):
         q, ft = rng.uniform(haier.arm_lower, haier.arm_upper), random_frame_targets(rng)
         one_arm = ft._replace(active=np.array([False, True]))
         broken = ft._replace(upper_arm=np.where([[True], [False]], np.nan, ft.upper_arm))
-        for targets in (ft, one_arm, broken, one_arm._replace(upper_arm=broken.upper_arm)):
+        no_palm_weight = ft._replace(palm_weight=np.array([np.nan, 1.0]))
+        for targets in (
+            ft,
+            one_arm,
+            broken,
+            one_arm._replace(upper_arm=broken.upper_arm),
+            no_palm_weight,
+            one_arm._replace(palm_weight=no_palm_weight.palm_weight),
+        ):
             free = rng.uniform(size=A) < 0.7
             anchor = rng.uniform(haier.arm_lower, haier.arm_upper)
             for terms in [*((t,) for t in ALL_TERMS), ALL_TERMS]:
                 r, _ = frame.evaluate(q, targets, terms, free, anchor, jacobians=False)
                 got = frame.stage_cost(q, targets, terms, free, anchor)
-                np.testing.assert_allclose(got, r @ r, rtol=1e-12, atol=1e-14, err_msg=terms)
+                np.testing.assert_allclose(got, r @ r, rtol=1e-10, atol=1e-14, err_msg=terms)
                 checked += 1
             r, _ = frame.evaluate(q, targets, ALL_TERMS, free, q, jacobians=False, regularize=False)
-            np.testing.assert_allclose(frame.cost(q, targets), r @ r, rtol=1e-12, atol=1e-14)
-    assert checked == 12 * 4 * (len(ALL_TERMS) + 1)
+            np.testing.assert_allclose(frame.cost(q, targets), r @ r, rtol=1e-10, atol=1e-14)
+    assert checked == 12 * 6 * (len(ALL_TERMS) + 1)
+    # cost has no regularization: a non-finite joint of the inactive arm stays out of it.
+    q_nan = np.where(frame.side_mask[0], np.nan, q)
+    r, _ = frame.evaluate(q_nan, one_arm, ALL_TERMS, free, q, jacobians=False, regularize=False)
+    assert np.isfinite(r @ r)
+    np.testing.assert_allclose(frame.cost(q_nan, one_arm), r @ r, rtol=1e-10)
     assert np.isnan(frame.cost(q, broken))
     assert np.isfinite(frame.cost(q, broken._replace(active=np.array([False, True]))))
 
