@@ -141,29 +141,34 @@ def peak_memory(pipe: Any, settings: dict) -> dict[str, int]:
     return dict(clock.peak_bytes)
 
 
+def _pass_figures(clocks: list[tuple[StageClock, int]]) -> dict:
+    """Per-stage medians of wall and CPU seconds over passes, as every workload reports them."""
+    frames = clocks[0][1]
+    stages = {}
+    for stage in STAGES:
+        wall = [c.seconds[stage] for c, _ in clocks]
+        cpu = [c.cpu_seconds[stage] for c, _ in clocks]
+        median = float(np.median(wall))
+        stages[stage] = {
+            "median_s": median,
+            "iqr_s": float(np.subtract(*np.percentile(wall, [75, 25]))),
+            "frames_per_s": frames / median if median > 0 else None,
+            "cpu_median_s": float(np.median(cpu)),
+            "passes_s": wall,
+        }
+    return {"frames": frames, "passes": len(clocks), "stages": stages}
+
+
 def measure(overrides: list[str], warmup: int, repeats: int) -> dict:
     pipe, settings = build(overrides)
     for _ in range(warmup):
         run_once(pipe, settings)
-    runs, cpu_runs = [], []
-    frames = 0
     cpu_start = time.process_time()
-    for _ in range(repeats):
-        clock, frames = run_once(pipe, settings)
-        runs.append(clock.seconds)
-        cpu_runs.append(clock.cpu_seconds)
+    clocks = [run_once(pipe, settings) for _ in range(repeats)]
     cpu = time.process_time() - cpu_start
-    stages = {}
-    for stage in STAGES:
-        seconds = np.array([r[stage] for r in runs])
-        median = float(np.median(seconds))
-        q1, q3 = (float(x) for x in np.percentile(seconds, [25, 75]))
-        stages[stage] = {
-            "median_s": median,
-            "iqr_s": q3 - q1,
-            "frames_per_s": frames / median if median > 0 else float("inf"),
-            "cpu_median_s": float(np.median([r[stage] for r in cpu_runs])),
-        }
+    figures = _pass_figures(clocks)
+    frames, stages = figures["frames"], figures["stages"]
+    runs = [clock.seconds for clock, _ in clocks]
     retarget = np.array([sum(r[s] for s in RETARGETING) for r in runs])
     after = np.array([sum(r[s] for s in AFTER_PERCEPTION) for r in runs])
     result: dict[str, Any] = {
@@ -254,24 +259,6 @@ def demo_workload(args: argparse.Namespace) -> dict:
             )
     out["skipped"] += out["options"].pop("skipped", [])
     return out
-
-
-def _pass_figures(clocks: list[tuple[StageClock, int]]) -> dict:
-    """Per-stage medians of wall and CPU seconds over passes, as ``measure`` reports them."""
-    frames = clocks[0][1]
-    stages = {}
-    for stage in STAGES:
-        wall = [c.seconds[stage] for c, _ in clocks]
-        cpu = [c.cpu_seconds[stage] for c, _ in clocks]
-        median = float(np.median(wall))
-        stages[stage] = {
-            "median_s": median,
-            "iqr_s": float(np.subtract(*np.percentile(wall, [75, 25]))),
-            "frames_per_s": frames / median if median > 0 else None,
-            "cpu_median_s": float(np.median(cpu)),
-            "passes_s": wall,
-        }
-    return {"frames": frames, "passes": len(clocks), "stages": stages}
 
 
 def scaling_workload(args: argparse.Namespace) -> dict:

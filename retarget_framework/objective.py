@@ -495,7 +495,3 @@ class FrameObjective:
         # Holding ``ft`` keeps its identity unique while it is cached.
         self._row_targets = [(ft, rt, nan_palm), *self._row_targets[: ROW_TARGET_CACHE - 1]]
         return self._batch, rt, nan_palm
-        rt = RowTargets.from_frame(ft, self.weights)
-        # Holding ``ft`` keeps its identity unique while it is cached.
-        self._row_targets = [(ft, rt), *self._row_targets[: ROW_TARGET_CACHE - 1]]
-        return self._batch, rt

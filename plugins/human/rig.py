@@ -985,60 +985,68 @@ class _Fitter:
         hands_obs, R, t = f64(hand_obs), f64(R_root), f64(t_root)
         ok, mask = f64(frame_ok), f64(hand_mask)
 
+        def observed(sel: np.ndarray) -> tuple[np.ndarray, ...]:
+            """The frames ``sel`` of the observations, gathered once per problem."""
+            return R[sel], t[sel], body_obs[sel], hands_obs[sel], ok[sel, None], mask[sel, :, None]
+
         def frame_errors(
-            a: np.ndarray, d: np.ndarray, sel: np.ndarray, gradient: bool = False
+            a: np.ndarray, d: np.ndarray, obs: tuple[np.ndarray, ...], gradient: bool = False
         ) -> tuple[np.ndarray, np.ndarray | None]:
-            """(n,) squared error [mm²] summed over each selected frame's landmarks and,
-            if asked, the gradient of their mean w.r.t. (a, d) flattened."""
+            """(n,) squared error [mm²] summed over each frame's landmarks (``obs`` from
+            :func:`observed`) and, if asked, the gradient of their mean w.r.t. (a, d)
+            flattened."""
+            R_sel, t_sel, body_sel, hands_sel, w_body, w_hand = obs
             q, dq = soft_limits(a, *arm_limits)
             dofs, ddofs = soft_limits(d, *dof_limits)
-            body, hands, tape = kinematics.landmarks(q, dofs, R[sel], t[sel])
-            w_body, w_hand = ok[sel, None], mask[sel, :, None]
-            r_body, r_hand = body[:, 1:] - body_obs[sel], hands - hands_obs[sel]
+            body, hands, tape = kinematics.landmarks(q, dofs, R_sel, t_sel)
+            r_body, r_hand = body[:, 1:] - body_sel, hands - hands_sel
             errors = 1e6 * (
                 ((r_body**2).sum(-1) * w_body).sum(-1) + ((r_hand**2).sum(-1) * w_hand).sum((1, 2))
             )
             if not gradient:
                 return errors, None
-            n = sel.size
+            n = a.shape[0]
             g_body = np.zeros_like(body)
             g_body[:, 1:] = 2e6 / n * r_body * w_body[..., None]
             g_hands = 2e6 / n * r_hand * w_hand[..., None]
-            g_q, g_d, _, _ = kinematics.landmarks_vjp(tape, R[sel], g_body, g_hands)
+            g_q, g_d, _, _ = kinematics.landmarks_vjp(tape, R_sel, g_body, g_hands)
             return errors, np.concatenate([(g_q * dq).ravel(), (g_d * ddofs).ravel()])
 
         a_all, d_all = f64(arms), f64(dofs_raw)
-        everything = np.arange(a_all.shape[0])
-        worst, _ = frame_errors(a_all, d_all, everything)
-        sel = everything[worst > (1e3 * POLISH_TOLERANCE) ** 2]
+        worst, _ = frame_errors(a_all, d_all, observed(np.arange(a_all.shape[0])))
+        sel = np.flatnonzero(worst > (1e3 * POLISH_TOLERANCE) ** 2)
         if self.model.fit_iterations == 0 or sel.size == 0:
             return arms, dofs_raw
         x_arms, x_dofs = a_all[sel], d_all[sel]
         chunk = self.model.fit_chunk_frames
         for start in range(0, sel.size, chunk):
-            part = sel[start : start + chunk]
-            n_arms = a_all[part].size
+            rows = slice(start, min(start + chunk, sel.size))
+            obs = observed(sel[rows])
+            a_shape, d_shape = x_arms[rows].shape, x_dofs[rows].shape
+            n_arms = x_arms[rows].size
 
             def objective(
-                x: np.ndarray, part: np.ndarray = part, n_arms: int = n_arms
+                x: np.ndarray,
+                obs: tuple[np.ndarray, ...] = obs,
+                shapes: tuple[tuple[int, ...], ...] = (a_shape, d_shape),
+                n_arms: int = n_arms,
             ) -> tuple[float, np.ndarray]:
-                a = x[:n_arms].reshape(a_all[part].shape)
-                errors, grad = frame_errors(a, x[n_arms:].reshape(d_all[part].shape), part, True)
+                a, d = x[:n_arms].reshape(shapes[0]), x[n_arms:].reshape(shapes[1])
+                errors, grad = frame_errors(a, d, obs, True)
                 assert grad is not None
                 return float(errors.mean()), grad
 
             # torch.optim.LBFGS's defaults (history 100, max_eval = 1.25 max_iter), on numpy.
             result = lbfgs.minimize(
                 objective,
-                np.concatenate([a_all[part].ravel(), d_all[part].ravel()]),
+                np.concatenate([x_arms[rows].ravel(), x_dofs[rows].ravel()]),
                 max_iter=self.model.fit_iterations,
                 tolerance_grad=1e-9,
                 tolerance_change=1e-12,
             )
-            rows = slice(start, start + part.size)
-            x_arms[rows] = result.x[:n_arms].reshape(a_all[part].shape)
-            x_dofs[rows] = result.x[n_arms:].reshape(d_all[part].shape)
-        better = frame_errors(x_arms, x_dofs, sel)[0] < worst[sel]
+            x_arms[rows] = result.x[:n_arms].reshape(a_shape)
+            x_dofs[rows] = result.x[n_arms:].reshape(d_shape)
+        better = frame_errors(x_arms, x_dofs, observed(sel))[0] < worst[sel]
         arms, dofs_raw = arms.clone(), dofs_raw.clone()
         keep = torch.as_tensor(sel[better])
         arms[keep] = torch.as_tensor(x_arms[better], dtype=arms.dtype)

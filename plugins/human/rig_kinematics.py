@@ -636,8 +636,10 @@ class JointAngles:
         d = np.empty((arms.shape[0], 2, N_HAND_DOFS))
         dd = np.empty_like(d)
         # One tuple: mypy cannot match splatted tuples against the kernel's parameters.
-        args: tuple[Any, ...] = (arms, blocks, *self._limits, *self._layout, self._eps)
-        _joint_angles(*(*args, q, d, dq, dd))
+        args: tuple[Any, ...] = (
+            arms, blocks, *self._limits, *self._layout, self._eps, q, d, dq, dd,
+        )  # fmt: skip
+        _joint_angles(*args)
         return q, d, (blocks, dq, dd)
 
     def vjp(self, tape: tuple, g_q: np.ndarray, g_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -645,8 +647,10 @@ class JointAngles:
         g_arms = np.empty_like(dq)
         g_blocks = np.empty_like(blocks)
         g_q, g_d = (np.ascontiguousarray(g, dtype=np.float64) for g in (g_q, g_d))
-        args: tuple[Any, ...] = (g_q, g_d, blocks, dq, dd, *self._layout, self._eps)
-        _joint_angles_vjp(*(*args, g_arms, g_blocks))  # one tuple, as in forward
+        args: tuple[Any, ...] = (
+            g_q, g_d, blocks, dq, dd, *self._layout, self._eps, g_arms, g_blocks,
+        )  # fmt: skip
+        _joint_angles_vjp(*args)  # one tuple, as in forward
         return g_arms, g_blocks
 
 
