@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from retarget_framework.errors import ConfigError, RetargetError, choices
+from retarget_framework.pipes import quiet_on_closed_stdout
 from retarget_framework.threads import no_blas_thread_pool
 
 log = logging.getLogger("retarget")
@@ -190,6 +191,7 @@ def default_gl_backend() -> None:
     os.environ["MUJOCO_GL"] = "osmesa" if ctypes.util.find_library("OSMesa") else "egl"
 
 
+@quiet_on_closed_stdout
 def main() -> None:
     """Entry point of ``retarget``."""
     default_gl_backend()
@@ -211,6 +213,7 @@ def main() -> None:
     app()
 
 
+@quiet_on_closed_stdout
 def plugins_main(argv: list[str] | None = None) -> None:
     """Entry point of ``retarget-plugins``: list every installed plugin option, or
     ``retarget-plugins check <robot>``: check a robot plugin (exit 1 naming each problem)."""

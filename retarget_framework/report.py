@@ -37,6 +37,7 @@ import numpy as np
 
 from retarget_framework.errors import InputError, RetargetError, choices
 from retarget_framework.io import atomic_write_bytes, atomic_write_text
+from retarget_framework.pipes import quiet_on_closed_stdout
 
 DEFAULT_RESAMPLES = 20_000  # the paper's bootstrap size
 DEFAULT_SEED = 0
@@ -978,6 +979,7 @@ def write_report(
     return written
 
 
+@quiet_on_closed_stdout
 def main(argv: list[str] | None = None) -> None:
     """Entry point of ``retarget-report``."""
     parser = argparse.ArgumentParser(
