@@ -169,6 +169,9 @@ class HumanMotion:
     valid: BoolArray  # (T,) frame carries a trustworthy body estimate
     hand_valid: BoolArray  # (T, H) hand seen (or repaired) in this frame
     neck: FloatArray | None = None  # (T, 3)
+    # (T, H, 3) hip joint centres where seen, NaN where not (cropped); None = no source
+    # observes hips. They give the torso frame its spine (geometry.person_torso_frames).
+    hips: FloatArray | None = None
     params: Mapping[str, FloatArray] = field(default_factory=dict)  # human-model params (T, ...)
     notes: tuple[str, ...] = ()
 
@@ -185,6 +188,7 @@ class HumanMotion:
         _check("hands", self.hands, (T, N_HANDS, N_HAND_LANDMARKS, 3), owner=owner)
         _check("hand_valid", self.hand_valid, (T, N_HANDS), owner=owner)
         _check_optional("neck", self.neck, (T, 3), owner=owner)
+        _check_optional("hips", self.hips, (T, N_HANDS, 3), owner=owner)
         for name in ("shoulders", "elbows", "wrists", "hands"):
             if not np.all(np.isfinite(getattr(self, name))):
                 raise InputError(

@@ -86,6 +86,7 @@ class Framewise(Reconstructor):
             neck_filled, _ = bridge_gaps(body[:, _KP["neck"]])
             neck = neck_filled
         return HumanMotion(
+            hips=observed_hips(obs),
             sequence=obs.sequence,
             fps=obs.fps,
             shoulders=shoulders,
@@ -97,6 +98,25 @@ class Framewise(Reconstructor):
             neck=neck,
             notes=tuple(notes),
         )
+
+
+def observed_hips(obs: Observations, shift_camera: np.ndarray | None = None) -> np.ndarray | None:
+    """(T, 2, 3) frame-wise 3D hips [m, camera] (NaN where unseen or the frame is invalid),
+    moved by a per-frame ``shift_camera`` (T, 3) [m]; None when no source gives them.
+
+    Hips are not part of the human models' landmarks (the root is not optimised): the
+    reconstruction carries the frame-wise estimate, moved with the body's camera
+    translation, so targets can build the person's torso frame from it.
+    """
+    if obs.init_body_3d is None:
+        return None
+    hips = obs.init_body_3d[:, [_KP["left_hip"], _KP["right_hip"]]].astype(np.float64)
+    if not np.isfinite(hips).any():
+        return None
+    if shift_camera is not None:
+        hips = hips + shift_camera[:, None]
+    hips[~obs.valid] = np.nan
+    return hips
 
 
 RELAXED_ARM_BODY = np.array(

@@ -75,6 +75,7 @@ from retarget_framework.types import (
     HumanMotion,
     Observations,
 )
+from retarget_plugins.stages.reconstruction import observed_hips
 from retarget_plugins.stages.unified_terms import (
     MIN_DEPTH_M,
     PALM_SCALE_EPS_M,
@@ -734,6 +735,7 @@ def motion_from_landmarks(
     if obs.init_hand_3d is not None:
         seen = seen | np.all(np.isfinite(obs.init_hand_3d), axis=(2, 3))
     return HumanMotion(
+        hips=observed_hips(obs, cam.detach().cpu().numpy().astype(np.float64)),
         sequence=obs.sequence,
         fps=obs.fps,
         shoulders=pair("shoulder"),

@@ -248,6 +248,7 @@ class DemoObserver(Observer):
             valid=np.ones(T, dtype=bool),
             hand_valid=np.ones((T, N_HANDS), dtype=bool),
             neck=body_to_camera(pose.neck),
+            hips=body_to_camera(pose.hips),
         )
         onset: int | None = None
         obj: FloatArray | None = None
