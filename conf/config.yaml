@@ -12,14 +12,16 @@ defaults:
   - filter: gaussian
   - resample: none
   - validator: mujoco_playback
+  # The trajectory first (a later sink that fails cannot lose it); the plots, recording
+  # and video before the report, which embeds and links them; metrics.json and report.md
+  # last, so their timing.sinks_s covers every other sink and both show the same value.
   - sink@sinks.trajectory: trajectory
-  - sink@sinks.metrics: metrics
-  # plots, recording and video before the report, which embeds and links them
   - sink@sinks.plots: plots
   - sink@sinks.rerun: rerun
   - sink@sinks.video: video
-  - sink@sinks.report: report
   - sink@sinks.frame_errors: frame_errors
+  - sink@sinks.metrics: metrics
+  - sink@sinks.report: report
   - _self_
 
 seed: 0

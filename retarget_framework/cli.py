@@ -136,7 +136,6 @@ def _instantiate_all(cfg: Any) -> tuple[Any, dict[str, Any]]:
         sinks=sinks,
         validators=validators,
         clearance=build(cfg.clearance, "clearance") if cfg.get("clearance") is not None else None,
-        calibration_frame=int(cfg.targets.get("calibration_frame", 0)),
     )
     container = OmegaConf.to_container(cfg, resolve=True)
     assert isinstance(container, dict)

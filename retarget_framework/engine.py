@@ -26,7 +26,7 @@ import numpy as np
 
 from retarget_framework.errors import ConfigError, InputError, RetargetError
 from retarget_framework.io import atomic_write_text, safe_child, unique_run_dir
-from retarget_framework.metrics import retarget_errors, retarget_metrics
+from retarget_framework.metrics import retarget_errors, retarget_metrics, truth_retarget_metrics
 from retarget_framework.metrics_hands import hand_metrics
 from retarget_framework.metrics_reconstruction import reconstruction_metrics, truth_metrics
 from retarget_framework.metrics_task import task_metrics
@@ -50,6 +50,7 @@ from retarget_framework.stages import (
     TargetExtractor,
     Validator,
 )
+from retarget_framework.temporal import frame_ranges
 from retarget_framework.threads import single_threaded
 from retarget_framework.types import (
     HandCommands,
@@ -89,7 +90,6 @@ class Pipeline:
     resample: Filter
     sinks: dict[str, Sink]
     validators: list[Validator] = field(default_factory=list)
-    calibration_frame: int = 0
     clearance: ClearanceAdjuster | None = None
 
     def describe(self) -> dict[str, str]:
@@ -150,17 +150,6 @@ def _trajectory(
     )
 
 
-def frame_ranges(mask: np.ndarray) -> str:
-    """``"3-5, 9"`` for a (T,) mask true on frames 3, 4, 5 and 9 (first..last, inclusive)."""
-    idx = np.flatnonzero(mask)
-    if idx.size == 0:
-        return "none"
-    breaks = np.flatnonzero(np.diff(idx) > 1)
-    starts = np.concatenate([idx[:1], idx[breaks + 1]])
-    stops = np.concatenate([idx[breaks], idx[-1:]])
-    return ", ".join(str(a) if a == b else f"{a}-{b}" for a, b in zip(starts, stops, strict=True))
-
-
 def run_sequence(
     pipe: Pipeline, observations: Observations, clock: _Clock, out_dir: Path, settings: dict
 ) -> dict[str, Any]:
@@ -211,12 +200,14 @@ def _run_sequence(
         final = pipe.resample.apply(conditioned, robot)
     metrics: dict[str, Any] = {"sequence": seq, "frames": observations.frames}
     nan_reasons: dict[str, str] = {}
-    errors = retarget_errors(
-        motion, conditioned.q[:, : robot.arm_dof], robot, targets.active, pipe.calibration_frame
-    )
-    m, reasons = retarget_metrics(errors, targets.active, motion.valid)
-    metrics.update(m)
-    nan_reasons.update(reasons)
+    q_arms = conditioned.q[:, : robot.arm_dof]
+    errors = retarget_errors(motion, q_arms, robot, targets)
+    for m, reasons in (
+        retarget_metrics(errors, targets.active, motion.valid),
+        truth_retarget_metrics(observations.truth, motion, q_arms, robot, targets),
+    ):
+        metrics.update(m)
+        nan_reasons.update(reasons)
     m, reasons = task_metrics(
         observations.truth, conditioned.q[:, : robot.arm_dof], robot, conditioned.fps
     )
@@ -287,19 +278,23 @@ def _run_sequence(
     )
     context = RunContext(sequence_dir=seq_dir, stages=pipe.describe(), settings=settings)
     sinks_start = time.perf_counter()
+    published = False
     with clock.stage("sinks"):
         # Sinks run in configuration order (the trajectory first), so a failing later sink
-        # cannot lose the trajectory.
+        # cannot lose the trajectory. timing.sinks_s is the time of the sinks before the
+        # first one that publishes the metrics, the same in every file that shows them.
         for name, sink in pipe.sinks.items():
-            # metrics.json holds the time of the sinks that ran before it.
-            metrics["timing.sinks_s"] = clock.seconds["sinks"] + (time.perf_counter() - sinks_start)
+            if not published:
+                metrics["timing.sinks_s"] = time.perf_counter() - sinks_start
+                published = sink.publishes_metrics
             try:
                 sink.write(result, context)
             except RetargetError:
                 raise
             except Exception as exc:
                 raise RetargetError(f"sink {name!r} failed on sequence {seq!r}: {exc}") from exc
-    metrics["timing.sinks_s"] = clock.seconds["sinks"]
+    if not published:
+        metrics["timing.sinks_s"] = clock.seconds["sinks"]
     return metrics
 
 

@@ -36,11 +36,6 @@ def camera_to_robot(v_camera: FloatArray) -> FloatArray:
     return np.asarray(v_camera) @ R_CAMERA_TO_ROBOT.T
 
 
-def rotation_camera_to_robot(R_camera: FloatArray) -> FloatArray:
-    """Express (..., 3, 3) frames (columns = axes in camera coordinates) in robot axes."""
-    return R_CAMERA_TO_ROBOT @ R_camera
-
-
 class ArmGeometry(NamedTuple):
     """Eq. (5)-(6) quantities; every array (..., H, ...) in robot-aligned axes."""
 
@@ -233,18 +228,3 @@ def raised_arms(forearm_robot: FloatArray, threshold_deg: float) -> np.ndarray:
     )
     return np.asarray(deviation > threshold_deg, dtype=bool)
 
-
-def palm_targets(
-    hands_camera: FloatArray, robot_palm_reference: FloatArray, calibration_frame: int | None
-) -> FloatArray:
-    """Palm target rotations (T, H, 3, 3) in the robot base.
-
-    With a calibration frame t0, eq. (11): R* = R_robot(t0) · R_human(t0)ᵀ · R_human(t),
-    with R_robot(t0) the robot palm at its reference configuration (the person is in the
-    matching relaxed posture at t0). Without one, the human palm frame is used as is.
-    """
-    human = rotation_camera_to_robot(palm_frames(hands_camera))  # (T, H, 3, 3)
-    if calibration_frame is None:
-        return human
-    calib = robot_palm_reference[None] @ np.swapaxes(human[calibration_frame][None], -1, -2)
-    return calib @ human

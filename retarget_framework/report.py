@@ -103,6 +103,16 @@ METRIC_LABELS = {
     "reconstruction.local_3d_mean": "Local 3-D residual",
     "reconstruction.accel_mm_mean": "2nd-order displacement (mm/frame²)",
     "reconstruction.roundtrip_outliers_after": "Round-trip outliers",
+    **{
+        f"{prefix}.{stem}_deg_mean": f"{label} vs truth, {frame} (°)"
+        for prefix, frame in (("truth", "torso frame"), ("truth.camera", "camera axes"))
+        for stem, label in (
+            ("upper_arm", "Upper arm"),
+            ("forearm", "Forearm"),
+            ("elbow_bend_dir", "Elbow bending direction"),
+            ("palm", "Palm"),
+        )
+    },
     **{key: label for label, key in TEMPORAL_METRICS},
 }
 
@@ -126,6 +136,21 @@ KNOWN_COMPARISONS: tuple[KnownComparison, ...] = (
         "absolute_position",
         "relative_geometry",
         ("retarget.forearm_deg_mean", "retarget.palm_deg_mean"),
+        "II",
+    ),
+    KnownComparison(
+        "Torso frame",
+        "targets.frame",
+        "camera",
+        "torso",
+        (
+            "truth.upper_arm_deg_mean",
+            "truth.forearm_deg_mean",
+            "truth.palm_deg_mean",
+            "truth.camera.upper_arm_deg_mean",
+            "truth.camera.forearm_deg_mean",
+            "truth.camera.palm_deg_mean",
+        ),
         "II",
     ),
     KnownComparison(

@@ -25,6 +25,34 @@ ROUNDTRIP_MAX_SPAN = 3
 MIN_DEPTH_M = 0.05  # a hand with a landmark closer to the camera than this is invalid [m]
 
 
+def frame_ranges(mask: np.ndarray) -> str:
+    """``"3-5, 9"`` for a (T,) mask true on frames 3, 4, 5 and 9 (first..last, inclusive)."""
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
+        return "none"
+    breaks = np.flatnonzero(np.diff(idx) > 1)
+    starts = np.concatenate([idx[:1], idx[breaks + 1]])
+    stops = np.concatenate([idx[breaks], idx[-1:]])
+    return ", ".join(str(a) if a == b else f"{a}-{b}" for a, b in zip(starts, stops, strict=True))
+
+
+def gaussian_smooth_valid(values: FloatArray, sigma_frames: float, ok: np.ndarray) -> FloatArray:
+    """(T, ...) values smoothed along time by a Gaussian of ``sigma_frames`` [frames],
+    by normalised convolution: frames where ``ok`` (T,) is false get no weight instead of
+    pulling their neighbours toward zero, and are returned as they are. ``mode="nearest"``
+    at the ends (a held value, no reflection)."""
+    from scipy.ndimage import gaussian_filter1d
+
+    values = np.asarray(values, dtype=np.float64)
+    T = values.shape[0]
+    ok = np.asarray(ok, dtype=bool)
+    flat = values.reshape(T, -1)
+    w = gaussian_filter1d(ok.astype(np.float64), sigma_frames, mode="nearest")
+    num = gaussian_filter1d(np.where(ok[:, None], flat, 0.0), sigma_frames, axis=0, mode="nearest")
+    smooth = np.where(ok[:, None], num / np.maximum(w, 1e-12)[:, None], flat)
+    return smooth.reshape(values.shape)
+
+
 def bridge_gaps(values: FloatArray) -> tuple[FloatArray, list[tuple[int, int]] | None]:
     """Linearly interpolate rows (T, D) holding NaN between finite rows; hold at the ends.
 

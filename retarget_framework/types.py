@@ -220,11 +220,27 @@ class GeometricTargets:
     elbow_position_robot: FloatArray | None = None  # (T, H, 3) [m] in the robot base
     wrist_position_robot: FloatArray | None = None  # (T, H, 3) [m] in the robot base
     palm_weight: FloatArray | None = None  # (T, H) hand-confidence weight in [0, 1]
-    notes: tuple[str, ...] = ()
+    # The frame the targets are in (retarget_framework.frames): "torso" or "camera", and
+    # A(t) (T, 3, 3) taking the person's camera-frame vectors to robot-base vectors. None
+    # = the paper's fixed camera axes (R_CAMERA_TO_ROBOT).
+    frame: str = "camera"
+    camera_to_robot: FloatArray | None = None
+    # C of eq. (11) per side (H, 3, 3), computed even when the extractor does not apply
+    # it (the palm metrics score against it), and the frames it was taken from.
+    palm_calibration_robot: FloatArray | None = None
+    calibration_frames: tuple[tuple[int, ...], tuple[int, ...]] = ((), ())
+    notes: tuple[str, ...] = ()  # warnings
+    info: tuple[str, ...] = ()  # what the report says about the targets (not warnings)
 
     @property
     def frames(self) -> int:
         return int(self.active.shape[0])
+
+    def camera_to_robot_rotations(self) -> FloatArray:
+        """(T, 3, 3) A(t), the paper's constant axes when the extractor gave none."""
+        if self.camera_to_robot is not None:
+            return self.camera_to_robot
+        return np.broadcast_to(R_CAMERA_TO_ROBOT, (self.frames, 3, 3)).copy()
 
     def __post_init__(self) -> None:
         owner = f"GeometricTargets[{self.sequence}]"
@@ -243,6 +259,12 @@ class GeometricTargets:
             _check_optional(name, getattr(self, name), (T, N_HANDS), owner=owner)
         _check_optional("wrist_relation", self.wrist_relation, (T, 2), owner=owner)
         _check_optional("bilateral_weight", self.bilateral_weight, (T,), owner=owner)
+        _check_optional("camera_to_robot", self.camera_to_robot, (T, 3, 3), owner=owner)
+        _check_optional(
+            "palm_calibration_robot", self.palm_calibration_robot, (N_HANDS, 3, 3), owner=owner
+        )
+        if self.frame not in ("torso", "camera"):
+            raise InputError(f"{owner}.frame must be 'torso' or 'camera', got {self.frame!r}")
 
     @property
     def bilateral(self) -> bool:

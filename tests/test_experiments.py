@@ -15,6 +15,7 @@ EXPERIMENTS = {
     "ablation_targets": {"targets": ["absolute_position", "relative_geometry"]},
     "ablation_bilateral": {"targets.bilateral": ["false", "true"]},
     "ablation_palm": {"targets.palm_calibration": ["false", "true"]},
+    "ablation_frame": {"targets.frame": ["camera", "torso"]},
     "ablation_gaussian": {"filter": ["none", "gaussian"]},
     "ablation_reconstruction": {
         "reconstruction": ["framewise", "video_level", "late_fusion", "unified"]

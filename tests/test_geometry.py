@@ -12,7 +12,6 @@ from retarget_framework.geometry import (
     bilateral_relation,
     camera_to_robot,
     palm_frames,
-    palm_targets,
     rotation_angle_deg,
 )
 from retarget_framework.types import R_CAMERA_TO_ROBOT
@@ -79,21 +78,6 @@ def test_palm_frame_is_the_hand_rotation(rng: np.random.Generator) -> None:
         np.testing.assert_allclose(F @ F.T, np.eye(3), atol=1e-12)
         assert np.isclose(np.linalg.det(F), 1.0)
         np.testing.assert_allclose(F[:, 0], R[:, 0], atol=1e-12)  # forward along middle MCP
-
-
-def test_palm_calibration_maps_t0_to_robot_reference() -> None:
-    Rs = Rotation.random(6, random_state=2).as_matrix()
-    hands = np.stack([np.stack([_hand(R), _hand(R)]) for R in Rs])  # (T, H, 21, 3)
-    robot_ref = Rotation.random(2, random_state=3).as_matrix()
-    targets = palm_targets(hands, robot_ref, calibration_frame=2)
-    np.testing.assert_allclose(targets[2], robot_ref, atol=1e-12)
-    # Relative rotations between frames are those of the human palm (eq. 11).
-    human = R_CAMERA_TO_ROBOT @ palm_frames(hands)
-    rel_h = np.swapaxes(human[2], -1, -2) @ human[4]
-    rel_t = np.swapaxes(targets[2], -1, -2) @ targets[4]
-    np.testing.assert_allclose(rel_t, rel_h, atol=1e-12)
-    absolute = palm_targets(hands, robot_ref, calibration_frame=None)
-    np.testing.assert_allclose(absolute, human, atol=1e-12)
 
 
 def test_bilateral_relation_known_values() -> None:

@@ -104,12 +104,12 @@ class LateFusion(Reconstructor):
 
     def reconstruct(self, observations: Observations) -> HumanMotion:
         obs = observations
-        body = Framewise().reconstruct(obs)
         if obs.hand_local_3d is None:
             raise InputError(
                 f"sequence {obs.sequence!r}: reconstruction=late_fusion needs wrist-local 3D "
                 f"hands (a hand tracker), which sources {list(obs.sources)} do not give"
             )
+        body = Framewise(option="late_fusion").reconstruct(obs)
         conf = np.ones((obs.frames, 2)) if obs.hand_local_conf is None else obs.hand_local_conf
         seen = (conf > 0) & np.all(np.isfinite(obs.hand_local_3d), axis=(2, 3)) & obs.valid[:, None]
         grafted = body.wrists[:, :, None] + np.where(seen[..., None, None], obs.hand_local_3d, 0.0)

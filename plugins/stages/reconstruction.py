@@ -22,13 +22,20 @@ class FramewiseConfig:
 
 
 class Framewise(Reconstructor):
-    """The frame-wise 3D estimate, with invalid/missing frames bridged by interpolation."""
+    """The frame-wise 3D estimate, with invalid/missing frames bridged by interpolation.
+
+    ``option`` is the name the errors give: the late-fusion baseline builds on this one
+    and must not send its user to an option they did not choose.
+    """
+
+    def __init__(self, option: str = "framewise") -> None:
+        self.option = option
 
     def reconstruct(self, observations: Observations) -> HumanMotion:
         obs = observations
         if obs.init_body_3d is None:
             raise InputError(
-                f"sequence {obs.sequence!r}: reconstruction=framewise needs a frame-wise 3D "
+                f"sequence {obs.sequence!r}: reconstruction={self.option} needs a frame-wise 3D "
                 f"initialisation, which sources {list(obs.sources)} do not provide; add a "
                 "source with 3D keypoints (e.g. observer=sam3d_body) or choose another "
                 "reconstruction"

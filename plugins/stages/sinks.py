@@ -117,6 +117,8 @@ def _json_value(key: str, value: Any) -> float | int | str | bool:
 class MetricsSink(Sink):
     """``metrics.json``: ``result.metrics`` as a flat object (NaN literal where undefined)."""
 
+    publishes_metrics = True
+
     def write(self, result: SequenceResult, context: RunContext) -> list[Path]:
         path = _sequence_dir(context) / METRICS_JSON
         metrics = {key: _json_value(key, value) for key, value in result.metrics.items()}
@@ -176,6 +178,8 @@ class ReportSink(Sink):
     without a recorded reason is listed under the warnings, so the omission is visible.
     """
 
+    publishes_metrics = True
+
     def write(self, result: SequenceResult, context: RunContext) -> list[Path]:
         path = _sequence_dir(context) / REPORT_MD
         return [atomic_write_text(path, self.render(result, context))]
@@ -228,6 +232,7 @@ class ReportSink(Sink):
             f"- robot: {result.robot.description.name} ({len(after.names)} commands)",
             f"- trajectory: {before.frames} frames at {before.fps:g} frames/s before the "
             f"filters, {after.frames} frames at {after.fps:g} frames/s after",
+            *(f"- {line}" for line in result.targets.info),
             "",
         ]
 
@@ -262,14 +267,22 @@ class ReportSink(Sink):
 
     @staticmethod
     def _warnings(result: SequenceResult) -> list[str]:
-        items: list[tuple[str, str]] = [("run", w) for w in result.warnings]
+        # Each warning once, under the stage that raised it: notes travel downstream (a
+        # reconstructor keeps the observer's notes, the run's warnings gather the stages'
+        # notes), so a later list repeats what an earlier one said.
+        items: list[tuple[str, str]] = []
+        seen: set[str] = set()
         for source, notes in (
             ("observations", result.observations.notes),
             ("reconstruction", result.motion.notes),
             ("targets", result.targets.notes),
             ("hands", result.hands.notes),
+            ("run", tuple(result.warnings)),
         ):
-            items += [(source, n) for n in notes]
+            for note in notes:
+                if note not in seen:
+                    seen.add(note)
+                    items.append((source, note))
         converged = np.asarray(result.ik.converged, dtype=bool)
         if converged.size and not converged.all():
             frames = np.flatnonzero(~converged)

@@ -4,30 +4,52 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from retarget_framework.calibration import (
+    AUTO,
+    PalmCalibration,
+    calibrate,
+    check_calibration_frame,
+    reference_distance_deg,
+)
 from retarget_framework.errors import ConfigError
+from retarget_framework.frames import (
+    TargetFrame,
+    apply,
+    apply_rotations,
+    check_frame,
+    human_bilateral_relation,
+    target_frame,
+)
 from retarget_framework.geometry import (
     active_arms,
     arm_geometry,
     blended_bend,
-    camera_to_robot,
-    image_bilateral_relation,
-    palm_targets,
+    palm_frames,
     raised_arms,
+    unit,
 )
 from retarget_framework.plugins import ConfigEntry
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.stages.target_extractor import TargetExtractor
-from retarget_framework.types import GeometricTargets, HumanMotion
+from retarget_framework.types import FloatArray, GeometricTargets, HumanMotion
+from retarget_plugins.stages.repair import motion_confidence
+
+TORSO_SMOOTHING_FRAMES = 2.0  # σ [frames] of the torso frame's smoothing (as the root's)
 
 
 @dataclass
 class RelativeGeometryConfig:
     """Attributes:
-    calibration_frame: t0 of eq. (11); the person should be in the robot's reference
-        posture there (arms relaxed at the sides), as the demo sequences are at frame 0.
+    frame: ``torso`` (targets in the person's torso frame, placed on the robot's torso)
+        or ``camera`` (the paper's camera axes; see :mod:`retarget_framework.frames`).
+    torso_smoothing_frames: σ [frames] of the Gaussian smoothing the torso frame.
+    calibration_frame: t0 of eq. (11): ``auto`` (frames chosen from evidence and
+        combined, :mod:`retarget_framework.calibration`) or a frame index, where the
+        person must be in the robot's reference posture (arms relaxed at the sides).
     palm_calibration: use eq. (11); ``false`` targets the human palm frame as is.
     bilateral: emit the wrist relations (stage 2 of the IK runs on them).
     height_bound: |r_y| is clipped to this many shoulder widths before optimisation.
@@ -38,7 +60,9 @@ class RelativeGeometryConfig:
     """
 
     _target_: str = "retarget_plugins.stages.targets.RelativeGeometry"
-    calibration_frame: int = 0
+    frame: str = "torso"
+    torso_smoothing_frames: float = TORSO_SMOOTHING_FRAMES
+    calibration_frame: Any = AUTO
     palm_calibration: bool = True
     bilateral: bool = True
     height_bound: float = 1.0
@@ -53,36 +77,100 @@ class AbsolutePositionConfig:
     ratio of robot to human arm length about each shoulder."""
 
     _target_: str = "retarget_plugins.stages.targets.AbsolutePosition"
-    calibration_frame: int = 0
+    frame: str = "torso"
+    torso_smoothing_frames: float = TORSO_SMOOTHING_FRAMES
+    calibration_frame: Any = AUTO
     palm_calibration: bool = True
     active_threshold_deg: float = 30.0
 
 
-def _arm_joints_robot(
-    motion: HumanMotion, calibration_frame: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Shoulders, elbows, wrists (T, H, 3) in robot-aligned axes, after checking that the
-    calibration frame lies in the sequence."""
-    _check_frame(motion, calibration_frame)
-    return (
-        camera_to_robot(motion.shoulders),
-        camera_to_robot(motion.elbows),
-        camera_to_robot(motion.wrists),
-    )
+class _FrameAndPalm:
+    """What both extractors share: the target frame and the palm calibration of eq. (11).
 
+    The calibration is computed (and stored in the targets) even with
+    ``palm_calibration=false``: it is the reference the palm metrics score against, so
+    the ablation is measured against the same reference as the full method.
+    """
 
-def _check_frame(motion: HumanMotion, frame: int) -> None:
-    if not 0 <= frame < motion.frames:
-        raise ConfigError(
-            f"targets.calibration_frame={frame} is outside sequence {motion.sequence!r} "
-            f"(valid: 0..{motion.frames - 1})"
+    def __init__(
+        self,
+        frame: str,
+        torso_smoothing_frames: float,
+        calibration_frame: int | str,
+        palm_calibration: bool,
+    ) -> None:
+        self.frame = check_frame(frame)
+        if not (np.isfinite(torso_smoothing_frames) and torso_smoothing_frames >= 0):
+            raise ConfigError(
+                "targets.torso_smoothing_frames must be >= 0 (0 = no smoothing), got "
+                f"{torso_smoothing_frames}"
+            )
+        self.torso_smoothing_frames = float(torso_smoothing_frames)
+        self.calibration_frame = check_calibration_frame(calibration_frame)
+        self.palm_calibration = bool(palm_calibration)
+
+    def _frame(self, motion: HumanMotion, robot: RobotKinematics) -> TargetFrame:
+        return target_frame(
+            motion.shoulders,
+            motion.hips,
+            robot.reference_features.shoulder,
+            self.frame,
+            smoothing_frames=self.torso_smoothing_frames,
+        )
+
+    def _palms(
+        self,
+        motion: HumanMotion,
+        robot: RobotKinematics,
+        frame: TargetFrame,
+        upper_arm_robot: FloatArray,
+        forearm_robot: FloatArray,
+    ) -> tuple[FloatArray, PalmCalibration]:
+        """Palm targets (T, H, 3, 3) in the robot base and the calibration behind them."""
+        ref = robot.reference_features
+        palms = apply_rotations(frame.camera_to_robot, palm_frames(motion.hands))
+        calibration = calibrate(
+            palms,
+            ref.palm_rotation,
+            self.calibration_frame,
+            distance_deg=reference_distance_deg(
+                upper_arm_robot,
+                forearm_robot,
+                unit(ref.elbow - ref.shoulder),
+                unit(ref.wrist - ref.elbow),
+            ),
+            hand_confidence=np.where(motion.hand_valid, motion_confidence(motion), 0.0),
+            valid=motion.valid,
+            sequence=motion.sequence,
+        )
+        if self.palm_calibration:
+            palms = calibration.rotation[None] @ palms
+        return palms, calibration
+
+    def _settings(self) -> str:
+        return (
+            f"frame={self.frame!r}, calibration_frame={self.calibration_frame!r}, "
+            f"palm_calibration={self.palm_calibration}"
         )
 
 
-class RelativeGeometry(TargetExtractor):
+def _frame_fields(frame: TargetFrame, calibration: PalmCalibration) -> dict[str, Any]:
+    return {
+        "frame": frame.name,
+        "camera_to_robot": frame.camera_to_robot,
+        "palm_calibration_robot": calibration.rotation,
+        "calibration_frames": calibration.frames,
+        "notes": (*frame.notes, *calibration.notes),
+        "info": (frame.describe(), calibration.describe()),
+    }
+
+
+class RelativeGeometry(_FrameAndPalm, TargetExtractor):
     def __init__(
         self,
-        calibration_frame: int = 0,
+        frame: str = "torso",
+        torso_smoothing_frames: float = TORSO_SMOOTHING_FRAMES,
+        calibration_frame: int | str = AUTO,
         palm_calibration: bool = True,
         bilateral: bool = True,
         height_bound: float = 1.0,
@@ -90,14 +178,13 @@ class RelativeGeometry(TargetExtractor):
         bend_zero_weight_deg: float = 15.0,
         active_threshold_deg: float = 30.0,
     ) -> None:
+        super().__init__(frame, torso_smoothing_frames, calibration_frame, palm_calibration)
         if height_bound <= 0:
             raise ConfigError(f"targets.height_bound must be > 0, got {height_bound}")
         if not 0 < bend_full_weight_deg <= 90:
             raise ConfigError(
                 f"targets.bend_full_weight_deg must be in (0, 90], got {bend_full_weight_deg}"
             )
-        self.calibration_frame = calibration_frame
-        self.palm_calibration = palm_calibration
         self.bilateral = bilateral
         self.height_bound = height_bound
         if not 0 <= bend_zero_weight_deg < bend_full_weight_deg:
@@ -110,26 +197,21 @@ class RelativeGeometry(TargetExtractor):
         self.active_threshold_deg = active_threshold_deg
 
     def extract(self, motion: HumanMotion, robot: RobotKinematics) -> GeometricTargets:
-        shoulder, elbow, wrist = _arm_joints_robot(motion, self.calibration_frame)
+        frame = self._frame(motion, robot)
+        A = frame.camera_to_robot
         arm = arm_geometry(
-            shoulder,
-            elbow,
-            wrist,
+            apply(A, motion.shoulders),
+            apply(A, motion.elbows),
+            apply(A, motion.wrists),
             full_weight_deg=self.bend_full_weight_deg,
             zero_weight_deg=self.bend_zero_weight_deg,
         )
         active = active_arms(arm.forearm, motion.valid, self.active_threshold_deg)
-        palm = palm_targets(
-            motion.hands,
-            robot.reference_features.palm_rotation,
-            self.calibration_frame if self.palm_calibration else None,
-        )
+        palm, calibration = self._palms(motion, robot, frame, arm.upper_arm, arm.forearm)
         relation = weight = None
         if self.bilateral:
-            # The human relation from the image, as eq. (7) defines it (see
-            # image_bilateral_relation); the robot's is matched in its frontal plane.
-            relation = image_bilateral_relation(
-                motion.shoulders, motion.wrists, height_bound=self.height_bound
+            relation = human_bilateral_relation(
+                motion.shoulders, motion.wrists, frame.name, A, height_bound=self.height_bound
             ).relation
             raised = raised_arms(arm.forearm, self.active_threshold_deg).all(axis=1)
             weight = (active.all(axis=1) & raised & motion.valid).astype(np.float64)
@@ -146,29 +228,34 @@ class RelativeGeometry(TargetExtractor):
             wrist_relation=relation,
             bilateral_weight=weight,
             palm_weight=motion.hand_valid.astype(np.float64),
+            **_frame_fields(frame, calibration),
         )
 
     def __repr__(self) -> str:
         return (
-            f"RelativeGeometry(calibration_frame={self.calibration_frame}, "
-            f"palm_calibration={self.palm_calibration}, bilateral={self.bilateral}, "
+            f"RelativeGeometry({self._settings()}, bilateral={self.bilateral}, "
             f"height_bound={self.height_bound})"
         )
 
 
-class AbsolutePosition(TargetExtractor):
+class AbsolutePosition(_FrameAndPalm, TargetExtractor):
     def __init__(
         self,
-        calibration_frame: int = 0,
+        frame: str = "torso",
+        torso_smoothing_frames: float = TORSO_SMOOTHING_FRAMES,
+        calibration_frame: int | str = AUTO,
         palm_calibration: bool = True,
         active_threshold_deg: float = 30.0,
     ) -> None:
-        self.calibration_frame = calibration_frame
-        self.palm_calibration = palm_calibration
+        super().__init__(frame, torso_smoothing_frames, calibration_frame, palm_calibration)
         self.active_threshold_deg = active_threshold_deg
 
     def extract(self, motion: HumanMotion, robot: RobotKinematics) -> GeometricTargets:
-        shoulder, elbow, wrist = _arm_joints_robot(motion, self.calibration_frame)
+        frame = self._frame(motion, robot)
+        A = frame.camera_to_robot
+        shoulder, elbow, wrist = (
+            apply(A, x) for x in (motion.shoulders, motion.elbows, motion.wrists)
+        )
         arm = arm_geometry(shoulder, elbow, wrist)
         active = active_arms(arm.forearm, motion.valid, self.active_threshold_deg)
         ref = robot.reference_features
@@ -182,28 +269,20 @@ class AbsolutePosition(TargetExtractor):
             axis=0,
         )  # (H,)
         scale = (robot_len / np.maximum(human_len, 1e-6))[None, :, None]
-        elbow_target = ref.shoulder[None] + scale * (elbow - shoulder)
-        wrist_target = ref.shoulder[None] + scale * (wrist - shoulder)
-        palm = palm_targets(
-            motion.hands,
-            ref.palm_rotation,
-            self.calibration_frame if self.palm_calibration else None,
-        )
+        palm, calibration = self._palms(motion, robot, frame, arm.upper_arm, arm.forearm)
         return GeometricTargets(
             sequence=motion.sequence,
             fps=motion.fps,
             active=active,
             palm_rotation_robot=palm,
-            elbow_position_robot=elbow_target,
-            wrist_position_robot=wrist_target,
+            elbow_position_robot=ref.shoulder[None] + scale * (elbow - shoulder),
+            wrist_position_robot=ref.shoulder[None] + scale * (wrist - shoulder),
             palm_weight=motion.hand_valid.astype(np.float64),
+            **_frame_fields(frame, calibration),
         )
 
     def __repr__(self) -> str:
-        return (
-            f"AbsolutePosition(calibration_frame={self.calibration_frame}, "
-            f"palm_calibration={self.palm_calibration})"
-        )
+        return f"AbsolutePosition({self._settings()})"
 
 
 def config_entries() -> list[ConfigEntry]:

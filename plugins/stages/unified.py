@@ -66,8 +66,10 @@ from omegaconf import MISSING
 from retarget_framework import lbfgs
 from retarget_framework.errors import ConfigError, InputError, choices
 from retarget_framework.plugins import ConfigEntry
+from retarget_framework.rotations import smooth_rotations
 from retarget_framework.stages.human_model import BODY_LANDMARKS, HumanLandmarks, HumanModel
 from retarget_framework.stages.reconstructor import Reconstructor
+from retarget_framework.temporal import gaussian_smooth_valid
 from retarget_framework.types import (
     BODY_KEYPOINTS,
     HAND_MCP,
@@ -247,13 +249,11 @@ def smooth_root(init: dict[str, torch.Tensor], sigma_frames: float) -> dict[str,
     """``init`` with ``root_rotation`` (T, 3, 3) and ``root_translation`` (T, 3) smoothed
     by a Gaussian of ``sigma_frames`` along time (see ``root_smoothing_frames``).
 
-    Rotations are averaged in the embedding (weighted mean of the matrices) and projected
-    back onto SO(3) (the nearest rotation, by SVD with the determinant fixed): for the
-    few-degree spread within a kernel this is the chordal mean. Non-finite frames do not
-    contribute and stay as they are; other entries of ``init`` are returned unchanged.
+    Rotations by :func:`~retarget_framework.rotations.smooth_rotations` (the chordal
+    mean within the kernel), translations by the same normalised convolution. Non-finite
+    frames do not contribute and stay as they are; other entries of ``init`` are
+    returned unchanged.
     """
-    from scipy.ndimage import gaussian_filter1d
-
     if sigma_frames <= 0 or "root_rotation" not in init:
         return init
     out = dict(init)
@@ -261,22 +261,15 @@ def smooth_root(init: dict[str, torch.Tensor], sigma_frames: float) -> dict[str,
         if key not in init:
             continue
         value = init[key].detach()
-        x = value.numpy().reshape(value.shape[0], -1)
-        ok = np.all(np.isfinite(x), axis=1)
+        x = value.numpy()
+        ok = np.all(np.isfinite(x.reshape(x.shape[0], -1)), axis=1)
         if ok.sum() < 3:
             continue
-        # Normalised convolution: missing frames get no weight instead of pulling to 0.
-        w = gaussian_filter1d(ok.astype(np.float64), sigma_frames, mode="nearest")
-        num = gaussian_filter1d(np.where(ok[:, None], x, 0.0), sigma_frames, axis=0, mode="nearest")
-        smooth = np.where(ok[:, None], num / np.maximum(w, 1e-12)[:, None], x)
         if key == "root_rotation":
-            M = smooth.reshape(-1, 3, 3)
-            U, _, Vt = np.linalg.svd(np.where(ok[:, None, None], M, np.eye(3)))
-            fix = np.ones((M.shape[0], 3))
-            fix[:, 2] = np.sign(np.linalg.det(U @ Vt))
-            R = (U * fix[:, None, :]) @ Vt
-            smooth = np.where(ok[:, None, None], R, M).reshape(M.shape[0], -1)
-        out[key] = torch.as_tensor(smooth.reshape(value.shape), dtype=value.dtype)
+            smooth = smooth_rotations(x, sigma_frames, ok)
+        else:
+            smooth = gaussian_smooth_valid(x, sigma_frames, ok)
+        out[key] = torch.as_tensor(smooth, dtype=value.dtype)
     return out
 
 

@@ -48,6 +48,18 @@ class SequenceResult:
 
 
 class Sink(ABC):
+    """Writes a sequence's results.
+
+    Attributes:
+        publishes_metrics: this sink writes the metrics out (``metrics.json``,
+            ``report.md``). The engine fills in ``timing.sinks_s`` (the time of the sinks
+            that ran before) for the first such sink and keeps it for every later one,
+            so every file that shows the metrics shows the same numbers; run the
+            publishing sinks last so the figure covers the others.
+    """
+
+    publishes_metrics: bool = False
+
     @abstractmethod
     def write(self, result: SequenceResult, context: RunContext) -> list[Path]:
         """Write this sink's files into ``context.sequence_dir`` atomically; return them."""
