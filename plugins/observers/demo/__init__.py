@@ -1,9 +1,14 @@
 """The ``demo`` observer: synthetic upper-body and hand motion with known ground truth.
 
 The built-in, file-free default input. A kinematic human (:mod:`.skeleton`) performs the
-sequences of :mod:`.sequences` (the paper's ten signs and six reach-to-grasp motions)
-in front of a pinhole camera; the observer returns the exact 2D projections, the
-frame-wise 3D initialisation (optionally with Gaussian noise) and the ground truth.
+sequences of :mod:`.sequences` in front of a pinhole camera: the paper's ten signs and six
+reach-to-grasp motions (``observer.sequence=all``, the default), and harder ones
+(``hard``: torso turns and leans, oblique cameras, a fists-at-face start, hands close
+together, hands leaving the image); ``everything`` runs both. The observer returns the 2D
+projections, the frame-wise 3D initialisation (exact or through simulated perception,
+optionally with Gaussian noise) and the ground truth. A keypoint outside the image is
+reported unseen (confidence 0; NaN hand values) in every perception mode; the truth keeps
+it.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from retarget_framework.types import (
     N_BODY,
     N_HAND_LANDMARKS,
     N_HANDS,
+    BoolArray,
     FloatArray,
     GroundTruth,
     HumanMotion,
@@ -30,7 +36,11 @@ from retarget_plugins.observers.demo.perception import REALISTIC, PerceptionMode
 from retarget_plugins.observers.demo.sequences import (
     GRASP_POINT_HAND,
     HAND_STATES,
+    HARD_SEQUENCES,
+    LIBRARY,
     SEQUENCES,
+    CameraPose,
+    Sampled,
     SequenceSpec,
     sample,
 )
@@ -41,10 +51,17 @@ from retarget_plugins.observers.demo.skeleton import (
     Pose,
     forward_kinematics,
     right_arm_fk,
+    rot_y,
+    rot_z,
+    torso_rotation,
+    turn_torso,
 )
 
 __all__ = [
     "HAND_STATES",
+    "HARD_SEQUENCES",
+    "LIBRARY",
+    "SELECTIONS",
     "SEQUENCES",
     "DemoObserver",
     "DemoObserverConfig",
@@ -52,6 +69,13 @@ __all__ = [
 ]
 
 ALL = "all"
+# Named sets of sequences (observer.sequence=<set>), each in library order. `all` stays
+# the paper's sixteen: its tables are computed on them.
+SELECTIONS: dict[str, tuple[str, ...]] = {
+    ALL: tuple(SEQUENCES),
+    "hard": tuple(HARD_SEQUENCES),
+    "everything": tuple(LIBRARY),
+}
 IMAGE_SIZE = (640, 480)  # (width, height) [px]
 FOCAL_PX = 600.0  # [px]
 # Shoulder midpoint in camera coordinates [m]: 2.5 m in front of the camera, slightly
@@ -64,7 +88,8 @@ class DemoObserverConfig:
     """Schema of ``observer=demo``.
 
     Attributes:
-        sequence: one library name, or ``"all"`` for every sequence in library order.
+        sequence: one library name, or a set in library order: ``"all"`` (the paper's
+            16), ``"hard"`` (the harder ones) or ``"everything"`` (both).
         seed: seeds the noise generator (per sequence, so one sequence's noise does not
             depend on which others are generated).
         fps: frame rate [frames/s]; the motion's duration in seconds is fixed.
@@ -97,8 +122,10 @@ def config_entries() -> list[ConfigEntry]:
             group="observer",
             name="demo",
             node=DemoObserverConfig,
-            description="synthetic signs and reach-to-grasp motions with ground truth "
-            f"({len(SEQUENCES)} sequences, no input files)",
+            description="synthetic signs and reach-to-grasp motions with ground truth, no "
+            f"input files: the paper's {len(SEQUENCES)} (all) and {len(HARD_SEQUENCES)} harder "
+            "ones (hard: turned and leaning torsos, oblique cameras, a fists-at-face start, "
+            "hands close together, hands leaving the image)",
         )
     ]
 
@@ -115,9 +142,33 @@ def project(points_camera: FloatArray, K: FloatArray) -> FloatArray:
     return uvw[..., :2] / uvw[..., 2:3]
 
 
-def body_to_camera(points_body: FloatArray) -> FloatArray:
-    """(..., 3) body-frame points [m] -> camera coordinates (person facing the camera)."""
-    return points_body @ R_BODY_TO_CAMERA.T + BODY_ORIGIN_CAMERA
+def camera_extrinsics(camera: CameraPose) -> tuple[FloatArray, FloatArray]:
+    """(3, 3) rotation and (3,) translation [m] of ``p_camera = R · p_body + t``.
+
+    The frontal camera's rig is turned about the body origin (the upright shoulder
+    midpoint) by the azimuth about the vertical and the elevation about the lateral axis,
+    so the origin keeps its camera coordinates: it stays in view for every camera.
+    """
+    rig = rot_z(np.deg2rad(camera.azimuth_deg)) @ rot_y(-np.deg2rad(camera.elevation_deg))
+    t = BODY_ORIGIN_CAMERA.copy()
+    t[2] = camera.distance_m
+    return R_BODY_TO_CAMERA @ rig.T, t
+
+
+def body_to_camera(points_body: FloatArray, camera: CameraPose | None = None) -> FloatArray:
+    """(..., 3) body-frame points [m] -> camera coordinates (default: the frontal camera)."""
+    R, t = camera_extrinsics(CameraPose() if camera is None else camera)
+    return points_body @ R.T + t
+
+
+def in_image(points_camera: FloatArray, K: FloatArray, image_size: tuple[int, int]) -> BoolArray:
+    """(...) whether (..., 3) camera points are in front of the camera and project into
+    the image: 0 <= u < width and 0 <= v < height [px]."""
+    w, h = image_size
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = project(points_camera, K)
+    u, v = uv[..., 0], uv[..., 1]
+    return (points_camera[..., 2] > 0) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
 
 
 class DemoObserver(Observer):
@@ -139,10 +190,10 @@ class DemoObserver(Observer):
                 f"{choices(PERCEPTION_MODELS)}"
             )
         self.perception = perception
-        if sequence != ALL and sequence not in SEQUENCES:
+        if sequence not in SELECTIONS and sequence not in LIBRARY:
             raise ConfigError(
-                f"observer.sequence={sequence!r} is not a demo sequence; valid: "
-                f"{choices([ALL, *SEQUENCES])}"
+                f"observer.sequence={sequence!r} is not a demo sequence or set; valid: "
+                f"{choices([*SELECTIONS, *LIBRARY])}"
             )
         for option, value in (("fps", fps), ("frames_scale", frames_scale)):
             if not (np.isfinite(value) and value > 0):
@@ -159,23 +210,45 @@ class DemoObserver(Observer):
         self.dims = BodyDimensions()
 
     def sequences(self) -> list[str]:
-        return list(SEQUENCES) if self.sequence == ALL else [self.sequence]
+        return list(SELECTIONS.get(self.sequence, (self.sequence,)))
 
-    def observe(self, sequence: str) -> Observations:
-        spec = SEQUENCES.get(sequence)
+    def _spec(self, sequence: str) -> SequenceSpec:
+        spec = LIBRARY.get(sequence)
         if spec is None or sequence not in self.sequences():
             raise ConfigError(
                 f"demo observer has no sequence {sequence!r}; valid: {choices(self.sequences())}"
             )
+        return spec
+
+    def _times_s(self, spec: SequenceSpec) -> FloatArray:
+        """(T,) frame times on the motion's own clock [s]."""
         T = round(spec.duration_s * self.fps * self.frames_scale) + 1
-        times_s = np.arange(T) / (self.fps * self.frames_scale)  # motion clock [s]
+        return np.arange(T) / (self.fps * self.frames_scale)
+
+    def torso_frames_camera(self, sequence: str) -> FloatArray:
+        """(T, 3, 3) the true torso frame per frame: columns forward, left, up of the
+        person's torso in camera coordinates (identity torso = the camera-aligned axes
+        ``R_CAMERA_TO_ROBOT.T`` of a frontal view). It is the frame that the true
+        shoulders and hips span (spine hip midpoint → shoulder midpoint, shoulder line)."""
+        spec = self._spec(sequence)
+        R_view, _ = camera_extrinsics(spec.camera)
+        return R_view @ torso_rotation(sample(spec, self._times_s(spec)).torso)
+
+    def observe(self, sequence: str) -> Observations:
+        spec = self._spec(sequence)
+        times_s = self._times_s(spec)
+        T = times_s.shape[0]
         sampled = sample(spec, times_s)
         pose = forward_kinematics(sampled.arm, sampled.hand, self.dims)
-        truth = self._truth(spec, pose, sampled.states, sampled.arm)
+        if spec.moves_torso:
+            # Skipped for an upright torso, where it would only round the positions (the
+            # paper's sixteen keep their exact observations).
+            pose = turn_torso(pose, sampled.torso, self.dims)
+        truth = self._truth(spec, pose, sampled)
         rng = np.random.default_rng([self.seed, zlib.crc32(sequence.encode())])
         K = intrinsics()
 
-        body_cam = body_to_camera(_body_keypoints(pose))  # (T, K, 3)
+        body_cam = body_to_camera(_body_keypoints(pose), spec.camera)  # (T, K, 3)
         hands_cam = truth.motion.hands
         init_body = body_cam + self._noise(rng, self.noise_m, body_cam.shape)
         init_hand = hands_cam + self._noise(rng, self.noise_m, hands_cam.shape)
@@ -206,6 +279,26 @@ class DemoObserver(Observer):
                 f"demo: {self.perception} perception: {int(sim.artifacts.sum())} transient hand "
                 f"artifacts and {int(sim.missed.sum())} missed hand detections injected"
             )
+        # What the camera cannot see is unseen in every perception mode (the truth keeps
+        # it). Body 2D keeps its values at confidence 0, as body trackers extrapolate
+        # keypoints outside the frame; a hand landmark outside has no 2D, wrist-local or
+        # frame-wise 3D value, and a hand with any landmark outside has no wrist-local
+        # hand (confidence 0). The frame-wise 3D body, a whole-body model's prediction,
+        # keeps every joint.
+        body_seen = in_image(body_cam, K, IMAGE_SIZE)  # (T, K)
+        hand_seen = in_image(hands_cam, K, IMAGE_SIZE)  # (T, H, 21)
+        body_conf = np.where(body_seen, body_conf, 0.0)
+        hand_2d = np.where(hand_seen[..., None], hand_2d, np.nan)
+        hand_2d_conf = np.where(hand_seen, hand_2d_conf, 0.0)
+        hand_local = np.where(hand_seen[..., None], hand_local, np.nan)
+        hand_local_conf = np.where(hand_seen.all(axis=-1), hand_local_conf, 0.0)
+        init_hand = np.where(hand_seen[..., None], init_hand, np.nan)
+        if not (body_seen.all() and hand_seen.all()):
+            notes.append(
+                f"demo: outside the image, reported unseen: {int((~hand_seen).sum())} hand "
+                f"landmarks ({int((~hand_seen).any(axis=-1).sum())} hand-frames) and "
+                f"{int((~body_seen).sum())} body keypoints"
+            )
         return Observations(
             sequence=sequence,
             fps=self.fps,
@@ -230,25 +323,21 @@ class DemoObserver(Observer):
         # Draw even when std == 0 so every array's noise is the same for any std.
         return std * rng.standard_normal(shape)
 
-    def _truth(
-        self,
-        spec: SequenceSpec,
-        pose: Pose,
-        states: tuple[tuple[str, ...], tuple[str, ...]],
-        arm_angles: FloatArray,
-    ) -> GroundTruth:
+    def _truth(self, spec: SequenceSpec, pose: Pose, sampled: Sampled) -> GroundTruth:
+        states, arm_angles = sampled.states, sampled.arm
         T = arm_angles.shape[0]
+        camera = spec.camera
         motion = HumanMotion(
             sequence=spec.name,
             fps=self.fps,
-            shoulders=body_to_camera(pose.shoulders),
-            elbows=body_to_camera(pose.elbows),
-            wrists=body_to_camera(pose.wrists),
-            hands=body_to_camera(pose.hands),
+            shoulders=body_to_camera(pose.shoulders, camera),
+            elbows=body_to_camera(pose.elbows, camera),
+            wrists=body_to_camera(pose.wrists, camera),
+            hands=body_to_camera(pose.hands, camera),
             valid=np.ones(T, dtype=bool),
             hand_valid=np.ones((T, N_HANDS), dtype=bool),
-            neck=body_to_camera(pose.neck),
-            hips=body_to_camera(pose.hips),
+            neck=body_to_camera(pose.neck, camera),
+            hips=body_to_camera(pose.hips, camera),
         )
         onset: int | None = None
         obj: FloatArray | None = None
@@ -256,7 +345,13 @@ class DemoObserver(Observer):
             side = spec.grasp_side
             grasping = np.flatnonzero(np.asarray(states[side]) == "grasp")
             onset = int(grasping[0]) if grasping.size else None
-            obj = body_to_camera(_grasp_point_body(arm_angles[-1, side], side, self.dims))
+            point = _grasp_point_body(arm_angles[-1, side], side, self.dims)
+            if spec.moves_torso:
+                # The object is where the hand holds it in the last frame, torso turned.
+                R_last = torso_rotation(sampled.torso[-1])
+                pivot = self.dims.hip_midpoint_body
+                point = pivot + R_last @ (point - pivot)
+            obj = body_to_camera(point, camera)
         return GroundTruth(
             motion=motion,
             hand_states=states,

@@ -1,9 +1,14 @@
 """A small kinematic human: rigid torso, two 7-DoF arms and 21-landmark hands.
 
-Everything is computed in the *body frame*: origin at the midpoint of the shoulders,
-axes x forward (toward the camera), y to the person's left, z up — the robot-aligned
-axes of :data:`retarget_framework.types.R_CAMERA_TO_ROBOT`, so a person facing the camera
-maps to camera coordinates with ``R_CAMERA_TO_ROBOT.T`` and a translation.
+Everything is computed in the *body frame*: origin at the midpoint of the shoulders of
+the upright person, axes x forward (toward the camera of a frontal view), y to the
+person's left, z up — the robot-aligned axes of
+:data:`retarget_framework.types.R_CAMERA_TO_ROBOT`, so a person facing the camera maps to
+camera coordinates with ``R_CAMERA_TO_ROBOT.T`` and a translation.
+
+The arms and hands are posed on the upright torso (:func:`forward_kinematics`); a torso
+orientation (:func:`turn_torso`: yaw, pitch, roll about the hip midpoint) then carries
+shoulders, neck, nose, arms and hands with it, and the pelvis follows the yaw only.
 
 Positions come from joint angles through forward kinematics, so every segment keeps its
 length in every frame. One canonical *right* arm and hand are modelled; the left side is
@@ -61,6 +66,26 @@ ARM_ANGLES: tuple[str, ...] = (
     "wrist_dev",
 )
 N_ARM = len(ARM_ANGLES)
+# Active range of motion of an adult [deg] per arm angle (the usual clinical norms,
+# AAOS / Norkin & White, with their generous ends): every keyframe of the library lies
+# inside, so every sampled pose does (minimum-jerk blends of two keys never overshoot).
+ARM_RANGES_DEG: dict[str, tuple[float, float]] = {
+    "shoulder_flex": (-50.0, 180.0),  # extension (-) / forward flexion (+)
+    "shoulder_abd": (-30.0, 180.0),  # adduction across the body (-) / abduction (+)
+    "shoulder_rot": (-90.0, 90.0),  # external (-) / internal (+) rotation
+    "elbow_flex": (0.0, 150.0),
+    "pronation": (-90.0, 90.0),  # supination (-) / pronation (+)
+    "wrist_flex": (-70.0, 80.0),  # extension (-) / palmar flexion (+)
+    "wrist_dev": (-25.0, 35.0),  # radial (-) / ulnar (+) deviation
+}
+TORSO_ANGLES: tuple[str, ...] = ("yaw", "pitch", "roll")
+# Torso orientation of a standing adult [deg]: yaw turns the whole body (pelvis with it),
+# pitch is trunk flexion at the hips and lumbar spine (extension < 0), roll lateral flexion.
+TORSO_RANGES_DEG: dict[str, tuple[float, float]] = {
+    "yaw": (-60.0, 60.0),  # + toward the person's left
+    "pitch": (-20.0, 60.0),  # + leaning forward
+    "roll": (-30.0, 30.0),  # + leaning toward the person's right
+}
 
 FINGERS: tuple[str, ...] = ("index", "middle", "ring", "little")
 FINGER_LANDMARKS: tuple[tuple[int, ...], ...] = (HAND_INDEX, HAND_MIDDLE, HAND_RING, HAND_LITTLE)
@@ -135,6 +160,11 @@ class BodyDimensions:
     @property
     def shoulder_right_body(self) -> FloatArray:
         return np.array([0.0, -self.shoulder_width / 2.0, 0.0])
+
+    @property
+    def hip_midpoint_body(self) -> FloatArray:
+        """(3,) the torso's pivot [m, body frame]: straight below the shoulder midpoint."""
+        return np.array([0.0, 0.0, -self.hip_drop])
 
 
 class Pose(NamedTuple):
@@ -257,3 +287,54 @@ def forward_kinematics(arm: FloatArray, hand: FloatArray, dims: BodyDimensions) 
     neck = np.broadcast_to(np.asarray(dims.neck), (T, 3)).copy()
     nose = np.broadcast_to(np.asarray(dims.nose), (T, 3)).copy()
     return Pose(neck, nose, shoulders, elbows, wrists, hips, hands, rotations)
+
+
+def torso_rotation(torso: FloatArray) -> FloatArray:
+    """(..., 3, 3) torso orientation in the body frame from (..., 3) yaw, pitch, roll [rad].
+
+    ``R = Rz(yaw) · Ry(pitch) · Rx(roll)``: the person turns about the vertical (yaw > 0
+    toward their left), then leans forward about their own lateral axis (pitch > 0), then
+    sideways about their own forward axis (roll > 0 toward their right). Its columns are
+    the torso's forward, left and up axes — the frame built from the shoulders (left) and
+    the spine from the hip midpoint to the shoulder midpoint (up).
+    """
+    torso = np.asarray(torso, dtype=np.float64)
+    yaw, pitch, roll = (torso[..., j] for j in range(3))
+    return rot_z(yaw) @ rot_y(pitch) @ rot_x(roll)
+
+
+def turn_torso(pose: Pose, torso: FloatArray, dims: BodyDimensions) -> Pose:
+    """``pose`` (on the upright torso) with the torso turned and leaned by (T, 3) yaw,
+    pitch, roll [rad] (:func:`torso_rotation`) about the hip midpoint.
+
+    The pivot is the hip midpoint because that is where a standing person turns and bends
+    (hips and lumbar spine): the feet and pelvis stay where they are while the shoulders
+    travel, so a forward lean brings the head and shoulders toward the camera as it does
+    in real clips. A pivot at the shoulder midpoint would keep the shoulders fixed in
+    space and swing the hips backward instead. Shoulders, neck, nose, arms, hands and the
+    palm frames turn rigidly with the torso; the hip joint centres follow the yaw only
+    (a standing person turns with the pelvis, while a lean bends above it and leaves the
+    pelvis level). The hip midpoint is the pivot, so the spine from it to the shoulder
+    midpoint is exactly the torso's up axis and the frame built from the shoulders and
+    hips recovers :func:`torso_rotation` exactly.
+    """
+    R = torso_rotation(torso)  # (T, 3, 3)
+    pivot = dims.hip_midpoint_body
+
+    def carry(points: FloatArray, rotation: FloatArray) -> FloatArray:
+        # points (T, ..., 3); rotation (T, 3, 3) applied about the pivot
+        extra = points.ndim - 2
+        r = rotation.reshape(rotation.shape[0], *([1] * extra), 3, 3)
+        return pivot + (r @ (points - pivot)[..., None])[..., 0]
+
+    yaw_only = rot_z(np.asarray(torso, dtype=np.float64)[:, 0])
+    return Pose(
+        neck=carry(pose.neck, R),
+        nose=carry(pose.nose, R),
+        shoulders=carry(pose.shoulders, R),
+        elbows=carry(pose.elbows, R),
+        wrists=carry(pose.wrists, R),
+        hips=carry(pose.hips, yaw_only),
+        hands=carry(pose.hands, R),
+        hand_rotations=R[:, None] @ pose.hand_rotations,
+    )

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -12,12 +14,14 @@ from retarget_framework.errors import ConfigError
 from retarget_framework.geometry import arm_geometry, camera_to_robot, palm_frames
 from retarget_framework.plugins import hookspecs
 from retarget_framework.types import (
+    BODY_KEYPOINTS,
     HAND_INDEX,
     HAND_LITTLE,
     HAND_MIDDLE,
     HAND_RING,
     HAND_THUMB,
     LEFT,
+    R_CAMERA_TO_ROBOT,
     RIGHT,
     GroundTruth,
     HumanMotion,
@@ -25,12 +29,35 @@ from retarget_framework.types import (
 )
 from retarget_plugins.observers.demo import (
     HAND_STATES,
+    HARD_SEQUENCES,
+    LIBRARY,
     SEQUENCES,
     DemoObserver,
     DemoObserverConfig,
+    body_to_camera,
+    in_image,
 )
-from retarget_plugins.observers.demo.sequences import HANDSHAPES, REST_HOLD_S
-from retarget_plugins.observers.demo.skeleton import BodyDimensions, hand_landmarks_local
+from retarget_plugins.observers.demo.sequences import (
+    HANDSHAPES,
+    REST,
+    REST_HOLD_S,
+    UPRIGHT,
+    ArmPose,
+    TorsoPose,
+    sample,
+)
+from retarget_plugins.observers.demo.skeleton import (
+    ARM_ANGLES,
+    ARM_RANGES_DEG,
+    TORSO_ANGLES,
+    TORSO_RANGES_DEG,
+    BodyDimensions,
+    forward_kinematics,
+    hand_landmarks_local,
+    rot_z,
+    torso_rotation,
+    turn_torso,
+)
 
 CONF_DIR = Path(__file__).resolve().parents[3] / "conf"
 EXACT = 1e-12  # [m] same arithmetic, rounding only
@@ -109,7 +136,7 @@ def test_unknown_sequence_lists_valid_names() -> None:
         DemoObserver(sequence="wave")
     message = str(err.value)
     assert "'wave'" in message
-    for name in ("all", "person", "thank_you", "grasp_right_mid"):
+    for name in ("all", "hard", "everything", "person", "thank_you", "fists_at_face"):
         assert repr(name) in message
 
 
@@ -376,3 +403,540 @@ def test_fps_and_frames_scale_keep_the_motion() -> None:
     assert fast.frames == slow.frames == 2 * (base.frames - 1) + 1
     assert fast.fps == 60.0 and slow.fps == 30.0
     np.testing.assert_allclose(_a(fast.init_hand_3d)[::2], _a(base.init_hand_3d), atol=EXACT)
+
+
+# --- The paper's sixteen are unchanged -----------------------------------------------------
+
+# SHA-256 (first 16 hex digits) of every observation and truth array of each original
+# sequence, computed before the hard sequences, torso and camera poses and out-of-image
+# masking were added (commit 7c94af4), for `perception=exact` and for `realistic` with
+# noise on top. A change of any bit fails; `_PINNED_VALUES` below hold a few of the same
+# numbers to 1e-12, readable on a machine whose floating point differs in the last bit.
+_REALISTIC_NOISY = {"perception": "realistic", "seed": 7, "noise_m": 0.01, "noise_px": 1.0}
+_ORIGINAL_DIGESTS = {
+    "exact": {
+        "person": "4cdbf3f150235e3b",
+        "you": "a468292d50471c84",
+        "can": "53e70ab7bb2f04dd",
+        "name": "2641f0e03efaf717",
+        "good": "bff2f4c895f6f275",
+        "work": "5d4314bac45a3221",
+        "meeting": "8102cd42275b1878",
+        "i": "18779e48d62538e1",
+        "love": "79337b61f6d72da0",
+        "thank_you": "aa2a0fa6c23307e2",
+        "grasp_right_mid": "85699e4f316d1cc6",
+        "grasp_right_high": "a7c5d6660a360cf9",
+        "grasp_right_low": "855b0f36c5b84e04",
+        "grasp_right_center": "d51e6f30164b39e1",
+        "grasp_left_mid": "caec2fa018395739",
+        "grasp_left_high": "879b51905fd82ba9",
+    },
+    "realistic": {
+        "person": "70910a5f297692f6",
+        "you": "72fcd473455ba2cc",
+        "can": "e562d47bd55377f7",
+        "name": "3b46b62c8ba7eb62",
+        "good": "27156644873478e8",
+        "work": "8c248c3c50061a0c",
+        "meeting": "9a5ebeeff500cb32",
+        "i": "037e0dd6d107009d",
+        "love": "75e1b19238d4123e",
+        "thank_you": "d2b06b8a1d14c5c9",
+        "grasp_right_mid": "2a0ecd87032a9410",
+        "grasp_right_high": "ed4f89b5df40bd58",
+        "grasp_right_low": "8ed40dec00d38a5d",
+        "grasp_right_center": "2f8f8d8356970ce2",
+        "grasp_left_mid": "64c6e5415720eee5",
+        "grasp_left_high": "b325d6ab66a081f7",
+    },
+}
+
+
+def _digest(obs: Observations) -> str:
+    h = hashlib.sha256()
+    fields = (
+        "valid",
+        "intrinsics",
+        "body_2d",
+        "body_2d_conf",
+        "hand_2d",
+        "hand_2d_conf",
+        "hand_local_3d",
+        "hand_local_conf",
+        "init_body_3d",
+        "init_hand_3d",
+    )
+    for name in fields:
+        a = np.ascontiguousarray(getattr(obs, name))
+        h.update(name.encode())
+        h.update(str(a.dtype).encode())
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    truth = _truth(obs)
+    for name in ("shoulders", "elbows", "wrists", "hands", "neck", "hips", "valid", "hand_valid"):
+        h.update(name.encode())
+        h.update(np.ascontiguousarray(getattr(truth.motion, name)).tobytes())
+    h.update(
+        repr(
+            (
+                truth.hand_states,
+                truth.grasp_onset_frame,
+                truth.kind,
+                obs.notes,
+                obs.fps,
+                obs.image_size,
+            )
+        ).encode()
+    )
+    if truth.object_position_camera is not None:
+        h.update(np.ascontiguousarray(truth.object_position_camera).tobytes())
+    return h.hexdigest()[:16]
+
+
+@pytest.mark.parametrize("mode", ["exact", "realistic"])
+def test_original_sequences_are_bit_identical_to_before(mode: str) -> None:
+    observer = DemoObserver(**({} if mode == "exact" else _REALISTIC_NOISY))
+    got = {name: _digest(observer.observe(name)) for name in SEQUENCES}
+    assert got == _ORIGINAL_DIGESTS[mode]
+
+
+def test_original_sequences_pinned_values() -> None:
+    exact = DemoObserver().observe("thank_you")
+    assert exact.frames == 109
+    np.testing.assert_allclose(
+        _a(exact.hand_2d)[50, 1, 8], [316.37067574075934, 155.6807028714765], rtol=1e-12
+    )
+    np.testing.assert_allclose(
+        _motion(exact).wrists[60, 1],
+        [-0.16585816785908647, -0.055007620131439505, 2.1102449426960868],
+        rtol=1e-12,
+    )
+    real = DemoObserver(**_REALISTIC_NOISY).observe("grasp_left_high")
+    assert real.frames == 91
+    np.testing.assert_allclose(
+        _a(real.init_hand_3d)[40, 0, 12],
+        [0.2605792368889524, -0.09614725708319073, 2.100309831274797],
+        rtol=1e-12,
+    )
+    np.testing.assert_allclose(
+        _a(real.body_2d)[33, 6], [407.2829809222123, 224.4442441848459], rtol=1e-12
+    )
+    assert float(_a(real.hand_2d_conf).sum()) == 3612.0
+    assert int(np.isnan(_a(real.hand_2d)).sum()) == 420
+
+
+# --- The hard sequences ---------------------------------------------------------------------
+
+HARD = list(HARD_SEQUENCES)
+OUT_OF_IMAGE = ["hands_above_frame", "sweep_out_side"]
+NOSE = BODY_KEYPOINTS.index("nose")
+CORE_BODY = [BODY_KEYPOINTS.index(k) for k in ("nose", "neck")] + [
+    BODY_KEYPOINTS.index(f"{side}_{joint}")
+    for side in ("left", "right")
+    for joint in ("shoulder", "hip")
+]
+
+
+@pytest.fixture(scope="module")
+def hard() -> dict[str, Observations]:
+    return {obs.sequence: obs for obs in DemoObserver(sequence="hard")}
+
+
+def _torso_from_truth(motion: HumanMotion) -> np.ndarray:
+    """(T, 3, 3) columns forward, left, up in camera coordinates, built as the product
+    does from the true shoulders and hips: up = hip midpoint -> shoulder midpoint, left =
+    the shoulder line (right -> left) made orthogonal to it, forward = left x up."""
+    hips = _a(motion.hips)
+    up = motion.shoulders.mean(axis=1) - hips.mean(axis=1)
+    up /= np.linalg.norm(up, axis=-1, keepdims=True)
+    lateral = motion.shoulders[:, LEFT] - motion.shoulders[:, RIGHT]
+    left = lateral - np.sum(lateral * up, axis=-1, keepdims=True) * up
+    left /= np.linalg.norm(left, axis=-1, keepdims=True)
+    return np.stack([np.cross(left, up), left, up], axis=-1)
+
+
+def _in_torso(motion: HumanMotion, points_camera: np.ndarray) -> np.ndarray:
+    """(T, ..., 3) camera points -> the true torso frame, from the shoulder midpoint [m]."""
+    R = _torso_from_truth(motion)
+    extra = points_camera.ndim - 2
+    d = points_camera - motion.shoulders.mean(axis=1).reshape(-1, *([1] * extra), 3)
+    Rt = np.swapaxes(R, -1, -2).reshape(R.shape[0], *([1] * extra), 3, 3)
+    return (Rt @ d[..., None])[..., 0]
+
+
+def _frame(time_s: float) -> int:
+    """The frame at a time [s] of a sequence at the default 30 frames/s."""
+    return round(time_s * 30)
+
+
+def _angle_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    cos = np.sum(a * b, axis=-1) / (np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1))
+    return np.rad2deg(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def test_hard_library_covers_what_real_people_do() -> None:
+    assert 10 <= len(HARD) <= 12
+    assert not set(HARD) & set(SEQUENCES)
+    assert list(LIBRARY) == [*SEQUENCES, *HARD]
+    specs = list(HARD_SEQUENCES.values())
+    assert sum(s.moves_torso for s in specs) >= 8
+    assert [s.name for s in specs if s.start_arms != (REST, REST)] == ["fists_at_face"]
+    assert all(2.5 <= s.duration_s <= 4.0 for s in specs)
+    turned = [s for s in specs if any(abs(p.yaw) >= 30 for _, p in (*s.torso, (0, s.start_torso)))]
+    leaning = [s for s in specs if any(p.pitch >= 15 for _, p in (*s.torso, (0, s.start_torso)))]
+    rolled = [s for s in specs if any(abs(p.roll) >= 10 for _, p in (*s.torso, (0, s.start_torso)))]
+    assert len(turned) >= 4 and len(leaning) >= 3 and len(rolled) >= 3
+    assert {p.yaw > 0 for s in turned for _, p in (*s.torso, (0, s.start_torso)) if p.yaw}
+    assert any(s.start_torso != UPRIGHT for s in specs)  # held from frame 0
+    oblique = [s for s in specs if abs(s.camera.azimuth_deg) >= 30 or s.camera.elevation_deg >= 20]
+    assert len(oblique) >= 2
+    grasps = [s for s in specs if s.kind == "grasp"]
+    assert any(any(p.yaw <= -30 for _, p in s.torso) for s in grasps)
+    assert any(any(p.pitch >= 20 for _, p in s.torso) for s in grasps)
+    # Every sequence of either set reaches every arm and torso key inside its range.
+    for spec in LIBRARY.values():
+        arms = [*spec.start_arms, *(p for track in spec.arms for _, p in track)]
+        for pose in arms:
+            for name, value in zip(ARM_ANGLES, pose, strict=True):
+                lo, hi = ARM_RANGES_DEG[name]
+                assert lo <= value <= hi, (spec.name, name, value)
+        for torso in (spec.start_torso, *(p for _, p in spec.torso)):
+            for name, value in zip(TORSO_ANGLES, torso, strict=True):
+                lo, hi = TORSO_RANGES_DEG[name]
+                assert lo <= value <= hi, (spec.name, name, value)
+
+
+def test_a_key_outside_its_anatomical_range_is_refused() -> None:
+    spec = HARD_SEQUENCES["turn_point_you"]
+    too_bent = ArmPose(40, 5, 10, 160, 0, 0, 0)  # elbow flexion beyond 150 deg
+    with pytest.raises(ValueError, match="elbow_flex=160"):
+        dataclasses.replace(spec, arms=(((1.0, too_bent),), spec.arms[1]))
+    with pytest.raises(ValueError, match="pitch=75"):
+        dataclasses.replace(spec, torso=((1.0, TorsoPose(0, 75, 0)),))
+    with pytest.raises(ValueError, match="unknown handshapes"):
+        dataclasses.replace(spec, start_hands=("wave", "relaxed"))
+
+
+def test_set_selection() -> None:
+    assert DemoObserver(sequence="all").sequences() == list(SEQUENCES)
+    assert DemoObserver(sequence="hard").sequences() == HARD
+    assert DemoObserver(sequence="everything").sequences() == [*SEQUENCES, *HARD]
+    assert DemoObserver(sequence="box_turn").sequences() == ["box_turn"]
+    with pytest.raises(ConfigError, match="'box_turn'"):
+        DemoObserver().observe("box_turn")  # `all` holds the paper's sixteen only
+    assert DemoObserver(sequence="everything").observe("box_turn").sequence == "box_turn"
+
+
+def test_yaml_preset_selects_the_hard_set() -> None:
+    from hydra import compose, initialize_config_dir
+    from hydra.core.config_store import ConfigStore
+    from hydra.utils import instantiate
+
+    ConfigStore.instance().store(group="observer", name="base_demo", node=DemoObserverConfig)
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        cfg = compose(overrides=["+observer=demo", "observer.sequence=hard"])
+    assert instantiate(cfg.observer).sequences() == HARD
+
+
+@pytest.mark.parametrize("name", HARD)
+def test_hard_sequence_has_finite_rigid_truth(hard: dict[str, Observations], name: str) -> None:
+    obs = hard[name]
+    m = _motion(obs)
+    assert 75 <= obs.frames <= 121 and obs.valid.all()
+    for part in ("shoulders", "elbows", "wrists", "hands", "neck", "hips"):
+        assert np.isfinite(getattr(m, part)).all(), (name, part)
+    assert m.hand_valid.all()
+    np.testing.assert_allclose(np.linalg.norm(m.elbows - m.shoulders, axis=-1), DIMS.upper_arm)
+    np.testing.assert_allclose(np.linalg.norm(m.wrists - m.elbows, axis=-1), DIMS.forearm)
+    width = np.linalg.norm(m.shoulders[:, LEFT] - m.shoulders[:, RIGHT], axis=-1)
+    np.testing.assert_allclose(width, DIMS.shoulder_width, atol=LENGTH_TOL)
+    hips = _a(m.hips)
+    np.testing.assert_allclose(
+        np.linalg.norm(hips[:, LEFT] - hips[:, RIGHT], axis=-1), DIMS.hip_width, atol=LENGTH_TOL
+    )
+    spine = np.linalg.norm(m.shoulders.mean(axis=1) - hips.mean(axis=1), axis=-1)
+    np.testing.assert_allclose(spine, DIMS.hip_drop, atol=LENGTH_TOL)
+    for ids in (HAND_THUMB, HAND_INDEX, HAND_MIDDLE, HAND_RING, HAND_LITTLE):
+        bones = np.linalg.norm(np.diff(m.hands[:, :, [0, *ids]], axis=2), axis=-1)
+        np.testing.assert_allclose(bones, np.broadcast_to(bones[:1], bones.shape), atol=LENGTH_TOL)
+    np.testing.assert_allclose(m.hands[:, :, 0], m.wrists, atol=EXACT)
+    states = _states(obs)
+    assert all(len(side) == obs.frames and set(side) <= set(HAND_STATES) for side in states)
+
+
+@pytest.mark.parametrize("name", HARD)
+def test_torso_frame_from_true_shoulders_and_hips_is_the_authored_one(
+    hard: dict[str, Observations], name: str
+) -> None:
+    observer = DemoObserver(sequence="hard")
+    built = _torso_from_truth(_motion(hard[name]))
+    authored = observer.torso_frames_camera(name)
+    np.testing.assert_allclose(built, authored, atol=1e-12)
+    # ...and the authored frame is the spec's camera and torso angles, composed here
+    # from first principles: the camera turned by (azimuth, elevation) about the body
+    # origin, the torso by (yaw, pitch, roll) about the hip midpoint.
+    spec = HARD_SEQUENCES[name]
+    torso = sample(spec, np.arange(hard[name].frames) / 30.0).torso
+    az, el = np.deg2rad(spec.camera.azimuth_deg), np.deg2rad(spec.camera.elevation_deg)
+    rig = rot_z(np.array(az)) @ np.array(
+        [[np.cos(el), 0.0, -np.sin(el)], [0.0, 1.0, 0.0], [np.sin(el), 0.0, np.cos(el)]]
+    )
+    expected = R_CAMERA_TO_ROBOT.T @ rig.T @ torso_rotation(torso)
+    np.testing.assert_allclose(authored, expected, atol=1e-12)
+
+
+def test_held_torso_angles_are_what_the_spec_says(hard: dict[str, Observations]) -> None:
+    def yaw_pitch_roll(name: str, time_s: float) -> np.ndarray:
+        # Body-frame torso rotation (frontal cameras only): camera axes back to body axes.
+        R = R_CAMERA_TO_ROBOT @ _torso_from_truth(_motion(hard[name]))[_frame(time_s)]
+        yaw = np.arctan2(R[1, 0], R[0, 0])
+        pitch = np.arcsin(-R[2, 0])
+        roll = np.arctan2(R[2, 1], R[2, 2])
+        return np.rad2deg([yaw, pitch, roll])
+
+    np.testing.assert_allclose(yaw_pitch_roll("turned_meeting", 0.0), [-35, 8, 0], atol=1e-9)
+    np.testing.assert_allclose(yaw_pitch_roll("turned_meeting", 3.2), [-35, 8, 0], atol=1e-9)
+    np.testing.assert_allclose(yaw_pitch_roll("lean_forward_can", 2.0), [0, 25, 0], atol=1e-9)
+    np.testing.assert_allclose(yaw_pitch_roll("turn_point_you", 1.6), [40, 0, 0], atol=1e-9)
+    np.testing.assert_allclose(yaw_pitch_roll("turn_point_you", 3.6), [-30, 0, 0], atol=1e-9)
+    np.testing.assert_allclose(yaw_pitch_roll("sweep_out_side", 2.0), [0, 0, 15], atol=1e-9)
+    np.testing.assert_allclose(yaw_pitch_roll("box_turn", 2.5), [-30, 10, 8], atol=1e-9)
+    # The true pelvis: its midpoint never moves, it turns with the yaw and stays level
+    # under a lean (frontal cameras: body axes are the camera's, rotated).
+    for name, yaw_deg in (("turned_meeting", -35.0), ("sweep_out_side", 0.0), ("box_turn", -30.0)):
+        hips = _a(_motion(hard[name]).hips)
+        pivot = body_to_camera(DIMS.hip_midpoint_body, HARD_SEQUENCES[name].camera)
+        np.testing.assert_allclose(hips.mean(axis=1), np.broadcast_to(pivot, (len(hips), 3)))
+        line = camera_to_robot(hips[:, LEFT] - hips[:, RIGHT])
+        np.testing.assert_allclose(line[:, 2], 0.0, atol=EXACT)
+        np.testing.assert_allclose(
+            np.rad2deg(np.arctan2(-line[:, 0], line[:, 1])), yaw_deg, atol=1e-9
+        )
+    # A lean to the person's right puts the shoulder midpoint on the image left (camera
+    # -x), and a forward lean brings it toward the camera.
+    side = _motion(hard["sweep_out_side"]).shoulders.mean(axis=1)
+    assert side[_frame(2.0), 0] < side[0, 0] - 0.1
+    fwd = _motion(hard["lean_forward_can"]).shoulders.mean(axis=1)
+    assert fwd[_frame(2.0), 2] < fwd[0, 2] - 0.15
+
+
+def test_torso_carries_the_body_about_the_hip_midpoint() -> None:
+    spec = HARD_SEQUENCES["box_turn"]
+    s = sample(spec, np.arange(121) / 30.0)
+    upright = forward_kinematics(s.arm, s.hand, DIMS)
+    turned = turn_torso(upright, s.torso, DIMS)
+    R = torso_rotation(s.torso)
+    pivot = DIMS.hip_midpoint_body
+    for part in ("neck", "nose", "shoulders", "elbows", "wrists", "hands"):
+        before, after = getattr(upright, part), getattr(turned, part)
+        extra = before.ndim - 2
+        back = np.swapaxes(R, -1, -2).reshape(-1, *([1] * extra), 3, 3)
+        undone = (back @ (after - pivot)[..., None])[..., 0] + pivot
+        np.testing.assert_allclose(undone, before, atol=EXACT)
+    np.testing.assert_allclose(
+        turned.hand_rotations, R[:, None] @ upright.hand_rotations, atol=EXACT
+    )
+    # The pelvis turns with the yaw only and its midpoint (the pivot) stays put.
+    np.testing.assert_allclose(
+        turned.hips.mean(axis=1), np.broadcast_to(pivot, (121, 3)), atol=EXACT
+    )
+    yaw_only = rot_z(s.torso[:, 0])[:, None]
+    np.testing.assert_allclose(
+        turned.hips, pivot + (yaw_only @ (upright.hips - pivot)[..., None])[..., 0], atol=EXACT
+    )
+    assert np.ptp(np.rad2deg(s.torso[:, 1])) > 9 and np.ptp(np.rad2deg(s.torso[:, 2])) > 7
+
+
+def test_oblique_cameras_see_the_person_from_the_side_and_above(
+    hard: dict[str, Observations],
+) -> None:
+    observer = DemoObserver(sequence="hard")
+    toward_camera = np.array([0.0, 0.0, -1.0])
+    for name in ("side_camera_thank_you", "high_camera_work"):
+        camera = HARD_SEQUENCES[name].camera
+        az, el = np.deg2rad(camera.azimuth_deg), np.deg2rad(camera.elevation_deg)
+        R0 = observer.torso_frames_camera(name)[0]  # frame 0: the torso is upright
+        off_axis = _angle_deg(R0[:, 0], toward_camera)
+        np.testing.assert_allclose(off_axis, np.rad2deg(np.arccos(np.cos(az) * np.cos(el))))
+        np.testing.assert_allclose(R0[:, 2] @ toward_camera, np.sin(el), atol=1e-12)
+        # The shoulder midpoint of the upright person keeps the frontal view's place.
+        mid = _motion(hard[name]).shoulders[0].mean(axis=0)
+        np.testing.assert_allclose(mid, [0.0, -0.2, 2.5], atol=1e-12)
+    # From the person's right (azimuth < 0) the right shoulder is nearer the camera.
+    shoulders = _motion(hard["side_camera_thank_you"]).shoulders
+    assert np.all(shoulders[:, RIGHT, 2] < shoulders[:, LEFT, 2] - 0.15)
+
+
+def test_hard_sequences_keep_the_body_in_view(hard: dict[str, Observations]) -> None:
+    for name, obs in hard.items():
+        m = _motion(obs)
+        body = np.concatenate([m.shoulders, _a(m.hips), m.neck[:, None]], axis=1)
+        assert in_image(body, obs.intrinsics, obs.image_size).all(), name
+        assert (_a(obs.body_2d_conf)[:, CORE_BODY] == 1).all(), name
+        seen = in_image(m.hands, obs.intrinsics, obs.image_size)
+        assert seen.all() == (name not in OUT_OF_IMAGE), name
+
+
+def test_hard_sequences_keep_arms_out_of_the_torso_and_hands_apart(
+    hard: dict[str, Observations],
+) -> None:
+    s = np.linspace(0.0, 1.0, 6)[None, None, :, None]
+    for name, obs in hard.items():
+        m = _motion(obs)
+        upper = m.shoulders[:, :, None] + s * (m.elbows - m.shoulders)[:, :, None]
+        fore = m.elbows[:, :, None] + s * (m.wrists - m.elbows)[:, :, None]
+        points = _in_torso(m, np.concatenate([upper[:, :, 2:], fore, m.hands], axis=2))
+        x, y, z = points[..., 0], points[..., 1], points[..., 2]
+        inside = (x < DIMS.chest_front) & (x > -0.12) & (np.abs(y) < 0.15)
+        inside &= (z < -0.02) & (z > -DIMS.hip_drop)
+        assert not inside.any(), name
+        gap = np.linalg.norm(m.hands[:, LEFT, :, None] - m.hands[:, RIGHT, None], axis=-1)
+        assert gap.min() > 0.03, name
+
+
+def test_fists_at_face_start(hard: dict[str, Observations]) -> None:
+    obs = hard["fists_at_face"]
+    m = _motion(obs)
+    nose = _a(obs.init_body_3d)[0, NOSE]  # exact perception: the true nose
+    assert np.all(np.linalg.norm(m.wrists[0] - nose, axis=-1) < 0.2)
+    assert np.all(np.linalg.norm(m.hands[0].mean(axis=1) - nose, axis=-1) < 0.15)
+    assert np.all(_in_torso(m, m.wrists)[0, :, 2] > 0.05)  # above the shoulder line
+    held = _frame(1.1)
+    np.testing.assert_allclose(m.hands[:held], m.hands[:1].repeat(held, 0), atol=EXACT)
+    assert all(set(side[:held]) == {"fist"} for side in _states(obs))
+    # Later the arms rest at the sides, exactly the paper sequences' relaxed start (same
+    # frontal camera and upright torso), for the last 0.8 s.
+    rest = _motion(DemoObserver().observe("person"))
+    start = _frame(3.0)
+    for part in ("elbows", "wrists", "hands"):
+        late = getattr(m, part)[start:]
+        np.testing.assert_allclose(late, np.broadcast_to(getattr(rest, part)[0], late.shape))
+    assert obs.frames - start >= 24
+    palms = palm_frames(m.hands)
+    rel = np.swapaxes(palms[0], -1, -2) @ palms[-1]
+    angle = np.rad2deg(np.arccos(np.clip((np.trace(rel, axis1=-2, axis2=-1) - 1) / 2, -1, 1)))
+    assert np.all(angle > 60.0)  # frame 0's palms are far from the rest palms
+
+
+def test_straight_arms_are_straight_and_swept(hard: dict[str, Observations]) -> None:
+    for name in ("straight_arms_sweep", "sweep_out_side"):
+        m = _motion(hard[name])
+        geo = arm_geometry(
+            _in_torso(m, m.shoulders), _in_torso(m, m.elbows), _in_torso(m, m.wrists)
+        )
+        assert np.rad2deg(geo.flexion_rad).max() < 15.0, name
+        wrists = _in_torso(m, m.wrists)
+        reach = np.linalg.norm(wrists - _in_torso(m, m.shoulders), axis=-1).max(axis=0)
+        assert reach[RIGHT] > 0.54, name  # held out at full length
+        # Swept: the arm direction turns by more than 70 deg while held out.
+        out = geo.upper_arm[:, RIGHT]
+        held_out = out[:, 2] > -0.5
+        assert _angle_deg(out[held_out][:, None], out[held_out][None]).max() > 70.0, name
+
+
+def test_box_is_held_between_close_hands(hard: dict[str, Observations]) -> None:
+    m = _motion(hard["box_turn"])
+    holding = slice(_frame(1.1), _frame(3.1) + 1)
+    separation = np.linalg.norm(m.wrists[holding, LEFT] - m.wrists[holding, RIGHT], axis=-1)
+    assert separation.min() >= 0.10 and separation.max() <= 0.20
+    palms = palm_frames(m.hands[holding])  # palm normals (z) face each other
+    facing = np.sum(palms[:, LEFT, :, 2] * palms[:, RIGHT, :, 2], axis=-1)
+    assert np.all(facing > 0.7)  # the left frame's z is its dorsal normal: parallel
+    heights = _in_torso(m, m.wrists)[holding, :, 2]
+    assert np.ptp(heights[:, LEFT] - heights[:, RIGHT]) > 0.1  # the box is tilted both ways
+
+
+@pytest.mark.parametrize("perception", ["exact", "realistic"])
+@pytest.mark.parametrize("name", OUT_OF_IMAGE)
+def test_points_outside_the_image_are_unseen(name: str, perception: str) -> None:
+    obs = DemoObserver(sequence=name, perception=perception).observe(name)
+    m = _motion(obs)
+    hand_in = in_image(m.hands, obs.intrinsics, obs.image_size)  # (T, H, 21)
+    body_true = np.stack([m.shoulders, m.elbows, m.wrists], axis=2)  # (T, H, 3, 3)
+    body_in = in_image(body_true, obs.intrinsics, obs.image_size)
+    w, h = obs.image_size
+    uv = m.hands @ obs.intrinsics.T
+    uv = uv[..., :2] / uv[..., 2:]
+    outside = (uv[..., 0] < 0) | (uv[..., 0] >= w) | (uv[..., 1] < 0) | (uv[..., 1] >= h)
+    np.testing.assert_array_equal(hand_in, ~outside)
+    # Hands leave the image for a while: a whole hand out for at least 0.5 s on end.
+    whole_out = (~hand_in).all(axis=-1)
+    longest = max(
+        max((len(run) for run in "".join("x" if o else " " for o in col).split()), default=0)
+        for col in whole_out.T
+    )
+    assert longest >= 15
+    hand_2d, hand_2d_conf = _a(obs.hand_2d), _a(obs.hand_2d_conf)
+    local, local_conf, init = _a(obs.hand_local_3d), _a(obs.hand_local_conf), _a(obs.init_hand_3d)
+    assert np.isnan(hand_2d[~hand_in]).all() and (hand_2d_conf[~hand_in] == 0).all()
+    assert np.isnan(local[~hand_in]).all() and np.isnan(init[~hand_in]).all()
+    assert (local_conf[(~hand_in).any(axis=-1)] == 0).all()
+    conf = _a(obs.body_2d_conf)
+    wrists_idx = [BODY_KEYPOINTS.index("left_wrist"), BODY_KEYPOINTS.index("right_wrist")]
+    assert (conf[:, wrists_idx][~body_in[:, :, 2]] == 0).all()
+    assert (~body_in[:, :, 2]).sum() >= 30  # some wrists are outside
+    # Inside the image the hand is seen: exactly (exact) or as the tracker saw it.
+    if perception == "exact":
+        np.testing.assert_allclose(hand_2d[hand_in], uv[hand_in], atol=1e-9)
+        assert (hand_2d_conf[hand_in] == 1).all()
+        np.testing.assert_allclose(init[hand_in], m.hands[hand_in], atol=EXACT)
+        assert (local_conf[hand_in.all(axis=-1)] == 1).all()
+        assert (conf[:, wrists_idx][body_in[:, :, 2]] == 1).all()
+    else:
+        tracked = hand_2d_conf > 0
+        assert tracked[hand_in].mean() > 0.9  # the simulated tracker's misses only
+        assert np.isfinite(hand_2d[tracked]).all() and np.isfinite(init[hand_in]).all()
+        assert (conf[:, wrists_idx][body_in[:, :, 2]] > 0).all()
+    # The truth keeps every point.
+    assert np.isfinite(m.hands).all() and m.hand_valid.all()
+    assert any("outside the image" in note for note in obs.notes)
+
+
+def test_hard_sequences_are_deterministic_for_a_seed() -> None:
+    def run(seed: int) -> Observations:
+        return DemoObserver(sequence="hard", perception="realistic", seed=seed).observe(
+            "hands_above_frame"
+        )
+
+    a, b, c = run(5), run(5), run(6)
+    for name in ("init_body_3d", "init_hand_3d", "body_2d", "hand_2d", "hand_local_3d"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))  # NaN == NaN here
+    np.testing.assert_array_equal(_a(a.hand_2d_conf), _a(b.hand_2d_conf))
+    assert not np.array_equal(_a(a.init_body_3d), _a(c.init_body_3d))
+    # Generating alongside other sequences does not change a sequence's draws.
+    alone = DemoObserver(sequence="box_turn", perception="realistic", seed=5).observe("box_turn")
+    among = DemoObserver(sequence="everything", perception="realistic", seed=5).observe("box_turn")
+    assert _digest(alone) == _digest(among)
+
+
+def test_hard_grasps(hard: dict[str, Observations]) -> None:
+    observer = DemoObserver(sequence="hard")
+    for name, torso_check in (
+        ("grasp_turned_right", lambda t: t[0] <= -30),
+        ("grasp_leaning_left", lambda t: t[1] >= 20),
+    ):
+        obs = hard[name]
+        truth = _truth(obs)
+        spec = HARD_SEQUENCES[name]
+        assert truth.kind == "grasp" and spec.grasp_side is not None
+        side = spec.grasp_side
+        onset = truth.grasp_onset_frame
+        assert onset is not None and 20 < onset < obs.frames - 10
+        states = _states(obs)[side]
+        assert set(states[:onset]) == {"open"} and set(states[onset:]) == {"grasp"}
+        obj = truth.object_position_camera
+        assert obj is not None
+        palm = truth.motion.hands[-1, side, [0, 5, 9, 13, 17]].mean(axis=0)
+        assert 0.02 < np.linalg.norm(obj - palm) < 0.08, name
+        # The torso is turned / leaning at the onset and still from then on, so the
+        # held object does not move.
+        torso = np.rad2deg(sample(spec, np.arange(obs.frames) / 30.0).torso)
+        assert torso_check(torso[onset]), name
+        frames = observer.torso_frames_camera(name)
+        np.testing.assert_allclose(
+            frames[onset:], np.broadcast_to(frames[-1], frames[onset:].shape)
+        )
+        # In the torso frame the object is in front of the person.
+        local = _in_torso(truth.motion, np.broadcast_to(obj, (obs.frames, 3)))[-1]
+        assert local[0] > 0.3 and local[2] < -0.2, name
