@@ -69,8 +69,16 @@ def test_main_job_writes_the_output_contract(solver: str, tmp_path: Path) -> Non
     assert summary["sequences"]["person"]["frames"] == metrics["frames"] == q.shape[0]
     assert metrics["validation.joint_limit_violations"] == 0
     assert metrics["retarget.height_order_agreement"] == 1.0
-    assert "## What ran" in (seq / "report.md").read_text()
+    report = (seq / "report.md").read_text()
+    assert "## What ran" in report
     assert not (tmp_path / "INCOMPLETE").exists()
+    # Every file that shows the metrics shows the same sink time (and the report says in
+    # which frame the targets were and which frames calibrated the palms).
+    sinks_s = metrics["timing.sinks_s"]
+    assert sinks_s > 0 and summary["sequences"]["person"]["timing.sinks_s"] == sinks_s
+    assert f"| timing.sinks_s | {sinks_s:.6g} |" in report
+    assert "- target frame: the person's torso" in report
+    assert "- palm calibration frames: left " in report
 
     # A second run into the same directory never overwrites the first.
     first = (seq / "trajectory.npz").read_bytes()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -214,6 +215,27 @@ def test_report_lists_stages_metrics_reasons_and_warnings(tmp_path: Path) -> Non
         "did not converge on 1 of 6 frames: 1",
     ):
         assert note in text
+
+
+def test_report_shows_each_warning_once_and_the_target_info(tmp_path: Path) -> None:
+    result = _result(np.zeros((T, 4)))
+    # Notes travel downstream: the reconstruction keeps the observer's, the engine's
+    # warnings gather the stages' notes.
+    motion = dataclasses.replace(
+        result.motion, notes=(*result.observations.notes, *result.motion.notes)
+    )
+    targets = dataclasses.replace(
+        result.targets, info=("target frame: the person's torso", "palm calibration frames: x")
+    )
+    warnings = [*result.warnings, *motion.notes, *targets.notes, *result.hands.notes]
+    result = dataclasses.replace(result, motion=motion, targets=targets, warnings=warnings)
+    text = ReportSink().render(result, _context(tmp_path))
+    for note in (*warnings, *result.observations.notes):
+        assert text.count(note) == 1, note
+    assert "- **observations**: hand 2D missing on frame 3" in text  # under its first source
+    header = text[: text.index("## What ran")]
+    assert "- target frame: the person's torso" in header
+    assert "- palm calibration frames: x" in header
 
 
 def test_default_sinks_write_every_output_atomically(tmp_path: Path) -> None:
