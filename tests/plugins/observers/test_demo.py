@@ -31,6 +31,7 @@ from retarget_plugins.observers.demo import (
     HAND_STATES,
     HARD_SEQUENCES,
     LIBRARY,
+    SELECTIONS,
     SEQUENCES,
     DemoObserver,
     DemoObserverConfig,
@@ -619,6 +620,7 @@ def test_a_key_outside_its_anatomical_range_is_refused() -> None:
 
 
 def test_set_selection() -> None:
+    assert not set(SELECTIONS) & set(LIBRARY)  # a set name never shadows a sequence
     assert DemoObserver(sequence="all").sequences() == list(SEQUENCES)
     assert DemoObserver(sequence="hard").sequences() == HARD
     assert DemoObserver(sequence="everything").sequences() == [*SEQUENCES, *HARD]
