@@ -37,7 +37,7 @@ class PerceptionModel:
 
     Attributes:
         body_jitter_m: std of per-frame frame-wise 3D body keypoint noise [m].
-        depth_drift_m: std of the slowly varying frame-wise depth error [m].
+        depth_drift_m: RMS of the slowly varying frame-wise depth error [m].
         hand_rotation_deg: std of the frame-wise hand orientation error [deg].
         finger_noise_m: std of frame-wise finger landmark noise [m].
         body_px: std of body 2D keypoint noise [px].
@@ -113,7 +113,10 @@ def simulate(
     # Frame-wise body: jitter plus a smooth depth drift along the viewing ray.
     drift = rng.standard_normal(T)
     drift = gaussian_filter1d(drift, DRIFT_SMOOTHING_FRAMES, mode="nearest")
-    drift *= model.depth_drift_m / max(float(np.std(drift)), 1e-12) if T > 1 else 0.0
+    # Scaled to an RMS (offset included) of depth_drift_m: a short sequence's smoothed
+    # noise is mostly offset, and scaling by its standard deviation alone blew that offset
+    # up to 0.2 m on some sequences.
+    drift *= model.depth_drift_m / max(float(np.sqrt(np.mean(drift**2))), 1e-12) if T > 1 else 0.0
     rays = body_cam / np.linalg.norm(body_cam, axis=-1, keepdims=True)
     init_body = body_cam + drift[:, None, None] * rays
     init_body = init_body + model.body_jitter_m * rng.standard_normal(body_cam.shape)

@@ -411,8 +411,10 @@ def test_fps_and_frames_scale_keep_the_motion() -> None:
 # SHA-256 (first 16 hex digits) of every observation and truth array of each original
 # sequence, computed before the hard sequences, torso and camera poses and out-of-image
 # masking were added (commit 7c94af4), for `perception=exact` and for `realistic` with
-# noise on top. A change of any bit fails; `_PINNED_VALUES` below hold a few of the same
-# numbers to 1e-12, readable on a machine whose floating point differs in the last bit.
+# noise on top (`realistic` re-pinned when the simulated depth drift was scaled to its
+# RMS instead of its standard deviation, which blew a short sequence's offset up). A
+# change of any bit fails; `_PINNED_VALUES` below hold a few of the same numbers to
+# 1e-12, readable on a machine whose floating point differs in the last bit.
 _REALISTIC_NOISY = {"perception": "realistic", "seed": 7, "noise_m": 0.01, "noise_px": 1.0}
 _ORIGINAL_DIGESTS = {
     "exact": {
@@ -434,22 +436,22 @@ _ORIGINAL_DIGESTS = {
         "grasp_left_high": "879b51905fd82ba9",
     },
     "realistic": {
-        "person": "70910a5f297692f6",
-        "you": "72fcd473455ba2cc",
-        "can": "e562d47bd55377f7",
-        "name": "3b46b62c8ba7eb62",
-        "good": "27156644873478e8",
-        "work": "8c248c3c50061a0c",
-        "meeting": "9a5ebeeff500cb32",
-        "i": "037e0dd6d107009d",
-        "love": "75e1b19238d4123e",
-        "thank_you": "d2b06b8a1d14c5c9",
-        "grasp_right_mid": "2a0ecd87032a9410",
-        "grasp_right_high": "ed4f89b5df40bd58",
-        "grasp_right_low": "8ed40dec00d38a5d",
-        "grasp_right_center": "2f8f8d8356970ce2",
-        "grasp_left_mid": "64c6e5415720eee5",
-        "grasp_left_high": "b325d6ab66a081f7",
+        "person": "0e83c87f220f2dd5",
+        "you": "10f3398ec4e50e70",
+        "can": "9077e157a3874520",
+        "name": "fa3e0abe35a1216b",
+        "good": "ba93ca0a69c3fed1",
+        "work": "469b8e01be1bed92",
+        "meeting": "b225289c4ca117f8",
+        "i": "5c51e752999b2b05",
+        "love": "428137a84bff459c",
+        "thank_you": "6dc1229c733cf411",
+        "grasp_right_mid": "c1e25b2819d4c1e8",
+        "grasp_right_high": "1cb4cfe78b82d24e",
+        "grasp_right_low": "5d20083068e2cfc7",
+        "grasp_right_center": "f06790dac14f40a9",
+        "grasp_left_mid": "4f56e6f06cfea2e9",
+        "grasp_left_high": "d8b36f8c43d75326",
     },
 }
 
@@ -517,7 +519,7 @@ def test_original_sequences_pinned_values() -> None:
     assert real.frames == 91
     np.testing.assert_allclose(
         _a(real.init_hand_3d)[40, 0, 12],
-        [0.2605792368889524, -0.09614725708319073, 2.100309831274797],
+        [0.2604707856605923, -0.0961106708156749, 2.0994703131415093],
         rtol=1e-12,
     )
     np.testing.assert_allclose(
