@@ -63,7 +63,7 @@ def demo_result(robot: RobotKinematics, states_raw: bool = False) -> SequenceRes
         residual=np.zeros(T),
         hand_states=hands.states,
     )
-    errors = retarget_errors(motion, q_arms, robot, targets.active)
+    errors = retarget_errors(motion, q_arms, robot, targets)
     series = {
         "retarget.upper_arm_deg": errors.upper_arm_deg,
         "retarget.forearm_deg": errors.forearm_deg,
