@@ -107,17 +107,26 @@ class Framewise(Reconstructor):
         )
 
 
+MIN_HIP_CONFIDENCE = 0.5  # hips seen in 2D with less confidence than this are not used
+
+
 def observed_hips(obs: Observations, shift_camera: np.ndarray | None = None) -> np.ndarray | None:
     """(T, 2, 3) frame-wise 3D hips [m, camera] (NaN where unseen or the frame is invalid),
     moved by a per-frame ``shift_camera`` (T, 3) [m]; None when no source gives them.
 
     Hips are not part of the human models' landmarks (the root is not optimised): the
     reconstruction carries the frame-wise estimate, moved with the body's camera
-    translation, so targets can build the person's torso frame from it.
+    translation, so targets can build the person's torso frame from it. A hip the 2D
+    source saw with confidence below :data:`MIN_HIP_CONFIDENCE` is unseen: whole-body
+    models still predict hips below a cropped frame (MediaPipe's world landmarks are even
+    centred on them), and a guessed spine would tilt every target.
     """
     if obs.init_body_3d is None:
         return None
-    hips = obs.init_body_3d[:, [_KP["left_hip"], _KP["right_hip"]]].astype(np.float64)
+    rows = [_KP["left_hip"], _KP["right_hip"]]
+    hips = obs.init_body_3d[:, rows].astype(np.float64)
+    if obs.body_2d_conf is not None:
+        hips[obs.body_2d_conf[:, rows] < MIN_HIP_CONFIDENCE] = np.nan
     if not np.isfinite(hips).any():
         return None
     if shift_camera is not None:
