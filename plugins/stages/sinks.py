@@ -247,11 +247,34 @@ class ReportSink(Sink):
         return lines
 
     @staticmethod
+    def _self_report_vs_truth(metrics: Mapping[str, Any]) -> list[str]:
+        """The self-reported geometry errors beside the same errors against the truth."""
+        stems = ("upper_arm_deg", "forearm_deg", "elbow_bend_dir_deg", "palm_deg")
+        if not any(f"truth.{stem}_mean" in metrics for stem in stems):
+            return []
+        rows = []
+        for stem in stems:
+            cells = []
+            for prefix in ("retarget", "truth", "truth.camera"):
+                mean, p95 = (metrics.get(f"{prefix}.{stem}_{stat}") for stat in ("mean", "p95"))
+                cells.append("–" if mean is None else f"{_cell(mean)} / {_cell(p95)}")
+            rows.append((stem.removesuffix("_deg").replace("_", " "), *cells))
+        return [
+            "### Self-report and truth [°, mean / P95]",
+            "",
+            "`retarget.*` compare the robot with this run's reconstruction; `truth.*` with the "
+            "true motion in the true torso frame, `truth.camera.*` in camera axes.",
+            "",
+            *_table(["error", "retarget (self-report)", "truth (torso)", "truth (camera)"], rows),
+        ]
+
+    @staticmethod
     def _metrics(result: SequenceResult) -> list[str]:
         metrics = result.metrics
         lines = ["## Metrics", ""]
         if not metrics:
             return [*lines, "No metrics were computed.", ""]
+        lines += ReportSink._self_report_vs_truth(metrics)
         for prefix, keys in _group_metrics(metrics).items():
             title = METRIC_GROUPS.get(prefix, prefix.capitalize() or SEQUENCE_GROUP)
             rows = []

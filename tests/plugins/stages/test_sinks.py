@@ -238,6 +238,21 @@ def test_report_shows_each_warning_once_and_the_target_info(tmp_path: Path) -> N
     assert "- palm calibration frames: x" in header
 
 
+def test_report_puts_the_truth_beside_the_self_report(tmp_path: Path) -> None:
+    metrics: dict[str, Any] = {"frames": T, "sequence": "hello"}
+    for i, prefix in enumerate(("retarget", "truth", "truth.camera")):
+        for stem in ("upper_arm_deg", "forearm_deg", "elbow_bend_dir_deg", "palm_deg"):
+            metrics[f"{prefix}.{stem}_mean"] = 1.0 + i
+            metrics[f"{prefix}.{stem}_p95"] = 10.0 + i
+    text = ReportSink().render(_result(np.zeros((T, 4)), metrics=metrics), _context(tmp_path))
+    assert "### Self-report and truth" in text
+    assert "| upper arm | 1 / 10 | 2 / 11 | 3 / 12 |" in text
+    assert "| elbow bend dir | 1 / 10 | 2 / 11 | 3 / 12 |" in text
+    # Without truth there is no such table.
+    plain = ReportSink().render(_result(np.zeros((T, 4))), _context(tmp_path))
+    assert "Self-report and truth" not in plain
+
+
 def test_default_sinks_write_every_output_atomically(tmp_path: Path) -> None:
     context = _context(tmp_path)
     written = [
