@@ -62,6 +62,11 @@ def test_baselines_name_what_they_lack(realistic: Observations) -> None:
 
     with pytest.raises(InputError, match="late_fusion"):
         LateFusion().reconstruct(dataclasses.replace(realistic, hand_local_3d=None))
+    # Without a frame-wise body, late fusion's message names late fusion, not the
+    # frame-wise baseline it builds on.
+    with pytest.raises(InputError, match="reconstruction=late_fusion needs a frame-wise") as err:
+        LateFusion().reconstruct(dataclasses.replace(realistic, init_body_3d=None))
+    assert "framewise" not in str(err.value)
     with pytest.raises(InputError, match="video_level"):
         VideoLevel(RigHumanModel()).reconstruct(dataclasses.replace(realistic, body_2d=None))
     assert torch.get_num_threads() >= 1  # the optimiser restored the thread count
