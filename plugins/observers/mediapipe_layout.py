@@ -1,11 +1,14 @@
-"""Landmark layouts of MediaPipe (Pose 33, Hands 21) and OpenPose (BODY_25, hand 21), mapped
-into the project's :data:`~retarget_framework.types.BODY_KEYPOINTS`.
+"""Landmark layouts of MediaPipe (Pose 33, Hands 21), OpenPose (BODY_25, hand 21) and
+COCO-WholeBody (MMPose: body 23, hands 21), mapped into the project's
+:data:`~retarget_framework.types.BODY_KEYPOINTS`.
 
-Hands need no map: MediaPipe Hands, MediaPipe Holistic and OpenPose all give 21 hand
-landmarks in the OpenPose order the project uses (wrist, then thumb, index, middle, ring,
-little, base to tip). Bodies are mapped **by landmark name**, so the same code serves the
-full MediaPipe Pose layout, the reduced 8-point layout of older ``.pose`` files and
-OpenPose's BODY_25; the neck, which MediaPipe lacks, is the shoulder midpoint.
+Hands need no map: MediaPipe Hands, MediaPipe Holistic, OpenPose and COCO-WholeBody all
+give 21 hand landmarks in the OpenPose order the project uses (wrist, then thumb, index,
+middle, ring, little, base to tip) — by position: OpenPose exports in pose-format files
+label them with shifted anatomical names. Bodies are mapped **by landmark name**, so the
+same code serves the full MediaPipe Pose layout, the reduced 8-point layout of older
+``.pose`` files, OpenPose's BODY_25 and COCO's 17 body points (the first 17 of
+COCO-WholeBody's 23); the neck, which MediaPipe and COCO lack, is the shoulder midpoint.
 """
 
 from __future__ import annotations
@@ -54,19 +57,19 @@ POSE33_NAMES: tuple[str, ...] = (
 )
 N_POSE33 = len(POSE33_NAMES)
 
-# Names each canonical keypoint goes by in the layouts we read (MediaPipe, OpenPose BODY_25).
-# Both name the person's anatomical sides.
+# Names each canonical keypoint goes by in the layouts we read (MediaPipe, OpenPose BODY_25,
+# COCO / COCO-WholeBody). All name the person's anatomical sides.
 _ALIASES: dict[str, tuple[str, ...]] = {
-    "nose": ("NOSE", "Nose"),
+    "nose": ("NOSE", "Nose", "nose"),
     "neck": ("Neck",),
-    "left_shoulder": ("LEFT_SHOULDER", "LShoulder"),
-    "right_shoulder": ("RIGHT_SHOULDER", "RShoulder"),
-    "left_elbow": ("LEFT_ELBOW", "LElbow"),
-    "right_elbow": ("RIGHT_ELBOW", "RElbow"),
-    "left_wrist": ("LEFT_WRIST", "LWrist"),
-    "right_wrist": ("RIGHT_WRIST", "RWrist"),
-    "left_hip": ("LEFT_HIP", "LHip"),
-    "right_hip": ("RIGHT_HIP", "RHip"),
+    "left_shoulder": ("LEFT_SHOULDER", "LShoulder", "left_shoulder"),
+    "right_shoulder": ("RIGHT_SHOULDER", "RShoulder", "right_shoulder"),
+    "left_elbow": ("LEFT_ELBOW", "LElbow", "left_elbow"),
+    "right_elbow": ("RIGHT_ELBOW", "RElbow", "right_elbow"),
+    "left_wrist": ("LEFT_WRIST", "LWrist", "left_wrist"),
+    "right_wrist": ("RIGHT_WRIST", "RWrist", "right_wrist"),
+    "left_hip": ("LEFT_HIP", "LHip", "left_hip"),
+    "right_hip": ("RIGHT_HIP", "RHip", "right_hip"),
 }
 _NECK = BODY_KEYPOINTS.index("neck")
 _L_SHOULDER = BODY_KEYPOINTS.index("left_shoulder")

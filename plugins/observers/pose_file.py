@@ -6,20 +6,30 @@ Layouts, recognised by their component names (points are mapped by name, see
 
 - **MediaPipe Holistic** ("MP-v0.2"): ``POSE_LANDMARKS`` 33, ``FACE_LANDMARKS``,
   ``LEFT_HAND_LANDMARKS`` / ``RIGHT_HAND_LANDMARKS`` 21, ``POSE_WORLD_LANDMARKS`` 33;
-- the **reduced** Holistic layout of older files (``POSE_LANDMARKS`` without face and hand
-  points, no world landmarks);
-- **OpenPose** exports (``pose_keypoints_2d`` BODY_25, ``hand_left_keypoints_2d`` /
-  ``hand_right_keypoints_2d``; XYC only).
+- the **reduced** Holistic layout of older files (``POSE_LANDMARKS`` 8, face 128, hands;
+  no world landmarks);
+- **OpenPose** exports (``pose_keypoints_2d`` BODY_25, ``face_keypoints_2d`` 70,
+  ``hand_left_keypoints_2d`` / ``hand_right_keypoints_2d``; XYC only);
+- **COCO-WholeBody** from MMPose (``BODY`` 23, ``FACE`` 68, ``LEFT_HAND`` / ``RIGHT_HAND``
+  21; XYC only).
 
 Image components are in pixels. The world landmarks of Holistic files were multiplied by
 the image width (x) and height (y) on export; the reader detects that (no human is
 metres wide) and divides them back. With world landmarks the body is placed in the camera
-as in the ``video`` observer (root translation that best reprojects them), and each hand's
-wrist-local 3D comes from its pixels and MediaPipe's relative depth (x scale), converted
-to metres at the placed wrist's depth. Layouts without 3D provide 2D evidence only (no
-``init_body_3d``). Hands are assigned to the person's wrists by geometry like the video
-observer's; the file's left/right labels decide only in frames without a body. Masked
-points (a hand MediaPipe did not find) have confidence 0.
+as in the ``video`` observer (root translation that best reprojects them). Layouts
+without them are **lifted from 2D** (:mod:`.lift2d`: known segment lengths, the default
+camera, pose priors and temporal continuity) into the same frame-wise 3D initialisation,
+so every reconstruction runs on them.
+
+Hands are assigned to the person's wrists by geometry like the video observer's; the
+file's left/right labels decide only in frames without a body. A hand is present where
+at least :data:`MIN_HAND_POINTS` of its points are unmasked with a mean confidence of at
+least :data:`MIN_HAND_CONFIDENCE` (MMPose never masks a point: an unseen hand comes with
+confidences near 0); its 2D confidences are the file's. Wrist-local 3D hands: where the
+layout has MediaPipe's relative depth (Holistic, full or reduced), each landmark is
+back-projected along its pixel's ray to the wrist's depth plus its relative depth (x
+scale, converted to metres at the wrist's depth); XYC layouts lift the hand from its 2D
+with the rig's average hand (:func:`.lift2d.lift_hands`).
 """
 
 from __future__ import annotations
@@ -41,6 +51,13 @@ from retarget_framework.types import (
     SIDES,
     FloatArray,
     Observations,
+)
+from retarget_plugins.observers.lift2d import (
+    MIN_KEYPOINT_CONF,
+    back_project,
+    hand_size_depth,
+    lift_body,
+    lift_hands,
 )
 from retarget_plugins.observers.mediapipe_layout import body_index_map, map_body
 from retarget_plugins.observers.video import (
@@ -64,11 +81,25 @@ LAYOUTS: dict[str, tuple[str, str, str, str | None]] = {
         "POSE_WORLD_LANDMARKS",
     ),
     "openpose": ("pose_keypoints_2d", "hand_left_keypoints_2d", "hand_right_keypoints_2d", None),
+    "coco-wholebody": ("BODY", "LEFT_HAND", "RIGHT_HAND", None),
 }
 # World landmarks are hip-centred metres: no body point lies 5 m from the hips, while the
 # export quirk (x · width, y · height) puts shoulders hundreds of "metres" away.
 WORLD_QUIRK_THRESHOLD_M = 5.0
-OUTSIDE_IMAGE_NOTE_FRACTION = 0.2  # note a likely rotated recording above this fraction
+# A hand is present in a frame when this fraction of its points is unmasked and their
+# mean confidence is at least MIN_HAND_CONFIDENCE (MMPose and OpenPose report an unseen
+# hand as points of confidence ~0.01 rather than masking them).
+MIN_HAND_POINTS = 0.8
+MIN_HAND_CONFIDENCE = 0.2
+# Rotation evidence: the body's image "up" (hip centre -> shoulder centre, or neck ->
+# nose) more than 45° from the image's up in most frames, i.e. the person's vertical lies
+# along the image's x axis (a portrait recording stored landscape).
+ROTATED_AXIS_DEG = 45.0
+ROTATED_FRAME_FRACTION = 0.5
+OUTSIDE_IMAGE_NOTE_FRACTION = 0.2  # note keypoints outside the image above this fraction
+# The keypoints of a whole clip spanning less than this fraction of the declared image in
+# both directions suggest a wrong header (the default camera comes from it).
+SMALL_EXTENT_FRACTION = 0.3
 _WRIST = (BODY_KEYPOINTS.index("left_wrist"), BODY_KEYPOINTS.index("right_wrist"))
 _ELBOW = (BODY_KEYPOINTS.index("left_elbow"), BODY_KEYPOINTS.index("right_elbow"))
 
@@ -114,7 +145,8 @@ class PoseFile:
     body_px: FloatArray  # (T, P, 2) body component [px]
     body_conf: FloatArray  # (T, P) 0 where masked
     body_names: tuple[str, ...]  # (P,)
-    hands_px: FloatArray  # (T, 2, 21, 2) file's left/right hand components [px]
+    hands_px: FloatArray  # (T, 2, 21, 2) file's left/right hand components [px], NaN unseen
+    hands_conf: FloatArray  # (T, 2, 21) their confidences, 0 where masked or not present
     hands_z: FloatArray | None  # (T, 2, 21) MediaPipe relative depth (x scale), if any
     hands_present: np.ndarray  # (T, 2) bool
     world_m: FloatArray | None  # (T, P, 3) hip-centred [m], if the layout has it
@@ -206,7 +238,8 @@ def read_pose_file(path: Path, person: int = 0) -> PoseFile:
 
     body_v, body_c, body_comp = comp(body_name)
     hands_px = np.full((T, N_HANDS, N_HAND_LANDMARKS, 2), np.nan)
-    hands_z = np.full((T, N_HANDS, N_HAND_LANDMARKS), np.nan) if dims >= 3 else None
+    hands_conf = np.zeros((T, N_HANDS, N_HAND_LANDMARKS))
+    hands_z = None
     present = np.zeros((T, N_HANDS), dtype=bool)
     for side, name in enumerate((left_name, right_name)):
         v, cc, header_comp = comp(name)
@@ -214,14 +247,23 @@ def read_pose_file(path: Path, person: int = 0) -> PoseFile:
             raise InputError(
                 f"{path}: component {name} has {v.shape[1]} points, expected {N_HAND_LANDMARKS}"
             )
-        present[:, side] = (cc > 0).all(axis=1)
-        hands_px[present[:, side], side] = v[present[:, side], :, :2]
-        if hands_z is not None and "Z" in header_comp.format:
-            hands_z[present[:, side], side] = v[present[:, side], :, 2]
+        unmasked = cc > 0
+        present[:, side] = (unmasked.mean(axis=1) >= MIN_HAND_POINTS) & (
+            cc.mean(axis=1) >= MIN_HAND_CONFIDENCE
+        )
+        keep = present[:, side, None] & unmasked  # (T, 21)
+        hands_px[:, side] = np.where(keep[..., None], v[..., :2], np.nan)
+        hands_conf[:, side] = np.where(keep, cc, 0.0)
+        if dims >= 3 and "Z" in header_comp.format:
+            if hands_z is None:
+                hands_z = np.full((T, N_HANDS, N_HAND_LANDMARKS), np.nan)
+            hands_z[:, side] = np.where(keep, v[..., 2], np.nan)
     if not present.any():
         raise InputError(
             f"{path}: no hand in any of its {T} frames ({left_name} and {right_name} are "
-            "masked throughout); the retargeting needs hand evidence"
+            f"masked throughout, or hold fewer than {MIN_HAND_POINTS:.0%} unmasked points "
+            f"with a mean confidence of {MIN_HAND_CONFIDENCE}); the retargeting needs hand "
+            "evidence"
         )
     world = None
     rescaled = False
@@ -240,7 +282,7 @@ def read_pose_file(path: Path, person: int = 0) -> PoseFile:
             rescaled = True
     return PoseFile(
         path=path,
-        layout=layout if world is not None or layout == "openpose" else "holistic (reduced)",
+        layout=layout if world is not None or layout != "holistic" else "holistic (reduced)",
         fps=fps,
         width=width,
         height=height,
@@ -248,6 +290,7 @@ def read_pose_file(path: Path, person: int = 0) -> PoseFile:
         body_conf=body_c,
         body_names=tuple(body_comp.points),
         hands_px=hands_px,
+        hands_conf=hands_conf,
         hands_z=hands_z,
         hands_present=present,
         world_m=world,
@@ -266,36 +309,7 @@ def observations_from_pose_file(pf: PoseFile, K: FloatArray, sequence: str) -> O
     body_2d, body_conf = map_body(pf.body_px, pf.body_conf, index)
     body = (body_conf > 0).any(axis=1)
     body_2d[body_conf <= 0] = np.nan
-    seen = body_conf > 0
-    outside = seen & (
-        (body_2d[..., 0] < 0)
-        | (body_2d[..., 0] > pf.width)
-        | (body_2d[..., 1] < 0)
-        | (body_2d[..., 1] > pf.height)
-    )
-    if seen.any() and outside.sum() > OUTSIDE_IMAGE_NOTE_FRACTION * seen.sum():
-        notes.append(
-            f"pose_file: {100 * outside.sum() / seen.sum():.0f}% of the body keypoints lie "
-            f"outside the header's {pf.width}x{pf.height} image (a rotated recording?)"
-        )
-
-    init_body = None
-    if pf.world_m is not None:
-        weight = np.where(pf.body_conf >= MIN_PLACE_VISIBILITY, pf.body_conf, 0.0)
-        translation, reproj = place_in_camera(pf.world_m, pf.body_px, weight, K)
-        world_k, _ = map_body(pf.world_m, pf.body_conf, index)
-        init_body = world_k + translation[:, None, :]
-        placed = np.isfinite(translation).all(axis=1)
-        init_body[~(body & placed)] = np.nan
-        if pf.world_rescaled:
-            notes.append("pose_file: world landmarks were stored × image size; divided back")
-        if placed.any():
-            notes.append(
-                f"pose_file: body placed in the camera with a median reprojection error of "
-                f"{np.nanmedian(reproj[placed]):.1f} px"
-            )
-    else:
-        notes.append("pose_file: the layout has no world landmarks: 2D evidence only")
+    notes += image_notes(body_2d, body_conf, pf.hands_px, pf.width, pf.height)
 
     # Hands: the file's components are two detections; geometry decides their side.
     wrist_px = body_2d[:, list(_WRIST)]
@@ -311,33 +325,49 @@ def observations_from_pose_file(pf: PoseFile, K: FloatArray, sequence: str) -> O
     t_idx, d_idx = np.nonzero(side_of >= 0)
     sides = side_of[t_idx, d_idx]
     hand_2d[t_idx, sides] = pf.hands_px[t_idx, d_idx]
-    hand_conf[t_idx, sides] = 1.0
+    hand_conf[t_idx, sides] = pf.hands_conf[t_idx, d_idx]
     swapped = int((sides != d_idx).sum())
     if swapped:
         notes.append(f"pose_file: {swapped} hand(s) moved to the other side by the body geometry")
     dropped = int((pf.hands_present & (side_of < 0)).sum())
     if dropped:
         notes.append(f"pose_file: {dropped} hand(s) far from both wrists were dropped")
+    seen_hand = hand_conf[..., HAND_WRIST] > 0  # (T, 2)
 
-    hand_local = init_hand = local_conf = None
-    if init_body is not None and pf.hands_z is not None:
-        hand_local = np.full((T, N_HANDS, N_HAND_LANDMARKS, 3), np.nan)
-        init_hand = np.full_like(hand_local, np.nan)
-        local_conf = np.zeros((T, N_HANDS))
-        depth = init_body[t_idx, np.asarray(_WRIST)[sides], 2]
-        ok = np.isfinite(depth) & np.isfinite(pf.hands_z[t_idx, d_idx]).all(axis=1)
-        t_ok, d_ok, s_ok, z_ok = t_idx[ok], d_idx[ok], sides[ok], depth[ok]
-        px = np.concatenate(
-            [pf.hands_px[t_ok, d_ok] - K[:2, 2], pf.hands_z[t_ok, d_ok, :, None] * pf.width],
-            axis=-1,
+    if pf.world_m is not None:
+        init_body, placed_notes = _placed_body(pf, index, body, K)
+        notes += placed_notes
+    else:
+        # A wrist the body detector missed is where its hand's wrist is.
+        lift_2d, lift_conf = body_2d.copy(), body_conf.copy()
+        for s, k in enumerate(_WRIST):
+            fill = seen_hand[:, s] & ~(body_conf[:, k] >= MIN_KEYPOINT_CONF)
+            lift_2d[fill, k] = hand_2d[fill, s, HAND_WRIST]
+            lift_conf[fill, k] = hand_conf[fill, s, HAND_WRIST]
+        lifted = lift_body(
+            lift_2d,
+            np.where(body[:, None], lift_conf, 0.0),
+            K,
+            pf.fps,
+            hand_depth_m=hand_size_depth(hand_2d, hand_conf, seen_hand, K),
         )
-        # Pixels (and the x-scaled relative depth) at the wrist's depth: metres = px·Z/f.
-        local = (px - px[:, :1]) * (z_ok / K[0, 0])[:, None, None]
-        ray = np.concatenate([px[:, 0, :2] / np.diag(K)[:2], np.ones((ok.sum(), 1))], axis=-1)
-        hand_local[t_ok, s_ok] = local
-        local_conf[t_ok, s_ok] = 1.0
-        init_hand[t_ok, s_ok] = local + (ray * z_ok[:, None])[:, None, :]
-    seen_hand = hand_conf[..., 0] > 0
+        init_body = lifted.body_3d
+        notes.append("pose_file: the layout has no world landmarks: the body is lifted from 2D")
+        notes += list(lifted.notes)
+
+    wrist_3d = init_body[:, list(_WRIST)]  # (T, 2, 3)
+    if pf.hands_z is not None:
+        hand_local, init_hand, local_conf = _hands_with_depth(pf, K, side_of, wrist_3d)
+    else:
+        forearm_dir = wrist_3d - init_body[:, list(_ELBOW)]
+        forearm_dir /= np.linalg.norm(forearm_dir, axis=-1, keepdims=True)
+        hands = lift_hands(hand_2d, hand_conf, seen_hand, K, pf.fps, wrist_3d[..., 2], forearm_dir)
+        hand_local = np.where(hands.lifted[..., None, None], hands.local_3d, np.nan)
+        init_hand = np.where(hands.lifted[..., None, None], hands.points_3d, np.nan)
+        # A lifted hand's 3D is the 2D evidence with priors filled in: as trustworthy as
+        # its keypoints.
+        local_conf = np.where(hands.lifted, hand_conf.mean(axis=-1), 0.0)
+        notes += list(hands.notes)
     counts = ", ".join(f"{SIDES[s]} hand {int(seen_hand[:, s].sum())}" for s in range(N_HANDS))
     notes.insert(1, f"pose_file: body in {int(body.sum())} frames, {counts}")
     return Observations(
@@ -357,6 +387,155 @@ def observations_from_pose_file(pf: PoseFile, K: FloatArray, sequence: str) -> O
         init_hand_3d=init_hand,
         notes=tuple(notes),
     )
+
+
+def _placed_body(
+    pf: PoseFile, index: list[int | None], body: np.ndarray, K: FloatArray
+) -> tuple[FloatArray, list[str]]:
+    """(T, K, 3) the world landmarks placed in the camera [m] (NaN where not placed).
+
+    The world landmarks are placed by the translation that best reprojects them, then every
+    keypoint MediaPipe saw (visibility at least :data:`MIN_PLACE_VISIBILITY`) moves along
+    its depth onto its own pixel's ray: MediaPipe's metric skeleton does not reproject onto
+    its own image keypoints (its arms are short: on football_holistic.pose the upper arm
+    is 0.24 m against shoulders 0.33 m apart, and the placed elbows land 39 px from their
+    keypoints), so its depths are kept and the image decides the rest, as for the hands.
+    """
+    assert pf.world_m is not None
+    notes = []
+    weight = np.where(pf.body_conf >= MIN_PLACE_VISIBILITY, pf.body_conf, 0.0)
+    translation, reproj = place_in_camera(pf.world_m, pf.body_px, weight, K)
+    world_k, _ = map_body(pf.world_m, pf.body_conf, index)
+    placed_k = world_k + translation[:, None, :]
+    pixels, visibility = map_body(pf.body_px, pf.body_conf, index)
+    on_ray = back_project(pixels, placed_k[..., 2], K)
+    init_body = np.where(
+        ((visibility >= MIN_PLACE_VISIBILITY) & np.isfinite(on_ray).all(axis=-1))[..., None],
+        on_ray,
+        placed_k,
+    )
+    placed = np.isfinite(translation).all(axis=1)
+    init_body[~(body & placed)] = np.nan
+    if pf.world_rescaled:
+        notes.append("pose_file: world landmarks were stored × image size; divided back")
+    if placed.any():
+        notes.append(
+            f"pose_file: body placed in the camera with a median reprojection error of "
+            f"{np.nanmedian(reproj[placed]):.1f} px"
+        )
+    return init_body, notes
+
+
+def perspective_hands(
+    pixels: FloatArray, relative_z: FloatArray, wrist_depth_m: FloatArray, K: FloatArray, width: int
+) -> FloatArray:
+    """(N, 21, 3) camera points [m] of hands given as MediaPipe gives them.
+
+    Each landmark lies on its pixel's ray (``pixels`` (N, 21, 2) [px]) at the wrist's depth
+    (``wrist_depth_m`` (N,)) plus its relative depth: ``relative_z`` (N, 21) is on the
+    image's x scale (a fraction of ``width``), i.e. pixels at the hand's scale, turned into
+    metres at the wrist's depth (``Δz · width · Z_wrist / f``). The landmarks then
+    reproject exactly onto their pixels, unlike a weak-perspective reading that scales
+    every pixel offset by the wrist's depth (7-10 mm, 4-5° of palm error at 2.5 m).
+    """
+    z = np.asarray(wrist_depth_m, dtype=np.float64)[:, None]
+    rel_px = (relative_z - relative_z[:, :1]) * width
+    depth = z + rel_px * z / K[0, 0]
+    return back_project(pixels, depth, K)
+
+
+def _hands_with_depth(
+    pf: PoseFile, K: FloatArray, side_of: np.ndarray, wrist_3d: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Wrist-local (T, 2, 21, 3) and camera (T, 2, 21, 3) hands [m] with their (T, 2)
+    confidence, from the file's pixels and relative depths at the body wrist's depth."""
+    assert pf.hands_z is not None
+    T = pf.hands_px.shape[0]
+    hand_local = np.full((T, N_HANDS, N_HAND_LANDMARKS, 3), np.nan)
+    init_hand = np.full_like(hand_local, np.nan)
+    local_conf = np.zeros((T, N_HANDS))
+    t_idx, d_idx = np.nonzero(side_of >= 0)
+    sides = side_of[t_idx, d_idx]
+    depth = wrist_3d[t_idx, sides, 2]
+    ok = (
+        np.isfinite(depth)
+        & np.isfinite(pf.hands_z[t_idx, d_idx]).all(axis=1)
+        & np.isfinite(pf.hands_px[t_idx, d_idx]).all(axis=(1, 2))
+    )
+    t_ok, d_ok, s_ok = t_idx[ok], d_idx[ok], sides[ok]
+    points = perspective_hands(
+        pf.hands_px[t_ok, d_ok], pf.hands_z[t_ok, d_ok], depth[ok], K, pf.width
+    )
+    init_hand[t_ok, s_ok] = points
+    hand_local[t_ok, s_ok] = points - points[:, :1]
+    local_conf[t_ok, s_ok] = 1.0
+    return hand_local, init_hand, local_conf
+
+
+def image_notes(
+    body_2d: FloatArray, body_conf: FloatArray, hands_px: FloatArray, width: int, height: int
+) -> list[str]:
+    """Notes on where the keypoints lie in the header's image: a rotated recording (the
+    body's vertical along the image's x axis, :data:`ROTATED_AXIS_DEG`), keypoints outside
+    the image (which side), a clip that covers only a corner of the declared image."""
+    notes = []
+    seen = body_conf > 0
+    up = _body_up_px(body_2d, seen)  # (T, 2)
+    has_up = np.isfinite(up).all(axis=1)
+    angle = np.degrees(np.arctan2(np.abs(up[:, 0]), -up[:, 1]))  # 0 = image up
+    tilted = has_up & (angle > ROTATED_AXIS_DEG)
+    rotated = has_up.any() and tilted.sum() > ROTATED_FRAME_FRACTION * has_up.sum()
+    if rotated:
+        notes.append(
+            f"pose_file: the body's vertical lies along the image's x axis in "
+            f"{int(tilted.sum())} of {int(has_up.sum())} frames (median "
+            f"{np.median(angle[has_up]):.0f}° from the image's up): a rotated recording? "
+            "The lift and the torso frame assume an upright image"
+        )
+    if seen.any():
+        x, y = body_2d[..., 0], body_2d[..., 1]
+        sides = {
+            "left of": seen & (x < 0),
+            "right of": seen & (x > width),
+            "above": seen & (y < 0),
+            "below": seen & (y > height),
+        }
+        outside = np.logical_or.reduce(list(sides.values()))
+        if outside.sum() > OUTSIDE_IMAGE_NOTE_FRACTION * seen.sum():
+            where = ", ".join(f"{k} it" for k, m in sides.items() if m.any())
+            cropped = "" if rotated else " (the person is cropped by the frame)"
+            notes.append(
+                f"pose_file: {100 * outside.sum() / seen.sum():.0f}% of the body keypoints lie "
+                f"outside the header's {width}x{height} image ({where}){cropped}"
+            )
+    points = np.concatenate([body_2d[seen], hands_px[np.isfinite(hands_px).all(axis=-1)]])
+    if points.shape[0] > 1:
+        span = points.max(axis=0) - points.min(axis=0)
+        if np.all(span < SMALL_EXTENT_FRACTION * np.array([width, height])):
+            notes.append(
+                f"pose_file: every keypoint lies within {span[0]:.0f}x{span[1]:.0f} px of the "
+                f"header's {width}x{height} image: the header's size (and the default camera "
+                "taken from it) may be wrong; set observer.focal_px if known"
+            )
+    return notes
+
+
+def _body_up_px(body_2d: FloatArray, seen: np.ndarray) -> FloatArray:
+    """(T, 2) the body's upward direction in the image [px] (hip centre -> shoulder centre,
+    else shoulder centre -> nose; NaN where neither is seen)."""
+    k = {name: i for i, name in enumerate(BODY_KEYPOINTS)}
+
+    def both(*names: str) -> np.ndarray:
+        return np.all([seen[:, k[n]] for n in names], axis=0)
+
+    shoulders = 0.5 * (body_2d[:, k["left_shoulder"]] + body_2d[:, k["right_shoulder"]])
+    hips = 0.5 * (body_2d[:, k["left_hip"]] + body_2d[:, k["right_hip"]])
+    torso = both("left_shoulder", "right_shoulder", "left_hip", "right_hip")
+    head = both("left_shoulder", "right_shoulder", "nose")
+    up = np.full((body_2d.shape[0], 2), np.nan)
+    up[head] = (body_2d[:, k["nose"]] - shoulders)[head]
+    up[torso] = (shoulders - hips)[torso]
+    return up
 
 
 class PoseFileObserver(Observer):

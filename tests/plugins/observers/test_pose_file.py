@@ -1,5 +1,7 @@
-"""The pose_file observer on the two real Holistic .pose files and on layouts written here
-(reduced Holistic, OpenPose, broken files)."""
+"""The pose_file observer on the real .pose files (two Holistic recordings, the 2D-only
+COCO-WholeBody and OpenPose files and the football clip through Holistic) and on layouts
+written here (reduced Holistic, OpenPose, COCO-WholeBody and Holistic files of the demo's
+true motion, broken files)."""
 
 from __future__ import annotations
 
@@ -11,14 +13,26 @@ import numpy as np
 import pytest
 from pose_format import Pose
 from pose_format.utils.generic import reduce_holistic
+from synthetic_pose import demo_truth, write_holistic, write_wholebody
 
 from retarget_framework.errors import InputError
 from retarget_framework.types import BODY_KEYPOINTS, LEFT, RIGHT
-from retarget_plugins.observers.pose_file import PoseFileObserver, read_pose_file
+from retarget_plugins.observers.demo import project
+from retarget_plugins.observers.pose_file import (
+    PoseFileObserver,
+    perspective_hands,
+    read_pose_file,
+)
 
-POSES = Path(__file__).resolve().parents[3] / ".." / "shared" / "data" / "pose"
+DATA = Path(__file__).resolve().parents[3] / ".." / "shared" / "data"
+POSES = DATA / "pose"
 FILE_A = POSES / "sign_hand_estimation_a.pose"
 FILE_B = POSES / "sign_hand_estimation_b.pose"
+POSE2D = DATA / "pose2d"
+WHOLEBODY = POSE2D / "football_wholebody2d.pose"
+OPENPOSE = POSE2D / "openpose137_sample.pose"
+FOOTBALL_HOLISTIC = POSE2D / "football_holistic.pose"
+needs_data = pytest.mark.skipif(not DATA.is_dir(), reason=f"{DATA} (the shared data) is missing")
 K = {name: i for i, name in enumerate(BODY_KEYPOINTS)}
 # Hand slice of the 576-point Holistic layout: POSE 33 + FACE 468, then left 21, right 21.
 HANDS = slice(501, 543)
@@ -35,6 +49,7 @@ def _write(pose: Pose, path: Path) -> Path:
     return path
 
 
+@needs_data
 def test_real_files_read_with_the_world_quirk_undone() -> None:
     a, b = read_pose_file(FILE_A), read_pose_file(FILE_B)
     assert a.layout == b.layout == "holistic"
@@ -49,6 +64,7 @@ def test_real_files_read_with_the_world_quirk_undone() -> None:
     assert a.fps == pytest.approx(30.007, abs=1e-3) and (a.width, a.height) == (2688, 1512)
 
 
+@needs_data
 def test_directory_gives_one_sequence_per_file() -> None:
     observer = PoseFileObserver(str(POSES))
     assert observer.sequences() == ["sign_hand_estimation_a", "sign_hand_estimation_b"]
@@ -68,6 +84,7 @@ def test_directory_gives_one_sequence_per_file() -> None:
     np.testing.assert_allclose(obs.init_hand_3d[seen][:, 0, 2], body[sides[0], wrist_kp, 2])
 
 
+@needs_data
 def test_hands_swapped_in_the_file_are_put_back_by_geometry(tmp_path: Path) -> None:
     pose = _load(FILE_B)
     reference = PoseFileObserver(str(FILE_B)).observe("sign_hand_estimation_b")
@@ -86,15 +103,32 @@ def test_hands_swapped_in_the_file_are_put_back_by_geometry(tmp_path: Path) -> N
     np.testing.assert_allclose(obs.hand_2d, reference.hand_2d)
 
 
-def test_reduced_layout_gives_2d_evidence_only(tmp_path: Path) -> None:
+@needs_data
+def test_reduced_layout_is_lifted_from_2d(tmp_path: Path) -> None:
     path = _write(reduce_holistic(_load(FILE_A)), tmp_path / "reduced.pose")
     pf = read_pose_file(path)
     assert pf.layout == "holistic (reduced)" and pf.world_m is None
     obs = PoseFileObserver(str(path)).observe("reduced")
-    assert obs.init_body_3d is None and obs.hand_local_3d is None
     assert np.all(obs.body_2d_conf[:, K["nose"]] == 0)  # the reduced layout drops the face
     assert np.isfinite(obs.body_2d[:, K["neck"]]).all()  # the shoulder midpoint
-    assert (obs.hand_2d_conf[..., 0] > 0).any()
+    assert any("lifted from 2D" in note for note in obs.notes)
+    body = obs.init_body_3d
+    assert body is not None
+    arms = [K[f"{s}_{j}"] for s in ("left", "right") for j in ("shoulder", "elbow", "wrist")]
+    shoulders = (obs.body_2d_conf[:, [K["left_shoulder"], K["right_shoulder"]]] > 0).all(axis=1)
+    lifted = body[shoulders][:, arms]
+    assert np.isfinite(lifted).all() and np.all(lifted[..., 2] > 0)
+    # The lifted shoulders reproject onto their keypoints smoothed over 2 frames (this
+    # messy recording's keypoints jump by tens of pixels; its wrists by hundreds).
+    sh = [K["left_shoulder"], K["right_shoulder"]]
+    err = np.linalg.norm(project(body[:, sh], obs.intrinsics) - obs.body_2d[:, sh], axis=-1)
+    assert np.median(err) < 15.0  # [px] of a 2688 x 1512 image
+    # MediaPipe's relative depth is kept: hands back-projected at the lifted wrist.
+    seen = obs.hand_local_conf > 0
+    assert seen.any() and obs.hand_local_3d is not None
+    np.testing.assert_allclose(obs.hand_local_3d[seen][:, 0], 0.0, atol=1e-12)
+    palm = np.linalg.norm(obs.hand_local_3d[seen][:, 9], axis=-1)  # wrist -> middle MCP
+    assert 0.05 < np.median(palm) < 0.14  # [m]
 
 
 def test_openpose_layout_maps_by_name(tmp_path: Path) -> None:
@@ -124,12 +158,20 @@ def test_openpose_layout_maps_by_name(tmp_path: Path) -> None:
     header = PoseHeader(0.1, PoseHeaderDimensions(640, 480, 1), comps)
     pose = Pose(header, NumPyPoseBody(25.0, data, conf))
     obs = PoseFileObserver(str(_write(pose, tmp_path / "op.pose"))).observe("op")
-    assert obs.init_body_3d is None
     np.testing.assert_allclose(obs.body_2d[:, K["left_wrist"]], [[410, 400]] * T)
     assert np.all(obs.body_2d_conf[:, K["neck"]] == 0)  # BODY_25's neck was not set
-    assert np.all(obs.hand_2d_conf[:, RIGHT] == 1) and np.all(obs.hand_2d_conf[:, LEFT] == 0)
+    # The file's confidences, on the side geometry chose.
+    assert np.all(obs.hand_2d_conf[:, RIGHT] == pytest.approx(0.8))
+    assert np.all(obs.hand_2d_conf[:, LEFT] == 0)
+    # Lifted from 2D: every arm keypoint on its ray, the hips unseen.
+    assert obs.init_body_3d is not None
+    arms = [K[f"{s}_{j}"] for s in ("left", "right") for j in ("shoulder", "elbow", "wrist")]
+    lifted = obs.init_body_3d[:, arms]
+    np.testing.assert_allclose(project(lifted, obs.intrinsics), obs.body_2d[:, arms], atol=1e-6)
+    assert np.isnan(obs.init_body_3d[:, [K["left_hip"], K["right_hip"]]]).all()
 
 
+@needs_data
 def test_a_file_without_hands_fails_clearly(tmp_path: Path) -> None:
     pose = _load(FILE_A)
     mask = np.ma.getmaskarray(pose.body.data).copy()
@@ -142,6 +184,7 @@ def test_a_file_without_hands_fails_clearly(tmp_path: Path) -> None:
     assert str(path) in str(info.value)
 
 
+@needs_data
 def test_nan_in_an_unmasked_point_fails_clearly(tmp_path: Path) -> None:
     pose = _load(FILE_A)
     values = np.ma.getdata(pose.body.data).copy()
@@ -170,6 +213,7 @@ def test_missing_paths_fail_clearly(tmp_path: Path) -> None:
         PoseFileObserver(str(tmp_path))
 
 
+@needs_data
 @pytest.mark.slow
 def test_retarget_runs_on_the_shared_pose_files(tmp_path: Path) -> None:
     out = tmp_path / "out"
@@ -193,3 +237,154 @@ def test_retarget_runs_on_the_shared_pose_files(tmp_path: Path) -> None:
     for metrics in summary["sequences"].values():
         assert metrics["validation.finite"] == 1.0
         assert metrics["validation.joint_limit_violations"] == 0
+
+
+# ------------------------------------------------- synthetic files of the demo's truth
+
+
+def _palm_rotation_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    def frames(h: np.ndarray) -> np.ndarray:
+        x = h[..., 9, :] - h[..., 0, :]
+        x /= np.linalg.norm(x, axis=-1, keepdims=True)
+        y = h[..., 5, :] - h[..., 17, :]
+        y -= np.sum(y * x, axis=-1, keepdims=True) * x
+        y /= np.linalg.norm(y, axis=-1, keepdims=True)
+        return np.stack([x, y, np.cross(x, y)], axis=-1)
+
+    Ra, Rb = frames(a), frames(b)
+    cos = (np.trace(np.einsum("...ji,...jk->...ik", Ra, Rb), axis1=-2, axis2=-1) - 1) / 2
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+# Exact input: the reader's hands are the true hands up to the file's float32 storage
+# (measured 6e-5 mm, 5e-5°); the weak-perspective reading they replace was 6.7 mm and
+# 4.7° (mean over the 16 sequences; 10.0 mm and 6.6° on the worst).
+EXACT_HAND_MM = 1e-2
+EXACT_PALM_DEG = 1e-2
+
+
+@pytest.mark.parametrize("sequence", ["person", "grasp_right_high", "thank_you"])
+def test_holistic_hands_are_back_projected_exactly(sequence: str, tmp_path: Path) -> None:
+    truth = demo_truth(sequence)
+    path = write_holistic(tmp_path / f"{sequence}.pose", truth)
+    obs = PoseFileObserver(str(path), focal_px=float(truth.K[0, 0])).observe(sequence)
+    seen = obs.hand_local_conf > 0
+    assert seen.all() and obs.hand_local_3d is not None and obs.init_hand_3d is not None
+    true_local = truth.motion.hands - truth.motion.hands[:, :, :1]
+    err_mm = 1000 * np.linalg.norm(obs.hand_local_3d - true_local, axis=-1)
+    assert err_mm.max() < EXACT_HAND_MM
+    assert _palm_rotation_deg(obs.hand_local_3d, true_local).max() < EXACT_PALM_DEG
+    np.testing.assert_allclose(obs.init_hand_3d, truth.motion.hands, atol=1e-5)
+
+
+def test_perspective_hands_lie_on_their_rays_at_the_relative_depth() -> None:
+    K = np.array([[800.0, 0.0, 320.0], [0.0, 800.0, 240.0], [0.0, 0.0, 1.0]])
+    points = np.array([[[0.1, 0.2, 2.0], [0.15, 0.1, 1.9], [-0.05, 0.3, 2.2]]])
+    pixels = project(points, K)
+    W = 640
+    rel = (points[..., 2] - points[:, :1, 2]) * K[0, 0] / (points[:, :1, 2] * W)
+    np.testing.assert_allclose(perspective_hands(pixels, rel, points[:, 0, 2], K, W), points)
+
+
+def test_coco_wholebody_of_the_truth_is_lifted_close_to_it(tmp_path: Path) -> None:
+    """The 2D-only path end to end in the observer: COCO-WholeBody pixels of the demo's
+    true motion (confidence 0.9) lifted to 3D; bounds as the lift's own tests (upper arm
+    2.6°, forearm 5.3° mean over the 16 sequences), per sequence 3.5° / 7.5°."""
+    for sequence in ("person", "work", "grasp_left_mid"):
+        truth = demo_truth(sequence)
+        path = write_wholebody(tmp_path / f"{sequence}.pose", truth)
+        obs = PoseFileObserver(str(path), focal_px=float(truth.K[0, 0])).observe(sequence)
+        assert read_pose_file(path).layout == "coco-wholebody"
+        body = obs.init_body_3d
+        assert body is not None and obs.hand_local_3d is not None
+        m = truth.motion
+        pairs = {"upper": ("shoulder", "elbow", m.shoulders, m.elbows)}
+        pairs["forearm"] = ("elbow", "wrist", m.elbows, m.wrists)
+        for name, (a, b, ta, tb) in pairs.items():
+            lifted = (
+                body[:, [K[f"left_{b}"], K[f"right_{b}"]]]
+                - body[:, [K[f"left_{a}"], K[f"right_{a}"]]]
+            )
+            true = tb - ta
+            cos = (
+                np.sum(lifted * true, -1)
+                / np.linalg.norm(lifted, axis=-1)
+                / np.linalg.norm(true, axis=-1)
+            )
+            error = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))).mean()
+            assert error < (3.5 if name == "upper" else 7.5), (sequence, name, error)
+        # Hands: lifted wherever seen, trusted as much as their keypoints.
+        assert np.all(obs.hand_local_conf == pytest.approx(0.9))
+        true_local = m.hands - m.hands[:, :, :1]
+        assert _palm_rotation_deg(obs.hand_local_3d, true_local).mean() < 1.0
+
+
+def test_waist_crop_is_not_a_rotated_recording(tmp_path: Path) -> None:
+    truth = demo_truth("person")
+    cropped = write_holistic(tmp_path / "cropped.pose", truth, image_size=(640, 300))
+    notes = " | ".join(PoseFileObserver(str(cropped)).observe("cropped").notes)
+    assert "rotated" not in notes
+    assert "outside the header's 640x300 image (below it) (the person is cropped" in notes
+    rotated = write_holistic(tmp_path / "rotated.pose", truth, rotate=True)
+    notes = " | ".join(PoseFileObserver(str(rotated)).observe("rotated").notes)
+    assert "the body's vertical lies along the image's x axis" in notes and "rotated" in notes
+
+
+@needs_data
+@pytest.mark.parametrize("path", [FILE_A, FILE_B])
+def test_real_rotated_recordings_are_noted(path: Path) -> None:
+    obs = PoseFileObserver(str(path)).observe(path.stem)
+    assert any("the body's vertical lies along the image's x axis" in n for n in obs.notes)
+
+
+def test_unmasked_low_confidence_hands_are_absent(tmp_path: Path) -> None:
+    """MMPose never masks a point: a hand it does not see comes with confidences ~0.01."""
+    truth = demo_truth("work")
+    path = write_wholebody(tmp_path / "work.pose", truth)
+    pose = _load(path)
+    conf = pose.body.confidence
+    conf[10:20, :, 23 + 68 : 23 + 68 + 21] = 0.01  # the left hand, frames 10-19
+    pose.body.confidence = conf
+    path = _write(pose, tmp_path / "unseen.pose")
+    pf = read_pose_file(path)
+    assert not pf.hands_present[10:20, LEFT].any() and pf.hands_present[:10, LEFT].all()
+    obs = PoseFileObserver(str(path), focal_px=float(truth.K[0, 0])).observe("unseen")
+    assert np.all(obs.hand_2d_conf[10:20, LEFT] == 0)
+
+
+# ------------------------------------------------------------- real 2D-only files
+
+
+@needs_data
+def test_real_coco_wholebody_file_is_lifted() -> None:
+    """Regression values of football_wholebody2d.pose (MMPose), checked against the same
+    clip's MediaPipe world landmarks (football_holistic.pose): the shoulders' depth within
+    0.1 m of MediaPipe's (1.90 vs 1.92 m measured), the wrists' within 0.1 m (0.02 m)."""
+    obs = PoseFileObserver(str(WHOLEBODY)).observe(WHOLEBODY.stem)
+    holistic = PoseFileObserver(str(FOOTBALL_HOLISTIC)).observe(FOOTBALL_HOLISTIC.stem)
+    assert read_pose_file(WHOLEBODY).layout == "coco-wholebody" and obs.frames == 62
+    body, reference = obs.init_body_3d, holistic.init_body_3d
+    assert body is not None and reference is not None
+    assert np.isfinite(body[:, 2:]).all()  # shoulders, elbows, wrists, hips in every frame
+    shoulders = [K["left_shoulder"], K["right_shoulder"]]
+    wrists = [K["left_wrist"], K["right_wrist"]]
+    assert abs(np.median(body[:, shoulders, 2]) - np.median(reference[:, shoulders, 2])) < 0.1
+    assert np.median(np.abs(body[:, wrists, 2] - reference[:, wrists, 2])) < 0.1
+    assert (obs.hand_local_conf > 0).all()  # both hands lifted in every frame
+    palm = np.linalg.norm(obs.hand_local_3d[..., 9, :], axis=-1)  # wrist -> middle MCP
+    assert 0.07 < np.median(palm) < 0.12
+    assert any("lift2d: body lifted from 2D in 62 frames" in n for n in obs.notes)
+
+
+@needs_data
+def test_real_openpose_file_is_lifted_and_its_header_doubted() -> None:
+    obs = PoseFileObserver(str(OPENPOSE)).observe(OPENPOSE.stem)
+    assert read_pose_file(OPENPOSE).layout == "openpose" and obs.frames == 93
+    body = obs.init_body_3d
+    assert body is not None
+    arms = [K[f"{s}_{j}"] for s in ("left", "right") for j in ("shoulder", "elbow", "wrist")]
+    assert np.isfinite(body[:, arms]).all()  # the missing left wrist (44 frames) bridged
+    assert np.isnan(body[:, [K["left_hip"], K["right_hip"]]]).all()
+    seen = obs.hand_2d_conf[..., 0] > 0
+    assert seen.sum(axis=0).tolist() == [41, 52]
+    assert any("the header's size (and the default camera" in n for n in obs.notes)
