@@ -22,11 +22,14 @@ so this runs offline):
   implies when the frame has no body.
 
 Without a body anywhere (a close-up of a hand, as in ``hand_open_close.mp4``), the
-observations carry the hands only: ``init_body_3d`` is NaN in every frame and a
-reconstruction that needs the arms stops with a message naming what is missing, rather
-than inventing a torso. MediaPipe Pose does hallucinate a tiny "person" inside a large
-hand, so a pose whose shoulders are narrower than the detected hand's palm is rejected
-(:data:`MAX_PALM_TO_SHOULDER`).
+observations carry the hands only: ``init_body_3d`` is NaN in every frame (the observer
+invents no torso). By default the observer then stops with a message naming what is
+missing; with ``require_body=false`` the reconstructions take over: ``framewise`` holds
+the arms relaxed and grafts the hands on them, the rig (``reconstruction=unified``)
+starts from the same relaxed body with the arm of a seen hand holding it where the image
+shows it (:func:`~retarget_plugins.human.rig.hand_only_landmarks`). MediaPipe Pose does
+hallucinate a tiny "person" inside a large hand, so a pose whose shoulders are narrower
+than the detected hand's palm is rejected (:data:`MAX_PALM_TO_SHOULDER`).
 
 Perception is cached (``.npz``, no pickle) under ``cache_dir`` keyed by the video's
 sha256 and the perception settings, so re-running with other retargeting settings skips
@@ -697,8 +700,9 @@ def observations_from_perception(
     notes.insert(0, f"video: {T} frames; body in {int(body.sum())}, {counts}")
     if not body.any():
         notes.append(
-            "video: no body in any frame: arms cannot be reconstructed from this video, only "
-            "hands (init_body_3d is NaN throughout)"
+            "video: no body in any frame: the arms are not observed (init_body_3d is NaN "
+            "throughout); the reconstruction starts from relaxed arms, the arm of a seen hand "
+            "holding it (human=rig), and retargets the hands"
         )
     return Observations(
         sequence=sequence,
@@ -883,7 +887,11 @@ def assign_hands(
     pairings); a detection farther than ``gate_px`` from its wrist belongs to nobody (a
     false detection or another person's hand) and is dropped. Without a body, the
     tracker's label decides (``det_label_side``, already converted to the person's side);
-    of two detections claiming one side the first, MediaPipe's most confident, is kept.
+    of two detections claiming one side, the one nearest that side's last assigned hand
+    continues it (a hand does not jump across the image between frames: on
+    ``hand_open_close.mp4`` MediaPipe's most confident detection is, in 10 frames, a
+    false 10-px "hand" at the image's bottom edge while the real one is the second), the
+    first (MediaPipe's most confident) while the side has none yet; the other is dropped.
 
     Args:
         det_wrist_px: (T, D, 2) wrist pixel of each detection slot.
@@ -898,6 +906,7 @@ def assign_hands(
     """
     T, D = det_present.shape
     side = np.full((T, D), -1, dtype=np.int64)
+    last = np.full((2, 2), np.nan)  # each side's last assigned wrist [px]
     for t in range(T):
         # A detection without a finite wrist cannot be placed (a damaged cache entry).
         dets = np.flatnonzero(det_present[t] & np.isfinite(det_wrist_px[t]).all(axis=-1))
@@ -912,12 +921,18 @@ def assign_hands(
                 if cost[r, c] <= gate_px[t]:
                     side[t, dets[r]] = c
         else:
-            taken: set[int] = set()
-            for d in dets:
-                s = int(det_label_side[t, d])
-                if s not in taken:
-                    side[t, d] = s
-                    taken.add(s)
+            for s in (0, 1):
+                claim = dets[det_label_side[t, dets] == s]
+                if claim.size == 0:
+                    continue
+                pick = claim[0]
+                if claim.size > 1 and np.isfinite(last[s]).all():
+                    pick = claim[
+                        np.argmin(np.linalg.norm(det_wrist_px[t, claim] - last[s], axis=-1))
+                    ]
+                side[t, pick] = s
+        for d in np.flatnonzero(side[t] >= 0):
+            last[side[t, d]] = det_wrist_px[t, d]
     return side
 
 

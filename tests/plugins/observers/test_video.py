@@ -108,6 +108,28 @@ def test_hands_are_assigned_by_geometry_even_when_labels_are_mirrored() -> None:
     np.testing.assert_array_equal(side[2], [LEFT, -1])  # no body: the label decides
 
 
+def test_without_a_body_two_claims_of_one_side_keep_the_one_continuing_it() -> None:
+    """hand_open_close.mp4's frames 175-183: MediaPipe's most confident detection is a
+    false 10-px hand at the image's bottom edge, the real hand the second; both are
+    labelled right."""
+    det = np.array(
+        [
+            [[790.0, 400.0], [0.0, 0.0]],  # the real hand alone
+            [[866.0, 678.0], [788.0, 401.0]],  # false first, real second
+            [[787.0, 400.0], [0.0, 0.0]],
+        ]
+    )
+    present = np.array([[True, False], [True, True], [True, False]])
+    labels = np.full((3, 2), RIGHT)
+    no_body = np.zeros(3, dtype=bool)
+    wrists = np.full((3, 2, 2), np.nan)
+    side = assign_hands(det, present, labels, wrists, no_body, np.full(3, 8.0))
+    np.testing.assert_array_equal(side, [[RIGHT, -1], [-1, RIGHT], [RIGHT, -1]])
+    # With no earlier hand on that side, MediaPipe's most confident detection is kept.
+    first = assign_hands(det[1:], present[1:], labels[1:], wrists[1:], no_body[1:], np.full(2, 8.0))
+    np.testing.assert_array_equal(first[0], [RIGHT, -1])
+
+
 def test_pose33_map_derives_the_neck_from_the_shoulders(rng: np.random.Generator) -> None:
     pts = rng.normal(size=(2, 33, 3))
     conf = rng.uniform(size=(2, 33))
@@ -272,7 +294,7 @@ def test_full_hand_open_close_acceptance(tmp_path: Path) -> None:
     assert residual.mean() <= HAND3D_RESIDUAL_MAX
 
 
-def _retarget(video: str, out: Path) -> subprocess.CompletedProcess[str]:
+def _retarget(video: str, out: Path, *overrides: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [
             "retarget",
@@ -282,6 +304,7 @@ def _retarget(video: str, out: Path) -> subprocess.CompletedProcess[str]:
             f"observer.path={VIDEOS / video}",
             f"output.dir={out}",
             "progress=false",
+            *overrides,
         ],
         capture_output=True,
         text=True,
@@ -301,6 +324,38 @@ def test_retarget_signing_videos(video: str, min_both: int, tmp_path: Path) -> N
     seen = obs.hand_local_conf > 0
     assert seen.all(axis=1).sum() >= min_both
     assert seen.any(axis=1).sum() >= 20
+
+
+@pytest.mark.slow
+def test_retarget_hand_close_up_with_the_default_reconstruction(tmp_path: Path) -> None:
+    """``observer.require_body=false`` on the hand close-up, default settings
+    (``reconstruction=unified``): the hand-only initialisation of the rig
+    (:func:`~retarget_plugins.human.rig.hand_only_landmarks`). The decoded right hand
+    closes twice, around frames 255-280 and 605-620 (as ``reconstruction=framewise``
+    decodes it: fist 259-280, 606-620), and is open over the long open stretches; the
+    left arm, whose hand is never seen, stays at the robot's reference."""
+    out = tmp_path / "out"
+    proc = _retarget("hand_open_close.mp4", out, "observer.require_body=false")
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    metrics = json.loads((out / "hand_open_close" / "metrics.json").read_text())
+    assert metrics["validation.finite"] == 1.0
+    assert metrics["validation.joint_limit_violations"] == 0
+    with np.load(out / "hand_open_close" / "trajectory.npz", allow_pickle=False) as f:
+        right = np.asarray(f["hand_states"][RIGHT])
+        names = [str(n) for n in f["names"]]
+        q = f["q"]
+    fist = np.flatnonzero(right == "fist")
+    first, second = fist[fist < 450], fist[fist >= 450]
+    assert 250 <= first.min() <= 260 and 276 <= first.max() <= 285
+    assert first.size == first.max() - first.min() + 1  # one closing, no fist elsewhere
+    assert 600 <= second.min() <= 610 and second.max() >= 618
+    assert second.size == second.max() - second.min() + 1
+    assert set(right[32:254]) == {"open"} and set(right[285:451]) == {"open"}
+    arm_joints = ("shoulder", "elbow", "wrist")
+    left_arm = [
+        i for i, n in enumerate(names) if n.startswith("left_") and any(j in n for j in arm_joints)
+    ]
+    assert left_arm and np.ptp(q[:, left_arm], axis=0).max() == 0.0
 
 
 @pytest.mark.slow
