@@ -227,4 +227,3 @@ def raised_arms(forearm_robot: FloatArray, threshold_deg: float) -> np.ndarray:
         forearm_robot, np.broadcast_to(HANGING_DIRECTION_ROBOT, forearm_robot.shape)
     )
     return np.asarray(deviation > threshold_deg, dtype=bool)
-

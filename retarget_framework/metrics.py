@@ -18,7 +18,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from retarget_framework.calibration import AUTO, calibrate, reference_distance_deg
+from retarget_framework.calibration import (
+    AUTO,
+    ArmDirections,
+    calibrate,
+    calibration_samples,
+    reference_arm,
+)
 from retarget_framework.frames import (
     apply,
     apply_rotations,
@@ -36,7 +42,6 @@ from retarget_framework.geometry import (
     palm_frames,
     raised_arms,
     rotation_angle_deg,
-    unit,
 )
 from retarget_framework.robot import ArmFeatures, RobotKinematics
 from retarget_framework.rotations import rotation_median
@@ -123,17 +128,12 @@ def _calibration(
     that records none (so a third-party extractor is scored against the same rule)."""
     if targets.palm_calibration_robot is not None:
         return targets.palm_calibration_robot
-    ref = robot.reference_features
     return calibrate(
         palms,
-        ref.palm_rotation,
+        robot.reference_features.palm_rotation,
         AUTO,
-        distance_deg=reference_distance_deg(
-            human.upper_arm,
-            human.forearm,
-            unit(ref.elbow - ref.shoulder),
-            unit(ref.wrist - ref.elbow),
-        ),
+        arm=ArmDirections(human.upper_arm, human.forearm),
+        reference=reference_arm(robot),
         hand_confidence=motion.hand_valid.astype(np.float64),
         valid=motion.valid,
     ).rotation
@@ -184,7 +184,8 @@ def truth_errors(
     frame (true shoulders and hips), ``camera`` = camera axes.
 
     The palm target is eq. (11) on the true hand frames, calibrated at the frames the run
-    chose (``targets.calibration_frames``): an error in the run's calibration shows. Frames
+    chose (``targets.calibration_frames``, with the arm-pose correction where the run
+    applied it): an error in the run's calibration shows. Frames
     are scored where the run's own metrics score them (active arms of valid frames; palms
     where the hand was seen), so the two can be compared frame for frame.
     """
@@ -198,16 +199,27 @@ def truth_errors(
     human = arm_geometry(apply(A, t.shoulders), apply(A, t.elbows), apply(A, t.wrists))
     feats, achieved = _achieved(robot, q_arms)
     palms = apply_rotations(A, palm_frames(t.hands))
-    ref = robot.reference_features.palm_rotation
-    C = np.stack(
-        [
-            rotation_median(ref[h][None] @ np.swapaxes(palms[list(frames or (0,)), h], -1, -2))
-            for h, frames in enumerate(targets.calibration_frames)
-        ]
-    )
+    ref_palm = robot.reference_features.palm_rotation
+    ref_arm = reference_arm(robot)
+    C = []
+    for h, frames in enumerate(targets.calibration_frames):
+        idx = list(frames or (0,))
+        arm = ArmDirections(human.upper_arm[idx, h], human.forearm[idx, h])
+        samples = calibration_samples(
+            palms[idx, h],
+            ref_palm[h],
+            arm if targets.calibration_arm_corrected[h] else None,
+            ArmDirections(ref_arm.upper_arm[h], ref_arm.forearm[h]),
+        )
+        C.append(rotation_median(samples))
     scored = targets.active & motion.valid[:, None] & t.valid[:, None]
     return _geometry_errors(
-        human, achieved, C[None] @ palms, feats.palm_rotation, scored, scored & motion.hand_valid
+        human,
+        achieved,
+        np.stack(C)[None] @ palms,
+        feats.palm_rotation,
+        scored,
+        scored & motion.hand_valid,
     )
 
 

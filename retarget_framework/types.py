@@ -229,6 +229,8 @@ class GeometricTargets:
     # it (the palm metrics score against it), and the frames it was taken from.
     palm_calibration_robot: FloatArray | None = None
     calibration_frames: tuple[tuple[int, ...], tuple[int, ...]] = ((), ())
+    # per side: those frames were far from the reference, their arm pose corrected for
+    calibration_arm_corrected: tuple[bool, bool] = (False, False)
     notes: tuple[str, ...] = ()  # warnings
     info: tuple[str, ...] = ()  # what the report says about the targets (not warnings)
 

@@ -10,10 +10,11 @@ import numpy as np
 
 from retarget_framework.calibration import (
     AUTO,
+    ArmDirections,
     PalmCalibration,
     calibrate,
     check_calibration_frame,
-    reference_distance_deg,
+    reference_arm,
 )
 from retarget_framework.errors import ConfigError
 from retarget_framework.frames import (
@@ -30,7 +31,6 @@ from retarget_framework.geometry import (
     blended_bend,
     palm_frames,
     raised_arms,
-    unit,
 )
 from retarget_framework.plugins import ConfigEntry
 from retarget_framework.robot import RobotKinematics
@@ -133,12 +133,8 @@ class _FrameAndPalm:
             palms,
             ref.palm_rotation,
             self.calibration_frame,
-            distance_deg=reference_distance_deg(
-                upper_arm_robot,
-                forearm_robot,
-                unit(ref.elbow - ref.shoulder),
-                unit(ref.wrist - ref.elbow),
-            ),
+            arm=ArmDirections(upper_arm_robot, forearm_robot),
+            reference=reference_arm(robot),
             hand_confidence=np.where(motion.hand_valid, motion_confidence(motion), 0.0),
             valid=motion.valid,
             sequence=motion.sequence,
@@ -160,6 +156,7 @@ def _frame_fields(frame: TargetFrame, calibration: PalmCalibration) -> dict[str,
         "camera_to_robot": frame.camera_to_robot,
         "palm_calibration_robot": calibration.rotation,
         "calibration_frames": calibration.frames,
+        "calibration_arm_corrected": calibration.arm_corrected,
         "notes": (*frame.notes, *calibration.notes),
         "info": (frame.describe(), calibration.describe()),
     }
