@@ -388,3 +388,53 @@ def test_real_openpose_file_is_lifted_and_its_header_doubted() -> None:
     seen = obs.hand_2d_conf[..., 0] > 0
     assert seen.sum(axis=0).tolist() == [41, 52]
     assert any("the header's size (and the default camera" in n for n in obs.notes)
+
+
+# The issue's acceptance bound on the football pair; measured 6.4° (upper arm) and 2.9°
+# (forearm) when this test was written.
+PAIR_MAX_DEG = 8.0
+
+
+@needs_data
+@pytest.mark.slow
+def test_retarget_runs_on_the_2d_only_files_and_agrees_with_holistic(tmp_path: Path) -> None:
+    """The three pose2d files end to end with default settings; the 2D-only football
+    clip's robot against the same clip's Holistic run: the mean angle between the two
+    trajectories' upper-arm and forearm directions (robot forward kinematics)."""
+    from retarget_plugins.robots.haier_s01 import HaierS01
+
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [
+            "retarget",
+            "+robot=haier_s01",
+            "+solver=placo",
+            "observer=pose_file",
+            f"observer.path={POSE2D}",
+            f"output.dir={out}",
+            "progress=false",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=1800,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["sequences"]) == {WHOLEBODY.stem, OPENPOSE.stem, FOOTBALL_HOLISTIC.stem}
+    for metrics in summary["sequences"].values():
+        assert metrics["validation.finite"] == 1.0
+        assert metrics["validation.joint_limit_violations"] == 0
+    kin = HaierS01().kinematics
+
+    def features(name: str):  # type: ignore[no-untyped-def]
+        with np.load(out / name / "trajectory.npz", allow_pickle=False) as f:
+            return kin.features_batch(f["q"][:, : kin.arm_dof])
+
+    a, b = features(WHOLEBODY.stem), features(FOOTBALL_HOLISTIC.stem)
+
+    def angle(u: np.ndarray, v: np.ndarray) -> float:
+        cos = np.sum(u * v, -1) / np.linalg.norm(u, axis=-1) / np.linalg.norm(v, axis=-1)
+        return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))).mean())
+
+    assert angle(a.elbow - a.shoulder, b.elbow - b.shoulder) <= PAIR_MAX_DEG
+    assert angle(a.wrist - a.elbow, b.wrist - b.elbow) <= PAIR_MAX_DEG
