@@ -193,6 +193,7 @@ THUMB_LATERAL_SIGMA_RAD = 0.7
 VITERBI_CHUNK = 256  # frames whose transition costs are formed at once (bounds memory)
 PALM_PX_SIGMA = 3.0  # expected palm keypoint error [px], weighs the palm pose candidates
 PALM_GN_ITERATIONS = 12
+LOG_SCALE_LIMIT = 3.0  # a palm's apparent size stays within e^±3 of the prior's
 HAND_SCALE_RANGE = (0.8, 1.25)  # a hand's size relative to the prior hand
 HAND_SCALE_SMOOTHING_S = 0.2  # σ of the smoothing of the per-frame apparent hand size [s]
 PALM_POINTS = (
@@ -967,7 +968,7 @@ def _refine_palm(
         H = np.einsum("nri,nrj->nij", J, J)
         step = np.linalg.solve(H + lam[:, None, None] * np.eye(4), -g[..., None])[..., 0]
         R_new = _rodrigues(step[:, :3]) @ R
-        lk_new = logk + step[:, 3]
+        lk_new = np.clip(logk + step[:, 3], -LOG_SCALE_LIMIT, LOG_SCALE_LIMIT)
         r_new, local_new = residual(R_new, lk_new)
         err_new = np.sum(r_new**2, axis=(1, 2))
         better = np.isfinite(err_new) & (err_new < err)

@@ -127,8 +127,8 @@ def config_entries() -> list[ConfigEntry]:
             group="observer",
             name="pose_file",
             node=PoseFileObserverConfig,
-            description="pose-format .pose files (MediaPipe Holistic, reduced or OpenPose "
-            "layout): a file or a directory of them",
+            description="pose-format .pose files (MediaPipe Holistic, its reduced layout, "
+            "OpenPose or COCO-WholeBody; 2D-only layouts lifted to 3D): a file or a directory",
         )
     ]
 
@@ -359,8 +359,12 @@ def observations_from_pose_file(pf: PoseFile, K: FloatArray, sequence: str) -> O
     if pf.hands_z is not None:
         hand_local, init_hand, local_conf = _hands_with_depth(pf, K, side_of, wrist_3d)
     else:
-        forearm_dir = wrist_3d - init_body[:, list(_ELBOW)]
-        forearm_dir /= np.linalg.norm(forearm_dir, axis=-1, keepdims=True)
+        forearm = wrist_3d - init_body[:, list(_ELBOW)]
+        length = np.linalg.norm(forearm, axis=-1, keepdims=True)
+        # (NaN where unknown or degenerate: the lift's wrist prior is then off)
+        forearm_dir = np.divide(
+            forearm, length, out=np.full_like(forearm, np.nan), where=length > 0
+        )
         hands = lift_hands(hand_2d, hand_conf, seen_hand, K, pf.fps, wrist_3d[..., 2], forearm_dir)
         hand_local = np.where(hands.lifted[..., None, None], hands.local_3d, np.nan)
         init_hand = np.where(hands.lifted[..., None, None], hands.points_3d, np.nan)

@@ -438,3 +438,36 @@ def test_retarget_runs_on_the_2d_only_files_and_agrees_with_holistic(tmp_path: P
 
     assert angle(a.elbow - a.shoulder, b.elbow - b.shoulder) <= PAIR_MAX_DEG
     assert angle(a.wrist - a.elbow, b.wrist - b.elbow) <= PAIR_MAX_DEG
+
+
+@needs_data
+@pytest.mark.filterwarnings("error")
+@pytest.mark.parametrize(
+    "damage", ["one_pixel", "huge", "zeros", "same_shoulders", "hands_collapsed"]
+)
+def test_degenerate_2d_keypoints_are_lifted_quietly_or_refused(damage: str, tmp_path: Path) -> None:
+    """Damaged 2D-only frames (all points at one pixel, 1e9 px, zeros, coincident
+    shoulders, collapsed hands): the lift warns about nothing and returns no inf, or the
+    reader refuses the file with a project error."""
+    pose = _load(WHOLEBODY)
+    data = np.ma.getdata(pose.body.data).copy()
+    frames = slice(3, 9)
+    if damage == "one_pixel":
+        data[frames] = data[frames][:, :, :1]
+    elif damage == "huge":
+        data[frames] *= 1e9
+    elif damage == "zeros":
+        data[frames] = 0.0
+    elif damage == "same_shoulders":
+        data[frames, :, 5] = data[frames, :, 6]
+    else:
+        data[frames, :, 91:133] = data[frames, :, 91:92]
+    pose.body.data = np.ma.masked_array(data, mask=np.zeros(data.shape, dtype=bool))
+    path = _write(pose, tmp_path / f"{damage}.pose")
+    try:
+        obs = PoseFileObserver(str(path)).observe(damage)
+    except InputError:
+        return
+    for name in ("init_body_3d", "init_hand_3d", "hand_local_3d"):
+        value = getattr(obs, name)
+        assert value is None or not np.isinf(value).any(), name
