@@ -140,10 +140,12 @@ NOSE_SIGMA_M = 0.04  # spread of the nose about that place (head turns) [m]
 # Continuity: a point may move this fast before a root switch costs one unit [m/s].
 MOVE_SIGMA_M_S = 3.0
 HAND_MOVE_SIGMA_M_S = 1.5  # the same for hand points relative to the wrist [m/s]
-# Arm priors, in units of the segment's length along the torso's forward axis: upper
-# arms hang near the frontal plane, forearms reach forward (signing, grasping); how far
-# behind the frontal plane an elbow (or the wrist, or the bent forearm) goes before it
-# costs one unit.
+# Arm priors, in units of the segment's length along the torso's forward axis (its
+# forward component: 0.3 is 17°): signing and grasping hold the elbows a little and the
+# forearms well in front of the frontal plane (the demo's 16 sequences: upper arm 12°,
+# forearm 28° on average; MediaPipe's world landmarks of the three real signing clips in
+# ../shared/data: 27-46° and 46-50°); how far behind the frontal plane an elbow (or the
+# wrist, or the bent forearm) goes before it costs one unit.
 UPPER_FORWARD = 0.3
 FOREARM_FORWARD = 0.55
 FORWARD_SIGMA = 0.4
@@ -152,8 +154,8 @@ YAW_SIGMA = 0.5  # sin of the torso's yaw from facing the camera (30° costs one
 # Torso: the hip line lies this far below the shoulder line [m] (an adult of the rig's
 # shoulder width). Its projection cannot tell a lean below ~20° (acos of a length ratio
 # known to a few %): the lean takes the prior there. Cameras film signers from about head
-# height, so the torso leans toward the camera; MediaPipe's metric world landmarks of
-# ../shared/data/pose2d/football_holistic.pose lean 14° (median).
+# height, so the torso leans toward the camera: MediaPipe's metric world landmarks of the
+# three real signing clips in ../shared/data lean 15°, 19° and 20° (medians).
 TORSO_LENGTH_M = 0.50
 LEAN_DEG = 15.0
 LEAN_SIGMA_DEG = 10.0
