@@ -41,7 +41,7 @@ import numpy as np
 from retarget_framework.errors import ConfigError
 from retarget_framework.geometry import angle_between_deg, rotation_angle_deg, unit
 from retarget_framework.robot import RobotKinematics
-from retarget_framework.rotations import rotation_median, smooth_rotations
+from retarget_framework.rotations import nearest_rotation, rotation_median, smooth_rotations
 from retarget_framework.temporal import frame_ranges
 from retarget_framework.types import SIDES, FloatArray
 
@@ -146,11 +146,14 @@ def calibration_samples(
     R_robot_reference`` (:func:`forearm_frames`), which assumes only that the person's
     wrist and forearm twist at t are the robot reference's, not the whole arm.
     """
-    robot_palm = np.broadcast_to(robot_reference_palm, palms_robot.shape)
+    # Degenerate inputs (a hand collapsed onto its wrist, a straight elbow's undefined
+    # hinge) are projected onto the nearest rotation, so every sample is one.
+    palms = nearest_rotation(palms_robot)
+    robot_palm = np.broadcast_to(robot_reference_palm, palms.shape)
     if arm is not None and reference is not None:
-        turn = forearm_frames(arm) @ np.swapaxes(forearm_frames(reference), -1, -2)[None]
-        robot_palm = turn @ robot_reference_palm
-    return robot_palm @ np.swapaxes(palms_robot, -1, -2)
+        person, ref = nearest_rotation(forearm_frames(arm)), forearm_frames(reference)
+        robot_palm = person @ np.swapaxes(ref, -1, -2)[None] @ robot_reference_palm
+    return robot_palm @ np.swapaxes(palms, -1, -2)
 
 
 def calibrate(
@@ -182,7 +185,7 @@ def calibrate(
                 f"targets.calibration_frame={setting} is outside sequence {sequence!r} "
                 f"(valid: 0..{T - 1} or 'auto')"
             )
-        rotation = robot_reference_palm @ np.swapaxes(palms_robot[setting], -1, -2)
+        rotation = calibration_samples(palms_robot[setting], robot_reference_palm)
         return PalmCalibration(rotation, ((setting,), (setting,)), distance_deg[setting].copy(), ())
     flexion = np.rad2deg(np.arccos(np.clip(np.sum(arm.upper_arm * arm.forearm, -1), -1, 1)))
     rotations, chosen, distances, notes, corrected = [], [], [], [], []
@@ -224,7 +227,10 @@ def _choose_frames(
     Nearness to the reference posture comes first (it is what eq. 11 assumes); among the
     near frames the trusted ones (confident, steady palm) are used if there are any.
     """
-    seen = valid & (confidence > 0) & np.all(np.isfinite(palms), axis=(1, 2))
+    finite = np.all(np.isfinite(palms), axis=(1, 2))
+    # A palm frame from a hand collapsed onto its wrist is zero, not a rotation.
+    proper = finite & (np.linalg.det(np.where(finite[:, None, None], palms, 0.0)) > 0.5)
+    seen = valid & (confidence > 0) & proper
     if not seen.any():
         return (
             np.array([0]),

@@ -136,3 +136,17 @@ def test_settings_are_checked() -> None:
     palms, arm, conf, valid = _sequence(3, slice(0, 0))
     with pytest.raises(ConfigError, match=r"calibration_frame=7 is outside sequence 'x'.*0\.\.2"):
         _calibrate(palms, arm, conf, valid, 7, sequence="x")
+
+
+def test_collapsed_hands_are_not_calibrated_on_and_every_result_is_a_rotation() -> None:
+    palms, arm, conf, valid = _sequence(20, slice(0, 0))
+    palms[:8] = 0.0  # a hand collapsed onto its wrist has a zero palm frame
+    cal = _calibrate(palms, arm, conf, valid)
+    assert min(cal.frames[0]) >= 8
+    np.testing.assert_allclose(cal.rotation, TRUE_C, atol=1e-9)
+    palms[:] = 0.0
+    for setting in (AUTO, 3):
+        C = _calibrate(palms, arm, conf, valid, setting).rotation
+        np.testing.assert_allclose(
+            C @ np.swapaxes(C, -1, -2), np.broadcast_to(np.eye(3), C.shape), atol=1e-12
+        )
