@@ -235,7 +235,8 @@ def _choose_frames(
         return (
             np.array([0]),
             False,
-            "the hand is never seen: frame 0 is used (its palm target has no weight)",
+            "no frame has the hand seen with a valid body: frame 0 is used (its palm target "
+            "has no weight)",
         )
     smooth = smooth_rotations(palms, JITTER_SIGMA_FRAMES, seen)
     jitter = rotation_angle_deg(palms, smooth)

@@ -259,7 +259,9 @@ class AbsolutePosition(_FrameAndPalm, TargetExtractor):
         robot_len = np.linalg.norm(ref.elbow - ref.shoulder, axis=-1) + np.linalg.norm(
             ref.wrist - ref.elbow, axis=-1
         )  # (H,)
-        valid = motion.valid
+        # Arm lengths over the frames with a body (all frames when none has one: then no
+        # arm is active and the positions are never used).
+        valid = motion.valid if motion.valid.any() else np.ones_like(motion.valid)
         human_len = np.median(
             np.linalg.norm(elbow - shoulder, axis=-1)[valid]
             + np.linalg.norm(wrist - elbow, axis=-1)[valid],

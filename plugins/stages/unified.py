@@ -727,6 +727,18 @@ def motion_from_landmarks(
     seen = params[HAND_CONFIDENCE] > 0
     if obs.init_hand_3d is not None:
         seen = seen | np.all(np.isfinite(obs.init_hand_3d), axis=(2, 3))
+    valid = obs.valid.copy()
+    if not _body_seen(obs):
+        # A hand close-up: the model's arms were posed to carry the hands (so the fit
+        # need not bend the fingers to make up their orientation), but they are not an
+        # observation of the person's arms. No frame has a trustworthy body, so no arm
+        # is retargeted: the robot's arms stay at the reference, its hands follow.
+        valid[:] = False
+        notes = (
+            *notes,
+            "no body in any frame: arms held at the reference posture, hands retargeted "
+            "from the hand observations only",
+        )
     return HumanMotion(
         hips=observed_hips(obs, cam.detach().cpu().numpy().astype(np.float64)),
         sequence=obs.sequence,
@@ -735,12 +747,20 @@ def motion_from_landmarks(
         elbows=pair("elbow"),
         wrists=pair("wrist"),
         hands=hands,
-        valid=obs.valid.copy(),
+        valid=valid,
         hand_valid=seen & obs.valid[:, None],
         neck=body[:, rows["neck"]],
         params=params,
         notes=notes,
     )
+
+
+def _body_seen(obs: Observations) -> bool:
+    """Some valid frame has a frame-wise 3D shoulder, elbow and wrist on both sides."""
+    if obs.init_body_3d is None:
+        return False
+    joints = [_KP[f"{s}_{j}"] for s in ("left", "right") for j in ("shoulder", "elbow", "wrist")]
+    return bool(np.any(obs.valid & np.all(np.isfinite(obs.init_body_3d[:, joints]), axis=(1, 2))))
 
 
 def _store_params(

@@ -16,7 +16,9 @@ from retarget_plugins.human.rig import (
     hand_only_landmarks,
 )
 from retarget_plugins.observers.demo import DemoObserver, project
+from retarget_plugins.robots.haier_s01 import HaierS01
 from retarget_plugins.stages.reconstruction import RELAXED_ARM_BODY
+from retarget_plugins.stages.targets import RelativeGeometry
 from retarget_plugins.stages.unified import Unified
 
 KP = {name: i for i, name in enumerate(BODY_KEYPOINTS)}
@@ -120,3 +122,9 @@ def test_unified_reconstructs_a_hand_close_up() -> None:
     forearm = motion.wrists[:, LEFT] - motion.elbows[:, LEFT]
     down = forearm[:, 1] / np.linalg.norm(forearm, axis=-1)
     assert np.all(down > np.cos(np.radians(25.0)))
+    # No frame has an observed body: the motion says so, so no arm is retargeted (the
+    # robot holds both arms at the reference) while the seen hand stays valid.
+    assert not motion.valid.any() and motion.hand_valid[:, RIGHT].any()
+    assert any("no body in any frame: arms held" in n for n in motion.notes)
+    targets = RelativeGeometry().extract(motion, HaierS01().kinematics)
+    assert not targets.active.any()

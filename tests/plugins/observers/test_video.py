@@ -332,8 +332,8 @@ def test_retarget_hand_close_up_with_the_default_reconstruction(tmp_path: Path) 
     (``reconstruction=unified``): the hand-only initialisation of the rig
     (:func:`~retarget_plugins.human.rig.hand_only_landmarks`). The decoded right hand
     closes twice, around frames 255-280 and 605-620 (as ``reconstruction=framewise``
-    decodes it: fist 259-280, 606-620), and is open over the long open stretches; the
-    left arm, whose hand is never seen, stays at the robot's reference."""
+    decodes it: fist 259-280, 606-620), and is open over the long open stretches; both
+    arms stay at the robot's reference (no body is observed in any frame)."""
     out = tmp_path / "out"
     proc = _retarget("hand_open_close.mp4", out, "observer.require_body=false")
     assert proc.returncode == 0, proc.stderr[-2000:]
@@ -352,10 +352,8 @@ def test_retarget_hand_close_up_with_the_default_reconstruction(tmp_path: Path) 
     assert second.size == second.max() - second.min() + 1
     assert set(right[32:254]) == {"open"} and set(right[285:451]) == {"open"}
     arm_joints = ("shoulder", "elbow", "wrist")
-    left_arm = [
-        i for i, n in enumerate(names) if n.startswith("left_") and any(j in n for j in arm_joints)
-    ]
-    assert left_arm and np.ptp(q[:, left_arm], axis=0).max() == 0.0
+    arms = [i for i, n in enumerate(names) if any(j in n for j in arm_joints)]
+    assert len(arms) == 14 and np.ptp(q[:, arms], axis=0).max() == 0.0
 
 
 @pytest.mark.slow
