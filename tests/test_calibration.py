@@ -124,7 +124,9 @@ def test_a_hand_never_seen_uses_frame_zero_with_a_note() -> None:
     conf[:, 1] = 0.0
     cal = _calibrate(palms, arm, conf, valid)
     assert cal.frames[1] == (0,)
-    assert any(n.startswith("right palm calibration: no frame has the hand seen") for n in cal.notes)
+    assert any(
+        n.startswith("right palm calibration: no frame has the hand seen") for n in cal.notes
+    )
 
 
 def test_settings_are_checked() -> None:
