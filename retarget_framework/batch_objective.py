@@ -184,23 +184,33 @@ class RowTargets(NamedTuple):
         return RowTargets(*(a[rows] for a in self))
 
     @classmethod
-    def from_targets(cls, targets: GeometricTargets, weights: ObjectiveWeights) -> RowTargets:
-        """One row per frame of ``targets``; non-finite target values become 0 (the solver
-        flags such frames with :func:`finite_targets`)."""
+    def from_targets(
+        cls,
+        targets: GeometricTargets,
+        weights: ObjectiveWeights,
+        frames: np.ndarray | None = None,
+    ) -> RowTargets:
+        """One row per frame of ``targets`` (or per entry of ``frames`` (N,), in that
+        order); non-finite target values become 0 (the solver flags such frames with
+        :func:`finite_targets`)."""
+
+        def rows(a: np.ndarray | None) -> np.ndarray | None:
+            return a if a is None or frames is None else a[frames]
+
         return cls._build(
             weights,
-            active=targets.active,
-            palm_rotation=targets.palm_rotation_robot,
-            palm_weight=targets.palm_weight,
-            upper_arm=targets.upper_arm_dir_robot,
-            forearm=targets.forearm_dir_robot,
-            flexion=targets.elbow_flexion_rad,
-            bend_dir=targets.elbow_bend_dir_robot,
-            bend_weight=targets.elbow_bend_weight,
-            elbow_position=targets.elbow_position_robot,
-            wrist_position=targets.wrist_position_robot,
-            relation=targets.wrist_relation,
-            bilateral_weight=targets.bilateral_weight,
+            active=targets.active if frames is None else targets.active[frames],
+            palm_rotation=rows(targets.palm_rotation_robot),
+            palm_weight=rows(targets.palm_weight),
+            upper_arm=rows(targets.upper_arm_dir_robot),
+            forearm=rows(targets.forearm_dir_robot),
+            flexion=rows(targets.elbow_flexion_rad),
+            bend_dir=rows(targets.elbow_bend_dir_robot),
+            bend_weight=rows(targets.elbow_bend_weight),
+            elbow_position=rows(targets.elbow_position_robot),
+            wrist_position=rows(targets.wrist_position_robot),
+            relation=rows(targets.wrist_relation),
+            bilateral_weight=rows(targets.bilateral_weight),
             keep_nan=False,
         )
 

@@ -24,6 +24,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from retarget_framework.continuity import apply_continuity, check_continuity, keep_candidates
 from retarget_framework.errors import ConfigError, SolverError
 from retarget_framework.objective import (
     ALL_TERMS,
@@ -37,7 +38,13 @@ from retarget_framework.progress import progress
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.stages.ik_solver import IKSolver
 from retarget_framework.threads import single_threaded
-from retarget_framework.types import N_HANDS, FloatArray, GeometricTargets, IKResult
+from retarget_framework.types import (
+    N_HANDS,
+    FloatArray,
+    GeometricTargets,
+    IKCandidates,
+    IKResult,
+)
 
 STAGE_NAMES = ("arm", "bilateral", "palm", "full")
 LIMIT_SLACK_RAD = 1e-9  # a candidate further outside the limits than this is invalid [rad]
@@ -74,6 +81,22 @@ class SolverConfig:
         workers: processes solving frame chunks in parallel; 0 = automatic (one per
             available core, as long as every worker gets enough frames to pay for its
             start-up). Results do not depend on it.
+        continuity: how each frame's configuration is chosen among its candidates:
+            ``viterbi`` (the default: a dynamic programme over frames trades each
+            candidate's residual against the joint-space step to its neighbours,
+            :mod:`retarget_framework.continuity`) or ``none`` (the paper's per-frame
+            lowest residual).
+        continuity_weight: w of that trade [cost / rad²].
+        continuity_candidates: distinct final configurations each frame keeps for it.
+        continuity_tolerance: how much worse than its frame's best a candidate may fit
+            and still be chosen, relative (plus 1e-4 cost, about a 0.6° direction
+            residual). Where the frame's best fits its targets (residual ≈ 0) nothing
+            worse is ever taken; where no configuration reaches them (an arm overhead
+            beyond the robot's range, residual ~0.1) a continuous branch up to
+            (1 + tolerance)× the best residual may be, because a 180° flip in one frame
+            is not a motion an arm can make. On the demo's overhead sequence
+            (hands_above_frame, placo) 4.0 gives truth upper arm 5.27° against 7.04° at
+            1.0 and 11.56° without continuity.
     """
 
     weights: ObjectiveWeights = field(default_factory=ObjectiveWeights)
@@ -88,12 +111,27 @@ class SolverConfig:
     distal_starts: int = 2
     seed: int = 0
     workers: int = 0
+    continuity: str = "viterbi"
+    continuity_weight: float = 0.1
+    continuity_candidates: int = 4
+    continuity_tolerance: float = 4.0
 
 
 class Stage(NamedTuple):
     name: str
     terms: tuple[str, ...]
     free: np.ndarray  # (A,) bool: joints this stage may move
+
+
+def within_limits(q: FloatArray, robot: RobotKinematics) -> np.ndarray:
+    """(...) configurations (..., A) that are finite and inside the arm limits (within
+    :data:`LIMIT_SLACK_RAD`): the validity test of every candidate, in every solver."""
+    q = np.asarray(q, dtype=np.float64)
+    return (
+        np.all(np.isfinite(q), axis=-1)
+        & np.all(q >= robot.arm_lower - LIMIT_SLACK_RAD, axis=-1)
+        & np.all(q <= robot.arm_upper + LIMIT_SLACK_RAD, axis=-1)
+    )
 
 
 def stage_tolerance(config: SolverConfig, name: str) -> float:
@@ -457,6 +495,20 @@ def _concatenate(parts: list[IKResult]) -> IKResult:
                 for p in parts
             ]
         ),
+        candidates=concatenate_candidates([p.candidates for p in parts]),
+    )
+
+
+def concatenate_candidates(parts: list[IKCandidates | None]) -> IKCandidates | None:
+    """The candidates of consecutive frame ranges as one (None if any range has none)."""
+    if not parts or any(p is None for p in parts):
+        return None
+    kept = [p for p in parts if p is not None]
+    return IKCandidates(
+        q_arms=np.concatenate([p.q_arms for p in kept]),
+        residual=np.concatenate([p.residual for p in kept]),
+        converged=np.concatenate([p.converged for p in kept]),
+        stage_residuals=np.concatenate([p.stage_residuals for p in kept]),
     )
 
 
@@ -511,6 +563,9 @@ class ChunkedIKSolver(IKSolver):
         ):
             if not tol >= 0.0:
                 raise ConfigError(f"solver.{name} must be >= 0, got {tol}")
+        check_continuity(
+            c.continuity, c.continuity_weight, c.continuity_candidates, c.continuity_tolerance
+        )
 
     @abstractmethod
     def solve_range(
@@ -543,6 +598,30 @@ class ChunkedIKSolver(IKSolver):
             return self._solve(targets, robot)
 
     def _solve(self, targets: GeometricTargets, robot: RobotKinematics) -> IKResult:
+        result = self._solve_frames(targets, robot)
+        if self.config.continuity == "viterbi":
+
+            def refine(frames: np.ndarray, starts: FloatArray) -> tuple[Any, Any, Any]:
+                return self.refine(targets, robot, frames, starts)
+
+            c = self.config
+            result = apply_continuity(result, c.continuity_weight, c.continuity_tolerance, refine)
+        return result
+
+    @abstractmethod
+    def refine(
+        self,
+        targets: GeometricTargets,
+        robot: RobotKinematics,
+        frames: np.ndarray,
+        starts: FloatArray,
+    ) -> tuple[FloatArray, FloatArray, np.ndarray]:
+        """The schedule's last stage (every active joint, the full objective) on frames
+        ``frames`` (N,) from ``starts`` (N, A): (q (N, A) within the limits, residual
+        (N,) [cost], NaN where the result is not valid, converged (N,))."""
+
+    def _solve_frames(self, targets: GeometricTargets, robot: RobotKinematics) -> IKResult:
+        """Every frame solved on its own (in chunks over the worker pool)."""
         self.check_config()
         self.setup(robot)
         T = targets.frames
@@ -605,6 +684,24 @@ class ChunkedIKSolver(IKSolver):
         return state
 
 
+class FrameCandidates(NamedTuple):
+    """One frame's kept candidates (NaN rows where fewer exist)."""
+
+    q: FloatArray  # (K, A) [rad]
+    residual: FloatArray  # (K,) [cost]
+    converged: np.ndarray  # (K,) bool
+    stage: FloatArray  # (K, 4) [cost]
+
+    @classmethod
+    def empty(cls, count: int, dof: int) -> FrameCandidates:
+        return cls(
+            np.full((count, dof), np.nan),
+            np.full(count, np.nan),
+            np.zeros(count, dtype=bool),
+            np.full((count, len(STAGE_NAMES)), np.nan),
+        )
+
+
 class FrameIKSolver(ChunkedIKSolver):
     """Template: frames × candidates × stages, with the stage step left to the subclass."""
 
@@ -637,8 +734,9 @@ class FrameIKSolver(ChunkedIKSolver):
 
     def solve_frame(
         self, objective: FrameObjective, ft: FrameTargets, library: StartLibrary
-    ) -> tuple[FloatArray, float, bool, FloatArray]:
-        """Best valid candidate: (q (A,), residual, converged, stage residuals (4,)).
+    ) -> tuple[FloatArray, float, bool, FloatArray, FrameCandidates]:
+        """Best valid candidate: (q (A,), residual, converged, stage residuals (4,)), and
+        the frame's ``solver.continuity_candidates`` distinct best (the best first).
 
         Stage 1 runs from every initialization candidate; stages 2-4 run from the arm
         branches :func:`branch_starts` keeps (per arm, the best stage-1 fit and close
@@ -651,20 +749,13 @@ class FrameIKSolver(ChunkedIKSolver):
         stages = plan_stages(objective, ft, self.config.bilateral)
         first, rest = stages[0], stages[1:]
 
-        def within_limits(q: FloatArray) -> bool:
-            return bool(
-                np.all(np.isfinite(q))
-                and np.all(q >= robot.arm_lower - LIMIT_SLACK_RAD)
-                and np.all(q <= robot.arm_upper + LIMIT_SLACK_RAD)
-            )
-
         q1 = np.array(  # (C, A): stage 1 from every candidate
             [
                 self.run_stage(objective, q0, ft, first)[0]
                 for q0 in library.proximal_starts(ft, self.config.candidates)
             ]
         )
-        valid = np.array([within_limits(q) for q in q1])
+        valid = within_limits(q1, robot)
         side_cost = np.zeros((len(q1), N_HANDS))
         for side in range(N_HANDS):
             one_side = ft._replace(active=np.arange(N_HANDS) == side)
@@ -702,14 +793,18 @@ class FrameIKSolver(ChunkedIKSolver):
                     q_palm, converged = self.run_stage(objective, q_palm, ft, stage)
                     per_variant[STAGE_NAMES.index(stage.name)] = objective.cost(q_palm, ft)
                 finals.append((q_palm, per_variant, converged))
-        for q, per_stage, converged in finals:
-            if not within_limits(q):
+        K = self.config.continuity_candidates
+        keys = np.full(len(finals), np.inf)
+        best_at = -1
+        for i, (q, per_stage, converged) in enumerate(finals):
+            if not within_limits(q, robot):
                 continue
             cost = float(per_stage[STAGE_NAMES.index(stages[-1].name)])  # the final q's cost
             # Rank by the objective plus the pull toward the reference: candidates that fit
             # the targets equally well (a straight arm's free twist) resolve like every frame.
             dist = float(np.sum((q - q_ref) ** 2))
             key = (cost + TIE_BREAK_PER_RAD2 * dist, dist)
+            keys[i] = key[0] if np.isfinite(key[0]) else np.inf
             if (
                 best is None
                 or key[0] < best_key[0] - COST_TIE
@@ -717,12 +812,45 @@ class FrameIKSolver(ChunkedIKSolver):
             ):
                 best = (np.clip(q, robot.arm_lower, robot.arm_upper), cost, per_stage, converged)
                 best_key = key
+                best_at = i
+        cands = FrameCandidates.empty(K, robot.arm_dof)
         if best is None or not np.isfinite(best[1]):
             # Every candidate failed, or the frame's targets are not finite: one bad frame
             # must not abort the sequence. It holds the reference configuration, flagged
             # (converged False, NaN residual); solve_range marks it as a fallback frame.
-            return q_ref.copy(), float("nan"), False, np.full(len(STAGE_NAMES), np.nan)
-        return best[0], best[1], best[3], best[2]
+            return q_ref.copy(), float("nan"), False, np.full(len(STAGE_NAMES), np.nan), cands
+        kept = keep_candidates(
+            np.array([f[0] for f in finals]), keys, K, BRANCH_DISTINCT_RAD, best_at
+        )
+        for slot, i in enumerate(kept):
+            if i >= 0:
+                q, per_stage, converged = finals[i]
+                cands.q[slot] = np.clip(q, robot.arm_lower, robot.arm_upper)
+                cands.residual[slot] = per_stage[STAGE_NAMES.index(stages[-1].name)]
+                cands.converged[slot] = converged
+                cands.stage[slot] = per_stage
+        return best[0], best[1], best[3], best[2], cands
+
+    def refine(
+        self,
+        targets: GeometricTargets,
+        robot: RobotKinematics,
+        frames: np.ndarray,
+        starts: FloatArray,
+    ) -> tuple[FloatArray, FloatArray, np.ndarray]:
+        self.prepare(robot)
+        objective, _ = self._objective_and_library(robot)
+        q_out = np.empty((len(frames), robot.arm_dof))
+        residual = np.full(len(frames), np.nan)
+        converged = np.zeros(len(frames), dtype=bool)
+        for i, (t, q0) in enumerate(zip(frames, starts, strict=True)):
+            ft = frame_targets(targets, int(t))
+            full = plan_stages(objective, ft, self.config.bilateral)[-1]
+            q, converged[i] = self.run_stage(objective, np.asarray(q0, dtype=np.float64), ft, full)
+            q_out[i] = np.clip(q, robot.arm_lower, robot.arm_upper)
+            if within_limits(q, robot):
+                residual[i] = objective.cost(q_out[i], ft)
+        return q_out, residual, converged
 
     def solve_range(
         self, targets: GeometricTargets, robot: RobotKinematics, start: int, stop: int
@@ -734,18 +862,28 @@ class FrameIKSolver(ChunkedIKSolver):
         residual = np.empty(T)
         converged = np.zeros(T, dtype=bool)
         stage_res = np.empty((T, len(STAGE_NAMES)))
+        per_frame: list[FrameCandidates] = []
         frames = range(start, stop)
         for i, t in enumerate(progress(frames, desc=f"ik {type(self).__name__}", unit="frame")):
             try:
-                q[i], residual[i], converged[i], stage_res[i] = self.solve_frame(
+                q[i], residual[i], converged[i], stage_res[i], cands = self.solve_frame(
                     objective, frame_targets(targets, t), library
                 )
             except SolverError as exc:
                 raise SolverError(f"sequence {targets.sequence!r}, frame {t}: {exc}") from exc
+            per_frame.append(cands)
         return IKResult(
             q_arms=q,
             residual=residual,
             converged=converged,
             stage_residuals=stage_res,
             fallback=~np.isfinite(residual),
+            candidates=IKCandidates(
+                q_arms=np.array([c.q for c in per_frame]).reshape(T, -1, robot.arm_dof),
+                residual=np.array([c.residual for c in per_frame]).reshape(T, -1),
+                converged=np.array([c.converged for c in per_frame]).reshape(T, -1),
+                stage_residuals=np.array([c.stage for c in per_frame]).reshape(
+                    T, -1, len(STAGE_NAMES)
+                ),
+            ),
         )

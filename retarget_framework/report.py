@@ -154,6 +154,16 @@ KNOWN_COMPARISONS: tuple[KnownComparison, ...] = (
         "II",
     ),
     KnownComparison(
+        "IK continuity",
+        "solver.continuity",
+        "none",
+        "viterbi",
+        tuple(key for _, key in TEMPORAL_METRICS)
+        + FIDELITY_METRICS
+        + ("truth.upper_arm_deg_mean", "truth.forearm_deg_mean", "truth.palm_deg_mean"),
+        "III",
+    ),
+    KnownComparison(
         "Palm calibration",
         "targets.palm_calibration",
         "false",

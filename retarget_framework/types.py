@@ -275,6 +275,25 @@ class GeometricTargets:
 
 
 @dataclass(frozen=True)
+class IKCandidates:
+    """The few best valid final configurations of every frame, for a selection across
+    time (:func:`retarget_framework.continuity.select_continuous`). Entry 0 of a frame is
+    its own best (the paper's per-frame choice); missing entries are NaN (q, residual)."""
+
+    q_arms: FloatArray  # (T, K, A) [rad]
+    residual: FloatArray  # (T, K) final objective value [cost]; NaN = no such candidate
+    converged: BoolArray  # (T, K)
+    stage_residuals: FloatArray  # (T, K, 4)
+
+    def __post_init__(self) -> None:
+        _check("q_arms", self.q_arms, (None, None, None), owner="IKCandidates")
+        T, K = self.q_arms.shape[:2]
+        _check("residual", self.residual, (T, K), owner="IKCandidates")
+        _check("converged", self.converged, (T, K), owner="IKCandidates")
+        _check("stage_residuals", self.stage_residuals, (T, K, 4), owner="IKCandidates")
+
+
+@dataclass(frozen=True)
 class IKResult:
     """What an IK solver returns for a sequence."""
 
@@ -286,6 +305,9 @@ class IKResult:
     # targets were not finite): the frame holds the reference configuration and is also
     # marked not converged. None = the solver does not report it (no such frame).
     fallback: BoolArray | None = None
+    # Each frame's few best candidates (a solver that keeps them), for the continuity
+    # selection; None = only the per-frame choice above exists.
+    candidates: IKCandidates | None = None
 
     def __post_init__(self) -> None:
         _check("q_arms", self.q_arms, (None, None), owner="IKResult")
@@ -294,6 +316,10 @@ class IKResult:
         _check("converged", self.converged, (T,), owner="IKResult")
         _check_optional("stage_residuals", self.stage_residuals, (T, 4), owner="IKResult")
         _check_optional("fallback", self.fallback, (T,), owner="IKResult")
+        if self.candidates is not None and self.candidates.q_arms.shape[0] != T:
+            raise InputError(
+                f"IKResult.candidates hold {self.candidates.q_arms.shape[0]} frames, the result {T}"
+            )
 
 
 @dataclass(frozen=True)

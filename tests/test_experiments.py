@@ -16,6 +16,7 @@ EXPERIMENTS = {
     "ablation_bilateral": {"targets.bilateral": ["false", "true"]},
     "ablation_palm": {"targets.palm_calibration": ["false", "true"]},
     "ablation_frame": {"targets.frame": ["camera", "torso"]},
+    "ablation_continuity": {"solver.continuity": ["none", "viterbi"]},
     "ablation_gaussian": {"filter": ["none", "gaussian"]},
     "ablation_reconstruction": {
         "reconstruction": ["framewise", "video_level", "late_fusion", "unified"]

@@ -63,10 +63,13 @@ def test_invalid_candidates_are_never_chosen_and_a_frame_without_any_has_no_star
 
 
 def test_more_branches_never_give_a_worse_final_cost(haier):
-    """Branches only add starts for stages 2-4, so the chosen residual cannot grow."""
+    """Branches only add starts for stages 2-4, so the per-frame choice's residual cannot
+    grow (the selection across time may trade residual for continuity: not here)."""
     _, targets = round_trip_targets(haier, 16, SEED + 11)
-    one = PinocchioSolver(workers=1, branches=1).solve(targets, haier)
-    three = PinocchioSolver(workers=1, branches=3, branch_tolerance=1.0).solve(targets, haier)
+    one = PinocchioSolver(workers=1, branches=1, continuity="none").solve(targets, haier)
+    three = PinocchioSolver(workers=1, branches=3, branch_tolerance=1.0, continuity="none").solve(
+        targets, haier
+    )
     assert np.all(three.residual <= one.residual + 1e-9)
 
 

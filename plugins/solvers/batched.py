@@ -28,22 +28,31 @@ import numpy as np
 
 from retarget_framework.batch_kinematics import frame_index
 from retarget_framework.batch_objective import BatchObjective, RowTargets, finite_targets
+from retarget_framework.continuity import keep_candidates
 from retarget_framework.ik import (
+    BRANCH_DISTINCT_RAD,
     COST_TIE,
     DISTAL_DISTINCT_RAD,
-    LIMIT_SLACK_RAD,
     STAGE_NAMES,
     TIE_BREAK_PER_RAD2,
     ChunkedIKSolver,
     SolverConfig,
     StartLibrary,
     branch_starts,
+    concatenate_candidates,
     nearest_entries,
     stage_tolerance,
+    within_limits,
 )
 from retarget_framework.objective import ALL_TERMS, ARM_TERMS, FrameObjective
 from retarget_framework.robot import RobotKinematics
-from retarget_framework.types import N_HANDS, FloatArray, GeometricTargets, IKResult
+from retarget_framework.types import (
+    N_HANDS,
+    FloatArray,
+    GeometricTargets,
+    IKCandidates,
+    IKResult,
+)
 from retarget_plugins.solvers.pinocchio_solver import (
     DAMPING_INITIAL,
     DAMPING_MAX,
@@ -114,7 +123,31 @@ class BatchedSolver(ChunkedIKSolver):
             converged=np.concatenate([p.converged for p in parts]),
             stage_residuals=np.concatenate([p.stage_residuals for p in parts]),
             fallback=np.concatenate([p.fallback for p in parts]),
+            candidates=concatenate_candidates([p.candidates for p in parts]),
         )
+
+    def refine(
+        self,
+        targets: GeometricTargets,
+        robot: RobotKinematics,
+        frames: np.ndarray,
+        starts: FloatArray,
+    ) -> tuple[FloatArray, FloatArray, np.ndarray]:
+        objective, library = self._prepared(robot)
+        # Rows of the requested frames only: refine is called once per step of the carried
+        # chains, and rows for the whole sequence each time would cost O(T) per call.
+        rows_rt = RowTargets.from_targets(targets, self.config.weights, frames)
+        q, per_stage, converged = self._run_stages(
+            objective,
+            library,
+            rows_rt,
+            np.asarray(starts, dtype=np.float64),
+            np.arange(len(frames)),
+            ("full",),
+        )
+        valid = within_limits(q, robot) & finite_targets(targets, 0, targets.frames)[frames]
+        residual = np.where(valid, per_stage[:, STAGE_NAMES.index("full")], np.nan)
+        return np.clip(np.nan_to_num(q), robot.arm_lower, robot.arm_upper), residual, converged
 
     def _solve_chunk(
         self,
@@ -131,13 +164,6 @@ class BatchedSolver(ChunkedIKSolver):
         A = robot.arm_dof
         lo, hi = robot.arm_lower, robot.arm_upper
         q_ref = robot.reference_commands[:A]
-
-        def within_limits(q: FloatArray) -> np.ndarray:
-            return (
-                np.all(np.isfinite(q), axis=-1)
-                & np.all(q >= lo - LIMIT_SLACK_RAD, axis=-1)
-                & np.all(q <= hi + LIMIT_SLACK_RAD, axis=-1)
-            )
 
         # Stage 1 from every candidate, then the arm branches worth refining
         # (FrameIKSolver.solve_frame and ik.branch_starts).
@@ -156,7 +182,7 @@ class BatchedSolver(ChunkedIKSolver):
         branch, used = branch_starts(
             q1.reshape(T, C, A),
             side_cost.reshape(T, C, N_HANDS),
-            within_limits(q1).reshape(T, C),
+            within_limits(q1, robot).reshape(T, C),
             library.side_mask,
             q_ref,
             c.branches,
@@ -192,7 +218,7 @@ class BatchedSolver(ChunkedIKSolver):
         valid_all = np.zeros((T, B), dtype=bool)
         q_all[frame_of, slot], per_all[frame_of, slot] = q_b, per_b
         conv_all[frame_of, slot] = conv_b
-        valid_all[frame_of, slot] = within_limits(q_b)
+        valid_all[frame_of, slot] = within_limits(q_b, robot)
         cost_all = np.where(valid_all, per_all[..., STAGE_NAMES.index("full")], np.inf)
         # Sequential selection over the starts, as the per-frame template does.
         best = np.full(T, -1)
@@ -222,7 +248,40 @@ class BatchedSolver(ChunkedIKSolver):
             converged=conv_all[idx, pick] & ~fallback,
             stage_residuals=np.where(fallback[:, None], np.nan, per_all[idx, pick]),
             fallback=fallback,
+            candidates=self._candidates(q_all, cost_all, conv_all, per_all, best, fallback, robot),
         )
+
+    def _candidates(
+        self,
+        q_all: FloatArray,
+        cost_all: FloatArray,
+        conv_all: np.ndarray,
+        per_all: FloatArray,
+        best: np.ndarray,
+        fallback: np.ndarray,
+        robot: RobotKinematics,
+    ) -> IKCandidates:
+        """Each frame's ``solver.continuity_candidates`` distinct best (the frame's own
+        choice first), as :meth:`FrameIKSolver.solve_frame` keeps them."""
+        T, _, A = q_all.shape
+        K = self.config.continuity_candidates
+        q_ref, lo, hi = robot.reference_commands[:A], robot.arm_lower, robot.arm_upper
+        dist = np.sum((np.nan_to_num(q_all) - q_ref) ** 2, axis=-1)
+        keys = np.where(np.isfinite(cost_all), cost_all + TIE_BREAK_PER_RAD2 * dist, np.inf)
+        out = IKCandidates(
+            q_arms=np.full((T, K, A), np.nan),
+            residual=np.full((T, K), np.nan),
+            converged=np.zeros((T, K), dtype=bool),
+            stage_residuals=np.full((T, K, len(STAGE_NAMES)), np.nan),
+        )
+        for t in np.flatnonzero(~fallback):
+            kept = keep_candidates(q_all[t], keys[t], K, BRANCH_DISTINCT_RAD, int(best[t]))
+            ok = kept >= 0
+            out.q_arms[t, ok] = np.clip(q_all[t, kept[ok]], lo, hi)
+            out.residual[t, ok] = cost_all[t, kept[ok]]
+            out.converged[t, ok] = conv_all[t, kept[ok]]
+            out.stage_residuals[t, ok] = per_all[t, kept[ok]]
+        return out
 
     def _run_stages(
         self,

@@ -181,6 +181,19 @@ def test_batched_objective_matches_frame_objective(haier, rng):
             np.testing.assert_allclose(J[n].T @ J[n], Jf.T @ Jf, atol=1e-10, err_msg=term)
 
 
+def test_rows_of_chosen_frames_equal_the_same_rows_of_the_whole_sequence(rng):
+    """RowTargets.from_targets(..., frames) (the continuity refine's rows) is exactly
+    .take(frames) of the whole sequence's rows, repeats and order included."""
+    fts = [random_frame_targets(rng) for _ in range(9)]
+    targets = _frame_targets_as_sequence(fts)
+    weights = ObjectiveWeights()
+    frames = np.array([7, 2, 2, 0])
+    some = RowTargets.from_targets(targets, weights, frames)
+    every = RowTargets.from_targets(targets, weights).take(frames)
+    for name, a, b in zip(RowTargets._fields, some, every, strict=True):
+        np.testing.assert_array_equal(a, b, err_msg=name)
+
+
 def test_frame_objective_stage_cost_is_the_compiled_evaluate(haier, rng):
     """FrameObjective.stage_cost and cost (compiled row kernel) equal rᵀr of evaluate
     (Pinocchio) for every term, free mask and anchor, one-armed targets, and targets with
