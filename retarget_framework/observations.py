@@ -60,27 +60,9 @@ def _name(part: Observations) -> str:
 
 
 def _cut(part: Observations, T: int) -> Observations:
-    """The first ``T`` frames of ``part`` (every per-frame field)."""
-    if part.frames == T:
-        return part
-
-    def head(a: np.ndarray | None) -> np.ndarray | None:
-        return None if a is None else a[:T]
-
-    return replace(
-        part,
-        valid=part.valid[:T],
-        body_2d=head(part.body_2d),
-        body_2d_conf=head(part.body_2d_conf),
-        hand_2d=head(part.hand_2d),
-        hand_2d_conf=head(part.hand_2d_conf),
-        hand_local_3d=head(part.hand_local_3d),
-        hand_local_conf=head(part.hand_local_conf),
-        init_body_3d=head(part.init_body_3d),
-        init_hand_3d=head(part.init_hand_3d),
-        init_params={k: v[:T] for k, v in part.init_params.items()},
-        truth=None,  # a ground-truth motion covers the whole sequence; it cannot be cut
-    )
+    """The first ``T`` frames of ``part`` (every per-frame field; the ground truth covers
+    the whole sequence and is dropped)."""
+    return part if part.frames == T else part.frames_slice(0, T)
 
 
 def _check_alignment(parts: Sequence[Observations], align: str) -> tuple[int, list[str]]:
@@ -254,6 +236,7 @@ def merge_observations(
         hand_local_3d=hands["hand_local_3d"],
         hand_local_conf=hands["hand_local_conf"],
         init_body_3d=init.init_body_3d,
+        init_body_3d_conf=init.init_body_3d_conf,
         init_hand_3d=init.init_hand_3d,
         init_params=init_params,
         truth=next((p.truth for p in parts if p.truth is not None), None),

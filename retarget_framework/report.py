@@ -154,6 +154,20 @@ KNOWN_COMPARISONS: tuple[KnownComparison, ...] = (
         "II",
     ),
     KnownComparison(
+        "3D body evidence",
+        "reconstruction.weights.body_3d",
+        "0",
+        "1",
+        (
+            "truth.upper_arm_deg_mean",
+            "truth.forearm_deg_mean",
+            "truth.elbow_bend_dir_deg_mean",
+            "truth.palm_deg_mean",
+            "task.wrist_approach_deg",
+        ),
+        "I",
+    ),
+    KnownComparison(
         "IK continuity",
         "solver.continuity",
         "none",

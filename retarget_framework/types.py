@@ -13,7 +13,7 @@ z up) reached through :data:`R_CAMERA_TO_ROBOT`.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -89,6 +89,21 @@ class GroundTruth:
     kind: str = "sign"  # "sign" or "grasp"
 
 
+# The per-frame fields of Observations (first axis = frames).
+OBSERVATION_FRAME_FIELDS = (
+    "valid",
+    "body_2d",
+    "body_2d_conf",
+    "hand_2d",
+    "hand_2d_conf",
+    "hand_local_3d",
+    "hand_local_conf",
+    "init_body_3d",
+    "init_body_3d_conf",
+    "init_hand_3d",
+)
+
+
 @dataclass(frozen=True)
 class Observations:
     """Per-frame evidence from one or more perception sources, merged by frame index.
@@ -109,6 +124,9 @@ class Observations:
     hand_local_3d: FloatArray | None = None  # (T, H, 21, 3) wrist-centred, camera axes [m]
     hand_local_conf: FloatArray | None = None  # (T, H) in [0, 1]
     init_body_3d: FloatArray | None = None  # (T, K, 3) frame-wise estimate, camera [m]
+    # (T, K) in [0, 1]: how far init_body_3d is evidence of the 3D pose; None = all of it.
+    # 0 where it is derived from the 2D keypoints and priors (a lift), a starting point only.
+    init_body_3d_conf: FloatArray | None = None
     init_hand_3d: FloatArray | None = None  # (T, H, 21, 3) frame-wise estimate, camera [m]
     init_params: Mapping[str, FloatArray] = field(default_factory=dict)  # name -> (T, ...)
     truth: GroundTruth | None = None
@@ -118,6 +136,16 @@ class Observations:
     @property
     def frames(self) -> int:
         return int(self.valid.shape[0])
+
+    def frames_slice(self, start: int, stop: int) -> Observations:
+        """Frames ``start:stop`` of every per-frame field (:data:`OBSERVATION_FRAME_FIELDS`
+        and ``init_params``). The ground truth is dropped: it covers the whole sequence."""
+        cut: dict[str, Any] = {
+            name: None if getattr(self, name) is None else getattr(self, name)[start:stop]
+            for name in OBSERVATION_FRAME_FIELDS
+        }
+        params = {k: v[start:stop] for k, v in self.init_params.items()}
+        return replace(self, truth=None, init_params=params, **cut)
 
     def __post_init__(self) -> None:
         owner = f"Observations[{self.sequence}]"
@@ -140,10 +168,11 @@ class Observations:
         )
         _check_optional("hand_local_conf", self.hand_local_conf, (T, N_HANDS), owner=owner)
         _check_optional("init_body_3d", self.init_body_3d, (T, N_BODY, 3), owner=owner)
+        _check_optional("init_body_3d_conf", self.init_body_3d_conf, (T, N_BODY), owner=owner)
         _check_optional(
             "init_hand_3d", self.init_hand_3d, (T, N_HANDS, N_HAND_LANDMARKS, 3), owner=owner
         )
-        for name in ("body_2d_conf", "hand_2d_conf", "hand_local_conf"):
+        for name in ("body_2d_conf", "hand_2d_conf", "hand_local_conf", "init_body_3d_conf"):
             conf = getattr(self, name)
             if conf is not None and (
                 not np.all(np.isfinite(conf)) or conf.min(initial=0) < 0 or conf.max(initial=0) > 1

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from omegaconf import OmegaConf
 
 EXPERIMENTS = {
     "ablation_targets": {"targets": ["absolute_position", "relative_geometry"]},
@@ -17,6 +18,7 @@ EXPERIMENTS = {
     "ablation_palm": {"targets.palm_calibration": ["false", "true"]},
     "ablation_frame": {"targets.frame": ["camera", "torso"]},
     "ablation_continuity": {"solver.continuity": ["none", "viterbi"]},
+    "ablation_body3d": {"reconstruction.weights.body_3d": ["0", "1"]},
     "ablation_gaussian": {"filter": ["none", "gaussian"]},
     "ablation_reconstruction": {
         "reconstruction": ["framewise", "video_level", "late_fusion", "unified"]
@@ -41,6 +43,9 @@ def _compose(experiment: str):
         )
 
 
+_MISSING = object()
+
+
 @pytest.mark.parametrize("experiment", sorted(EXPERIMENTS))
 def test_preset_sweeps_its_variants(experiment: str) -> None:
     from retarget_framework.plugins import options
@@ -55,8 +60,7 @@ def test_preset_sweeps_its_variants(experiment: str) -> None:
     assert list(params) == [key]
     assert [v.strip() for v in str(params[key]).split(",")] == values
     if "." in key:  # a field of the selected stage: it must exist in its schema
-        section, option = key.split(".", 1)
-        assert option in cfg[section]
+        assert OmegaConf.select(cfg, key, default=_MISSING) is not _MISSING, key
 
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:

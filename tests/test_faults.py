@@ -64,15 +64,7 @@ def _pipeline(*overrides: str) -> tuple[Any, dict[str, Any]]:
 
 def _targets(pipe: Any, sequence: str = "person", start: int = 40, frames: int = 6) -> Any:
     """Real targets of frames ``start:start + frames`` of a demo sequence (both arms move)."""
-    obs = pipe.observer.observe(sequence)
-    cut = {
-        k: getattr(obs, k)[start : start + frames]
-        for k in (
-            *("valid", "body_2d", "body_2d_conf", "hand_2d", "hand_2d_conf"),
-            *("hand_local_3d", "hand_local_conf", "init_body_3d", "init_hand_3d"),
-        )
-    }
-    obs = dataclasses.replace(obs, truth=None, **cut)
+    obs = pipe.observer.observe(sequence).frames_slice(start, start + frames)
     motion = pipe.reconstructor.reconstruct(obs)
     return pipe.targets.extract(motion, pipe.robot.kinematics)
 

@@ -57,8 +57,11 @@ def test_same_iterates_as_torch_on_rosenbrock(options):
     x0 = np.linspace(-1.5, 1.2, 10)
     want, want_value = torch_lbfgs(rosenbrock, x0, **options)
     got = minimize(rosenbrock, x0, **options)
-    np.testing.assert_allclose(got.x, want, rtol=1e-9, atol=1e-9)
-    assert got.value == pytest.approx(want_value, rel=1e-7, abs=1e-12)
+    # 60 iterations along Rosenbrock's valley amplify rounding (torch and numpy sum dot
+    # products in different orders): 2.4e-9 apart (value 1.2e-7 relative) with torch 2.13 /
+    # numpy 2.3.5; a wrong step is off by orders of magnitude more.
+    np.testing.assert_allclose(got.x, want, rtol=1e-8, atol=1e-8)
+    assert got.value == pytest.approx(want_value, rel=1e-6, abs=1e-12)
     assert got.start_value == rosenbrock(x0)[0]
 
 

@@ -337,6 +337,8 @@ def observations_from_pose_file(pf: PoseFile, K: FloatArray, sequence: str) -> O
     if pf.world_m is not None:
         init_body, placed_notes = _placed_body(pf, index, body, K)
         notes += placed_notes
+        # A world landmark the 2D detector is unsure of is the model's guess as well.
+        init_body_conf = body_conf
     else:
         # A wrist the body detector missed is where its hand's wrist is.
         lift_2d, lift_conf = body_2d.copy(), body_conf.copy()
@@ -352,6 +354,8 @@ def observations_from_pose_file(pf: PoseFile, K: FloatArray, sequence: str) -> O
             hand_depth_m=hand_size_depth(hand_2d, hand_conf, seen_hand, K),
         )
         init_body = lifted.body_3d
+        # The lift is the 2D keypoints with priors filled in: a start, not 3D evidence.
+        init_body_conf = np.zeros(init_body.shape[:2])
         notes.append("pose_file: the layout has no world landmarks: the body is lifted from 2D")
         notes += list(lifted.notes)
 
@@ -388,6 +392,7 @@ def observations_from_pose_file(pf: PoseFile, K: FloatArray, sequence: str) -> O
         hand_local_3d=hand_local,
         hand_local_conf=local_conf,
         init_body_3d=init_body,
+        init_body_3d_conf=init_body_conf,
         init_hand_3d=init_hand,
         notes=tuple(notes),
     )

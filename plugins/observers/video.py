@@ -718,6 +718,7 @@ def observations_from_perception(
         hand_local_3d=hand_local,
         hand_local_conf=local_conf,
         init_body_3d=init_body,
+        init_body_3d_conf=body_conf,  # a world landmark MediaPipe is unsure of is a guess
         init_hand_3d=init_hand,
         notes=tuple(notes),
     )

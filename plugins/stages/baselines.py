@@ -29,7 +29,9 @@ from retarget_plugins.stages.unified import Unified, UnifiedScales, UnifiedWeigh
 
 
 def _body_only_weights() -> UnifiedWeights:
-    return UnifiedWeights(hand_2d=0.0, hand_3d=0.0)
+    # The paper's baseline as measured before unified gained its 3D body term: body 2D
+    # and the original temporal weight (unified's lighter one relies on that term).
+    return UnifiedWeights(hand_2d=0.0, hand_3d=0.0, body_3d=0.0, temporal=1.0)
 
 
 @dataclass
@@ -38,7 +40,8 @@ class VideoLevelConfig:
 
     Attributes:
         human: the human model (``${human}``).
-        weights: λ of the terms (the hand terms are always off).
+        weights: λ of the terms (the hand terms are always off; the frame-wise 3D body
+            term off by default: the video-level role sees body 2D only).
         scales: σ of the terms (see ``reconstruction=unified``).
         robust: robust loss on the body reprojection.
         arm_iterations: L-BFGS iterations on arms and camera.
@@ -69,6 +72,11 @@ class VideoLevel(Unified):
         arm_iterations: int = 30,
         threads: int = 1,
     ) -> None:
+        # Unset weights are the baseline's, not unified's.
+        if weights is None:
+            weights = _body_only_weights()
+        elif isinstance(weights, Mapping):
+            weights = {**dataclasses.asdict(_body_only_weights()), **weights}
         super().__init__(
             human,
             weights=weights,

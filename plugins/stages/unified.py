@@ -12,6 +12,8 @@ frame-wise initialisation (:meth:`HumanModel.initialise`), the root smoothed in 
 Objective (per frame, averaged over the sequence so weights do not depend on its length)::
 
     L = λ_b Σ c^b ρ(|Π(J^b) − û^b|² / σ_b²)            body 2D reprojection
+      + λ_b3 Σ c^B ρ(|(J^b − J^n) − (X^b − X^n)|² / σ_B²)   frame-wise 3D body (not in
+                                                        the paper: arms relative to the neck)
       + λ_2D Σ c^h ρ(|Π(J^h) − û^h|² / σ_h²)           21-point hand 2D reprojection
       + λ_3D Σ c^l ρ(|J̄^h − X̄^h|² / σ_3D²)            palm-normalised local hand (eq. 3)
       + λ_p (|Δarms|²/σ_arm² + |Δhands|²/σ_hand² + |Δcam|²/σ_cam²)     priors
@@ -26,6 +28,13 @@ Every σ is the residual's expected size, so ``s = 1`` is "one typical error" an
 trust. Two stages, as in the paper: (1) arms and camera only, on body 2D and the hand
 tracker's wrist, so the wrist evidence positions the whole shoulder--elbow--wrist chain;
 (2) the hand blocks released, with the complete 21-point 2D and local 3D hand terms.
+
+The paper's eq. 4 has no 3D body term: its depth evidence is the body 2D, the bone lengths
+and the priors and temporal terms around the frame-wise initialisation. With the frame-wise
+3D body's arm landmarks as evidence (relative to its neck, so its absolute depth drift
+does not count; ``weights.body_3d=0`` is the paper's objective), the realistic demo's true
+arm directions are 40 % closer (README, "Reproducing the paper"); observers whose 3D body
+is lifted from 2D mark it as no evidence (``Observations.init_body_3d_conf`` = 0).
 
 Each stage is L-BFGS with a fixed iteration budget over all frames of a sequence at
 once: one evaluation is one batched forward/backward of the model, and the temporal
@@ -121,15 +130,42 @@ ROBUST_LOSSES: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
 }
 
 
+def _cauchy_np(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return np.log1p(s), 1.0 / (1.0 + s)
+
+
+def _huber_np(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    root = np.sqrt(np.maximum(s, 1.0))
+    return np.where(s <= 1.0, s, 2.0 * root - 1.0), np.where(s <= 1.0, 1.0, 1.0 / root)
+
+
+def _l2_np(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return s, np.ones_like(s)
+
+
+# ρ(s) and dρ/ds on arrays, for the terms outside the compiled kernel (same losses).
+ROBUST_NUMPY: dict[str, Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]] = {
+    "cauchy": _cauchy_np,
+    "huber": _huber_np,
+    "l2": _l2_np,
+}
+
+
 @dataclass
 class UnifiedWeights:
     """The λ of eq. 4 (relative trust of each term; 0 switches a term off)."""
 
     body: float = 1.0
+    body_3d: float = 1.0
     hand_2d: float = 1.0
     hand_3d: float = 1.0
     prior: float = 1.0
-    temporal: float = 1.0
+    # Lighter than the paper's balance (1.0 before the 3D body term): with the depth carried
+    # by evidence, the smoothing's bias on fast signing costs more than its noise reduction
+    # gains. Realistic demo, 16 sequences, 200 iterations per stage, truth upper arm /
+    # forearm [deg]: 1.46/1.80 at 0.1, 1.46/1.87 at 0.2, 1.49/1.93 at 0.3, 1.55/2.07 at
+    # 0.5, 1.78/2.39 at 1.0; 0.2 keeps more of the smoothing at no cost.
+    temporal: float = 0.2
 
 
 @dataclass
@@ -138,6 +174,8 @@ class UnifiedScales:
 
     Attributes:
         body_px: body 2D keypoint error [px] (video-level body trackers: a few px).
+        body_3d_m: error of the frame-wise 3D body estimate's arm landmarks relative to
+            its neck [m] (MediaPipe's world landmarks and SAM 3D Body: 1-3 cm).
         hand_px: hand 2D landmark error [px] (dedicated hand trackers are sharper).
         local_3d: palm-normalised local hand error [palm scales] (~0.1 ≈ 8 mm).
         arm_rad: prior spread of the arm parameters around the initialisation [rad].
@@ -156,6 +194,7 @@ class UnifiedScales:
     """
 
     body_px: float = 6.0
+    body_3d_m: float = 0.02
     hand_px: float = 3.0
     local_3d: float = 0.1
     arm_rad: float = 0.5
@@ -202,8 +241,8 @@ class UnifiedConfig:
     weights: UnifiedWeights = field(default_factory=UnifiedWeights)
     scales: UnifiedScales = field(default_factory=UnifiedScales)
     robust: str = "cauchy"
-    arm_iterations: int = 30
-    hand_iterations: int = 60
+    arm_iterations: int = 200
+    hand_iterations: int = 200
     threads: int = 1
     hand_init: str = "tracker"
     window_frames: int = 512
@@ -225,6 +264,8 @@ class _Evidence(NamedTuple):
     local: torch.Tensor  # (T, 2, 21, 3) palm-normalised observed local hand
     local_w: torch.Tensor  # (T, 2)
     hand_conf: np.ndarray  # (T, 2) per-frame hand-tracker confidence
+    body_3d: np.ndarray  # (T, 6, 3) frame-wise 3D arm landmarks minus its neck [m]
+    body_3d_w: np.ndarray  # (T, 6) confidence × validity of each (its neck's included)
 
 
 def _finite_or_zero(x: np.ndarray) -> np.ndarray:
@@ -310,6 +351,7 @@ def evidence(obs: Observations, dtype: torch.dtype) -> _Evidence:
         local, lw = torch.zeros(T, 2, 21, 3, dtype=dtype), np.zeros((T, 2))
     # One confidence per hand and frame for the repairer: the tracker's best evidence.
     hand_conf = np.maximum(hw.mean(axis=-1), lw)
+    body_3d, body_3d_w = _body_3d_evidence(obs)
     return _Evidence(
         K=t(obs.intrinsics),
         body_2d=t(_finite_or_zero(b2)),
@@ -319,7 +361,50 @@ def evidence(obs: Observations, dtype: torch.dtype) -> _Evidence:
         local=local,
         local_w=t(lw),
         hand_conf=np.clip(hand_conf, 0.0, 1.0),
+        body_3d=body_3d,
+        body_3d_w=body_3d_w,
     )
+
+
+def _body_3d_evidence(obs: Observations) -> tuple[np.ndarray, np.ndarray]:
+    """(T, 6, 3) the frame-wise 3D body's shoulders, elbows and wrists minus its neck [m],
+    and (T, 6) their weights: ``init_body_3d_conf`` (1 where the observer gives none) of
+    the point and of the neck, zero where either is not finite or the frame is invalid."""
+    T, rows = obs.frames, list(_BODY_OBS)
+    if obs.init_body_3d is None:
+        return np.zeros((T, len(_ARM_ROWS), 3)), np.zeros((T, len(_ARM_ROWS)))
+    points = np.asarray(obs.init_body_3d, dtype=np.float64)[:, rows]  # (T, 7, 3)
+    conf = (
+        np.ones((T, len(rows)))
+        if obs.init_body_3d_conf is None
+        else np.asarray(obs.init_body_3d_conf, dtype=np.float64)[:, rows]
+    )
+    w = conf * np.all(np.isfinite(points), axis=-1) * obs.valid[:, None]
+    rel = points[:, 1:] - points[:, :1]
+    weight = w[:, 1:] * w[:, :1]
+    return _finite_or_zero(rel) * (weight > 0)[..., None], weight
+
+
+def body_3d_term(
+    body: np.ndarray, ev: _Evidence, weight: float, sigma_m: float, robust: str
+) -> tuple[float, np.ndarray]:
+    """λ_3D^b Σ c ρ(|(J_j − J_neck) − (X_j − X_neck)|² / σ²) over the arm landmarks and
+    frames, and its gradient with respect to the model's body landmarks ``body``
+    (T, 7, 3) [m] (camera-translation free: the camera increments cancel in the
+    differences). The frame-wise 3D body is the only evidence of the arms' depth that
+    2D keypoints do not give (the paper's eq. 4 has no such term; ``weights.body_3d=0``
+    switches it off)."""
+    grad = np.zeros(body.shape, dtype=np.float64)
+    if weight <= 0 or not np.any(ev.body_3d_w > 0):
+        return 0.0, grad
+    r = (body[:, 1:] - body[:, :1]) - ev.body_3d  # (T, 6, 3)
+    s = np.sum(r * r, axis=-1) / sigma_m**2
+    rho, drho = ROBUST_NUMPY[robust](s)
+    value = weight * float(np.sum(ev.body_3d_w * rho))
+    g = (weight * ev.body_3d_w * drho * 2.0 / sigma_m**2)[..., None] * r
+    grad[:, 1:] = g
+    grad[:, 0] = -g.sum(axis=1)
+    return value, grad
 
 
 @contextmanager
@@ -343,8 +428,8 @@ class Unified(Reconstructor):
         weights: Mapping[str, float] | UnifiedWeights | None = None,
         scales: Mapping[str, float] | UnifiedScales | None = None,
         robust: str = "cauchy",
-        arm_iterations: int = 30,
-        hand_iterations: int = 60,
+        arm_iterations: int = 200,
+        hand_iterations: int = 200,
         threads: int = 1,
         hand_init: str = "tracker",
         window_frames: int = 512,
@@ -525,6 +610,10 @@ class Unified(Reconstructor):
         }
         n_arms, n_hands = arms0.size, hands0.size
         state = {"arms": arms0.copy(), "hands": hands0.copy(), "cam": np.zeros((T, 3))}
+        # A side with no evidence in any frame of the window (a hand close-up's other arm)
+        # keeps its initialisation: nothing but the temporal terms would move it, and those
+        # only pass on the camera increments' motion that fits the other side.
+        unseen = ~_observed_sides(ev)  # (2,)
 
         def split(x: np.ndarray, hand_stage: bool) -> tuple[np.ndarray, ...]:
             """(arms, hands, camera increments in prior units) from the stage's vector."""
@@ -546,7 +635,9 @@ class Unified(Reconstructor):
             total, g_body, g_points, g_cam = landmark_terms(
                 body, hand_points, cam_scaled * sc.cam_m, ev_np, settings[hand_stage]
             )
-            grads = vjp(g_body, g_points)
+            value_3d, g_body_3d = body_3d_term(body, ev, w.body_3d, sc.body_3d_m, self.robust)
+            total += value_3d
+            grads = vjp(g_body + g_body_3d, g_points)
             g_arms = grads["arms"].reshape(arms0.shape)
             g_hands = grads["hands"].reshape(hands0.shape) if hand_stage else None
             g_cam_scaled = g_cam * sc.cam_m
@@ -570,6 +661,10 @@ class Unified(Reconstructor):
                 g_arms[2:] += gD
             # Invalid frames keep only priors and temporal terms (their observation weights
             # are zero); dividing by T keeps the λ independent of the length.
+            if unseen.any():
+                g_arms = np.where(unseen[None, :, None], 0.0, g_arms)
+                if g_hands is not None:
+                    g_hands = np.where(unseen[None, :, None], 0.0, g_hands)
             parts = [g_arms] if g_hands is None else [g_arms, g_hands]
             grad = np.concatenate([g.ravel() for g in (*parts, g_cam_scaled)])
             return total / T, grad / T
@@ -669,6 +764,23 @@ def _blend(
     return out
 
 
+def _observed_sides(ev: _Evidence) -> np.ndarray:
+    """(2,) whether any frame has evidence of each side's arm or hand: body 2D or 3D of
+    its shoulder, elbow or wrist, or its hand tracked."""
+    body_w = np.asarray(ev.body_w)  # (T, 7): neck, L/R shoulder, L/R elbow, L/R wrist
+    hand = np.asarray(ev.hand_w).max(axis=(0, 2), initial=0.0) + np.asarray(ev.local_w).max(
+        axis=0, initial=0.0
+    )
+    return np.array(
+        [
+            body_w[:, [1 + s, 3 + s, 5 + s]].max(initial=0.0) > 0
+            or ev.body_3d_w[:, [s, 2 + s, 4 + s]].max(initial=0.0) > 0
+            or hand[s] > 0
+            for s in range(2)
+        ]
+    )
+
+
 def _slice_evidence(ev: _Evidence, a: int, b: int) -> _Evidence:
     """Frames ``a:b`` of every per-frame field (the intrinsics are shared)."""
     return _Evidence(
@@ -680,6 +792,8 @@ def _slice_evidence(ev: _Evidence, a: int, b: int) -> _Evidence:
         local=ev.local[a:b],
         local_w=ev.local_w[a:b],
         hand_conf=ev.hand_conf[a:b],
+        body_3d=ev.body_3d[a:b],
+        body_3d_w=ev.body_3d_w[a:b],
     )
 
 

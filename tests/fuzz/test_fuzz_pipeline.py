@@ -30,7 +30,7 @@ from hypothesis import strategies as st
 
 from retarget_framework.errors import RetargetError
 from retarget_framework.stages import Observer
-from retarget_framework.types import N_HANDS, Observations
+from retarget_framework.types import N_HANDS, OBSERVATION_FRAME_FIELDS, Observations
 
 # Corrupted inputs overflow and divide by zero on purpose; the numbers are checked instead.
 pytestmark = pytest.mark.filterwarnings("ignore::RuntimeWarning")
@@ -52,16 +52,7 @@ OVERRIDES = [
     "~sinks.video",
     "~sinks.frame_errors",
 ]
-PER_FRAME = (
-    "body_2d",
-    "body_2d_conf",
-    "hand_2d",
-    "hand_2d_conf",
-    "hand_local_3d",
-    "hand_local_conf",
-    "init_body_3d",
-    "init_hand_3d",
-)
+PER_FRAME = tuple(f for f in OBSERVATION_FRAME_FIELDS if f != "valid")
 POINTS = ("body_2d", "hand_2d", "init_body_3d", "init_hand_3d", "hand_local_3d")
 HAND_FIELDS = ("hand_2d", "hand_2d_conf", "hand_local_3d", "hand_local_conf", "init_hand_3d")
 CONF_OF = {
@@ -118,8 +109,8 @@ def _demo(name: str) -> Observations:
 def corrupted_observations(draw: st.DrawFn) -> tuple[Observations, dict[str, Any]]:
     """A base sequence and the corrupted fields to replace in it (built inside the test:
     a field set the Observations constructor refuses is a valid outcome too)."""
-    base = _demo(draw(st.sampled_from(SEQUENCES), label="sequence"))
-    T = draw(st.integers(0, MAX_FRAMES), label="frames")
+    base = _demo(draw(st.sampled_from(SEQUENCES)))
+    T = draw(st.integers(0, MAX_FRAMES))
     start = draw(st.integers(0, base.frames - T))
     arrays: dict[str, Any] = {"valid": base.valid[start : start + T].copy()}
     for name in PER_FRAME:
@@ -142,7 +133,6 @@ def corrupted_observations(draw: st.DrawFn) -> tuple[Observations, dict[str, Any
             ),
             max_size=4,
         ),
-        label="corruptions",
     )  # fmt: skip
     for kind in kinds:
         event(kind)
@@ -176,7 +166,11 @@ def corrupted_observations(draw: st.DrawFn) -> tuple[Observations, dict[str, Any
             name = draw(st.sampled_from(("init_body_3d", "init_hand_3d")))
             arrays[name][s] = arrays[name][s][:, :1]
         elif kind == "conf_random":
-            name = draw(st.sampled_from(("body_2d_conf", "hand_2d_conf", "hand_local_conf")))
+            name = draw(
+                st.sampled_from(
+                    ("body_2d_conf", "hand_2d_conf", "hand_local_conf", "init_body_3d_conf")
+                )
+            )
             seed = draw(st.integers(0, 2**16))
             arrays[name] = np.random.default_rng(seed).uniform(size=arrays[name].shape)
         elif kind == "behind_camera":

@@ -313,6 +313,7 @@ class DemoObserver(Observer):
             hand_local_3d=hand_local,
             hand_local_conf=hand_local_conf,
             init_body_3d=init_body,
+            init_body_3d_conf=body_conf,
             init_hand_3d=init_hand,
             truth=truth,
             notes=tuple(notes),

@@ -116,12 +116,13 @@ def test_unified_reconstructs_a_hand_close_up() -> None:
     local = motion.hands[:, RIGHT] - motion.hands[:, RIGHT, :1]
     err_mm = 1000 * np.linalg.norm(local - obs.hand_local_3d[:, RIGHT], axis=-1)
     assert np.isfinite(motion.shoulders).all() and np.median(err_mm) < 5.0
-    # The left arm, without evidence, keeps hanging (relaxed: 10° of elbow flexion; the
-    # temporal terms nudge it by a few degrees): inside the targets' 30° activity
-    # threshold, so the robot holds it at its reference.
+    # The left arm, without evidence in any frame, keeps its initialisation (relaxed: 10°
+    # of elbow flexion) exactly; before, the temporal terms passed the camera increments'
+    # motion on to it and turned its forearm up to 31° from the vertical.
+    np.testing.assert_allclose(np.ptp(motion.params["arms"][:, LEFT], axis=0), 0.0, atol=1e-12)
     forearm = motion.wrists[:, LEFT] - motion.elbows[:, LEFT]
     down = forearm[:, 1] / np.linalg.norm(forearm, axis=-1)
-    assert np.all(down > np.cos(np.radians(25.0)))
+    assert np.all(down > np.cos(np.radians(15.0)))
     # No frame has an observed body: the motion says so, so no arm is retargeted (the
     # robot holds both arms at the reference) while the seen hand stays valid.
     assert not motion.valid.any() and motion.hand_valid[:, RIGHT].any()

@@ -21,6 +21,7 @@ from retarget_framework.types import (
     HAND_RING,
     HAND_THUMB,
     LEFT,
+    OBSERVATION_FRAME_FIELDS,
     R_CAMERA_TO_ROBOT,
     RIGHT,
     GroundTruth,
@@ -408,100 +409,215 @@ def test_fps_and_frames_scale_keep_the_motion() -> None:
 
 # --- The paper's sixteen are unchanged -----------------------------------------------------
 
-# SHA-256 (first 16 hex digits) of every observation and truth array of each original
-# sequence, computed before the hard sequences, torso and camera poses and out-of-image
-# masking were added (commit 7c94af4), for `perception=exact` and for `realistic` with
-# noise on top (`realistic` re-pinned when the simulated depth drift was scaled to its
-# RMS instead of its standard deviation, which blew a short sequence's offset up). A
-# change of any bit fails; `_PINNED_VALUES` below hold a few of the same numbers to
-# 1e-12, readable on a machine whose floating point differs in the last bit.
+# Fingerprints of every observation and truth array of each original sequence, for
+# `perception=exact` and for `realistic` with noise on top: FINGERPRINT_PROJECTIONS fixed
+# random projections of all their values (NaN replaced by a sentinel), the count of NaNs and
+# a SHA-256 of the non-numeric parts. They were bit-level SHA-256 digests, computed before
+# the hard sequences, torso and camera poses and out-of-image masking were added (commit
+# 7c94af4; `realistic` re-pinned when the simulated depth drift was scaled to its RMS); a
+# fresh install on 2026-12-22 (numpy 2.3.5, scipy 1.17.1) changed the last bits of the same
+# data (the pinned values below still agree to 1e-12), so the comparison is now to 1e-9
+# relative: any real change of the data moves a projection by far more, rounding in a
+# library does not. Re-pinned then with the same data (the pinned values below unchanged)
+# and the new `init_body_3d_conf`.
 _REALISTIC_NOISY = {"perception": "realistic", "seed": 7, "noise_m": 0.01, "noise_px": 1.0}
-_ORIGINAL_DIGESTS = {
+FINGERPRINT_PROJECTIONS = 3
+FINGERPRINT_RTOL = 1e-9
+_NAN_SENTINEL = 1234.5
+_ORIGINAL_FINGERPRINTS: dict[str, dict[str, tuple[tuple[float, ...], int, str]]] = {
     "exact": {
-        "person": "4cdbf3f150235e3b",
-        "you": "a468292d50471c84",
-        "can": "53e70ab7bb2f04dd",
-        "name": "2641f0e03efaf717",
-        "good": "bff2f4c895f6f275",
-        "work": "5d4314bac45a3221",
-        "meeting": "8102cd42275b1878",
-        "i": "18779e48d62538e1",
-        "love": "79337b61f6d72da0",
-        "thank_you": "aa2a0fa6c23307e2",
-        "grasp_right_mid": "85699e4f316d1cc6",
-        "grasp_right_high": "a7c5d6660a360cf9",
-        "grasp_right_low": "855b0f36c5b84e04",
-        "grasp_right_center": "d51e6f30164b39e1",
-        "grasp_left_mid": "caec2fa018395739",
-        "grasp_left_high": "879b51905fd82ba9",
+        "person": (
+            (-44670.53698897508, 12810.028944173484, 6816.047194175274),
+            0,
+            "d228f9d160c4c8e5",
+        ),
+        "you": ((-23197.12463784721, 9614.81138429294, 9834.077936651025), 0, "4cf64346bd884110"),
+        "can": ((-45515.93025377748, 4973.49393272416, 22571.071241107027), 0, "45fb89c95118ca44"),
+        "name": (
+            (-44723.251725971706, 17091.265018301678, 28103.894303195055),
+            0,
+            "9b70b4c05eb9a3a3",
+        ),
+        "good": (
+            (-40751.042566495664, 20872.686226214468, 19275.36025232731),
+            0,
+            "ee2e9669173a943f",
+        ),
+        "work": ((-40997.3426610467, 6880.986562253961, 36845.68538354292), 0, "d8f653103a643f97"),
+        "meeting": (
+            (-45983.10182851865, 25249.42833557682, 22246.15665765421),
+            0,
+            "6041ae150f8f7622",
+        ),
+        "i": ((-42220.05192898027, 8252.875206337154, 38901.48176717128), 0, "bfafc697433729fb"),
+        "love": (
+            (-44859.1166277872, 15062.837896784531, 30911.153351899116),
+            0,
+            "6e8b5f57e34287be",
+        ),
+        "thank_you": (
+            (-25492.530291786195, 6780.429075975838, 10549.950961199851),
+            0,
+            "b420d99f3e02cdbe",
+        ),
+        "grasp_right_mid": (
+            (-39259.69784309945, 8780.499638444053, 37592.25643956739),
+            0,
+            "977a719e877b1d3d",
+        ),
+        "grasp_right_high": (
+            (-32831.54126747105, 3783.9894910938633, 38011.96226666884),
+            0,
+            "b3142ad1d098a0a6",
+        ),
+        "grasp_right_low": (
+            (-43315.69593446788, 11606.162449959571, 37254.56610556105),
+            0,
+            "4d88b1fbaa42d8da",
+        ),
+        "grasp_right_center": (
+            (-41448.7730020392, 7984.986682625076, 39316.25524465229),
+            0,
+            "a3871e0ed99af9ae",
+        ),
+        "grasp_left_mid": (
+            (-50030.62516823991, 18512.835490704307, 35936.96059207262),
+            0,
+            "b71c7c889b1e8894",
+        ),
+        "grasp_left_high": (
+            (-52581.23975768428, 21395.04172800733, 34592.901523341614),
+            0,
+            "8e93937c64aec39d",
+        ),
     },
     "realistic": {
-        "person": "0e83c87f220f2dd5",
-        "you": "10f3398ec4e50e70",
-        "can": "9077e157a3874520",
-        "name": "fa3e0abe35a1216b",
-        "good": "ba93ca0a69c3fed1",
-        "work": "469b8e01be1bed92",
-        "meeting": "b225289c4ca117f8",
-        "i": "5c51e752999b2b05",
-        "love": "428137a84bff459c",
-        "thank_you": "6dc1229c733cf411",
-        "grasp_right_mid": "c1e25b2819d4c1e8",
-        "grasp_right_high": "1cb4cfe78b82d24e",
-        "grasp_right_low": "5d20083068e2cfc7",
-        "grasp_right_center": "f06790dac14f40a9",
-        "grasp_left_mid": "4f56e6f06cfea2e9",
-        "grasp_left_high": "d8b36f8c43d75326",
+        "person": (
+            (-24190.246665822433, 15936.634148389845, 7758.139363327031),
+            105,
+            "91f11dac311569da",
+        ),
+        "you": (
+            (-17282.401784063637, -12715.102295741517, -1722.4522217897816),
+            630,
+            "ddfc3296765dda3b",
+        ),
+        "can": (
+            (-53613.35964554263, 12520.157638750921, -7978.2718021879),
+            630,
+            "d52fa3cfda8b921b",
+        ),
+        "name": (
+            (-72745.56565474434, 41704.93232728348, 43154.599142879655),
+            210,
+            "d7155e14cf9d47da",
+        ),
+        "good": (
+            (-28038.01548417675, 14788.778719391568, -14867.612953993133),
+            630,
+            "64fe659e2f79db88",
+        ),
+        "work": (
+            (-58277.587325583845, 32070.723033869064, 45982.62403266617),
+            315,
+            "5a2fc73c4ff30375",
+        ),
+        "meeting": (
+            (-86623.63169438916, 12983.562809803389, -6917.7836657393755),
+            945,
+            "06a421f516fcea0a",
+        ),
+        "i": (
+            (-55599.33903786842, 10988.539479963423, -5536.9598737077995),
+            735,
+            "7e5ff76f9dd4db3b",
+        ),
+        "love": (
+            (-59982.58005836052, -5325.44064368915, 49065.119065384366),
+            420,
+            "da3598e2da8ce4f0",
+        ),
+        "thank_you": (
+            (-35350.95869148744, 8838.645656264851, 7880.087426062289),
+            105,
+            "38f7c97113f66f8d",
+        ),
+        "grasp_right_mid": (
+            (-38899.7578115739, 8504.596843195932, 38136.55242310073),
+            0,
+            "06bef9e0d74b001b",
+        ),
+        "grasp_right_high": (
+            (-45012.73492982253, -8312.86523656332, 24080.076063321092),
+            525,
+            "de9db737e1d46728",
+        ),
+        "grasp_right_low": (
+            (-54094.3270276437, 62419.70214507738, 30067.29939931772),
+            525,
+            "e8af71bdf1c2caa7",
+        ),
+        "grasp_right_center": (
+            (-26231.50425279197, 75445.37001145282, 7424.366498670591),
+            630,
+            "9fa3ba425e1d39d3",
+        ),
+        "grasp_left_mid": (
+            (-75878.79079170273, 10682.984547586108, 35709.018388127966),
+            735,
+            "fecf77245da3b95d",
+        ),
+        "grasp_left_high": (
+            (-76206.20337615076, -36643.25288282777, 47605.87787809516),
+            1050,
+            "eb3e68b5d4dedfc6",
+        ),
     },
 }
 
 
-def _digest(obs: Observations) -> str:
-    h = hashlib.sha256()
-    fields = (
-        "valid",
-        "intrinsics",
-        "body_2d",
-        "body_2d_conf",
-        "hand_2d",
-        "hand_2d_conf",
-        "hand_local_3d",
-        "hand_local_conf",
-        "init_body_3d",
-        "init_hand_3d",
-    )
-    for name in fields:
-        a = np.ascontiguousarray(getattr(obs, name))
-        h.update(name.encode())
-        h.update(str(a.dtype).encode())
-        h.update(str(a.shape).encode())
-        h.update(a.tobytes())
+def _fingerprint(obs: Observations) -> tuple[tuple[float, ...], int, str]:
     truth = _truth(obs)
-    for name in ("shoulders", "elbows", "wrists", "hands", "neck", "hips", "valid", "hand_valid"):
-        h.update(name.encode())
-        h.update(np.ascontiguousarray(getattr(truth.motion, name)).tobytes())
-    h.update(
-        repr(
-            (
-                truth.hand_states,
-                truth.grasp_onset_frame,
-                truth.kind,
-                obs.notes,
-                obs.fps,
-                obs.image_size,
-            )
-        ).encode()
-    )
+    arrays = [(name, getattr(obs, name)) for name in ("intrinsics", *OBSERVATION_FRAME_FIELDS)] + [
+        (f"truth.{name}", getattr(truth.motion, name))
+        for name in (
+            "shoulders",
+            "elbows",
+            "wrists",
+            "hands",
+            "neck",
+            "hips",
+            "valid",
+            "hand_valid",
+        )
+    ]
     if truth.object_position_camera is not None:
-        h.update(np.ascontiguousarray(truth.object_position_camera).tobytes())
-    return h.hexdigest()[:16]
+        arrays.append(("object", truth.object_position_camera))
+    projections = np.zeros(FINGERPRINT_PROJECTIONS)
+    nans = 0
+    h = hashlib.sha256()
+    for name, value in arrays:
+        a = np.asarray(value, dtype=np.float64).ravel()
+        nans += int(np.isnan(a).sum())
+        a = np.where(np.isnan(a), _NAN_SENTINEL, a)
+        rng = np.random.default_rng(list(name.encode()))
+        projections += rng.standard_normal((FINGERPRINT_PROJECTIONS, a.size)) @ a
+        h.update(f"{name}{np.asarray(value).dtype}{np.shape(value)}".encode())
+    extras = (truth.hand_states, truth.grasp_onset_frame, truth.kind, obs.notes, obs.fps)
+    h.update(repr((*extras, obs.image_size)).encode())
+    return tuple(float(x) for x in projections), nans, h.hexdigest()[:16]
 
 
 @pytest.mark.parametrize("mode", ["exact", "realistic"])
-def test_original_sequences_are_bit_identical_to_before(mode: str) -> None:
+def test_original_sequences_are_unchanged(mode: str) -> None:
     observer = DemoObserver(**({} if mode == "exact" else _REALISTIC_NOISY))
-    got = {name: _digest(observer.observe(name)) for name in SEQUENCES}
-    assert got == _ORIGINAL_DIGESTS[mode]
+    for name in SEQUENCES:
+        projections, nans, digest = _fingerprint(observer.observe(name))
+        want_projections, want_nans, want_digest = _ORIGINAL_FINGERPRINTS[mode][name]
+        assert (nans, digest) == (want_nans, want_digest), name
+        np.testing.assert_allclose(
+            projections, want_projections, rtol=FINGERPRINT_RTOL, err_msg=name
+        )
 
 
 def test_original_sequences_pinned_values() -> None:
@@ -911,7 +1027,7 @@ def test_hard_sequences_are_deterministic_for_a_seed() -> None:
     # Generating alongside other sequences does not change a sequence's draws.
     alone = DemoObserver(sequence="box_turn", perception="realistic", seed=5).observe("box_turn")
     among = DemoObserver(sequence="everything", perception="realistic", seed=5).observe("box_turn")
-    assert _digest(alone) == _digest(among)
+    assert _fingerprint(alone) == _fingerprint(among)
 
 
 def test_hard_grasps(hard: dict[str, Observations]) -> None:

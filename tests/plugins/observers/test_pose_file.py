@@ -374,6 +374,10 @@ def test_real_coco_wholebody_file_is_lifted() -> None:
     palm = np.linalg.norm(obs.hand_local_3d[..., 9, :], axis=-1)  # wrist -> middle MCP
     assert 0.07 < np.median(palm) < 0.12
     assert any("lift2d: body lifted from 2D in 62 frames" in n for n in obs.notes)
+    # The lift is a start, not 3D evidence; MediaPipe's world landmarks are, as far as
+    # their 2D keypoints are confident.
+    assert obs.init_body_3d_conf is not None and not obs.init_body_3d_conf.any()
+    np.testing.assert_array_equal(holistic.init_body_3d_conf, holistic.body_2d_conf)
 
 
 @needs_data

@@ -25,7 +25,10 @@ from retarget_plugins.stages.repair import (
 from retarget_plugins.stages.unified import Unified, regenerate
 
 SEQUENCE = "thank_you"
-ARTIFACTS = ((20, 0), (41, 1), (42, 1))  # (frame, side): one single and one 2-frame span
+# (frame, side): one single and one 2-frame span, both where the hand holds still (a fast
+# motion passing through is by design no round trip: the anchors around frames 41-42
+# disagree since the reconstruction follows the sign's fast hand turn there).
+ARTIFACTS = ((20, 0), (33, 1), (34, 1))
 REPAIR_TOL_M = 0.01  # [m] repaired hand vs the clean one (interpolated across 1-2 frames)
 
 

@@ -5,6 +5,7 @@ selected and built by Hydra with the run's human model."""
 from __future__ import annotations
 
 import itertools
+from typing import Any
 
 import numpy as np
 import pytest
@@ -243,3 +244,74 @@ def test_smooth_root_keeps_a_constant_root_exactly():
 def test_root_smoothing_option_is_validated():
     with pytest.raises(ConfigError, match="root_smoothing_frames must be >= 0"):
         Unified(RigHumanModel(), root_smoothing_frames=-1.0)
+
+
+def _body_3d_evidence(seed: int, T: int = 5) -> tuple[np.ndarray, Any]:
+    """A body (T, 7, 3) and evidence of it: its arm landmarks relative to its neck, moved."""
+    from retarget_plugins.stages.unified import _Evidence
+
+    rng = np.random.default_rng(seed)
+    body = rng.normal(size=(T, 7, 3)) * 0.2 + [0.0, 0.0, 2.5]
+    rel = body[:, 1:] - body[:, :1] + rng.normal(size=(T, 6, 3)) * 0.03
+    w = rng.uniform(0.2, 1.0, size=(T, 6))
+    w[0, 2] = 0.0
+    z = torch.zeros(1)
+    ev = _Evidence(z, z, z, z, z, z, z, np.zeros((T, 2)), rel, w)
+    return body, ev
+
+
+@pytest.mark.parametrize("robust", ["cauchy", "huber", "l2"])
+def test_body_3d_term_gradient_matches_finite_differences(robust: str) -> None:
+    from retarget_plugins.stages.unified import body_3d_term
+
+    body, ev = _body_3d_evidence(0)
+    value, grad = body_3d_term(body, ev, 1.7, 0.02, robust)
+    assert value > 0
+    h = 1e-7
+    fd = np.zeros_like(body)
+    for idx in itertools.product(*(range(n) for n in body.shape)):
+        up, down = body.copy(), body.copy()
+        up[idx] += h
+        down[idx] -= h
+        f_up, f_down = (body_3d_term(b, ev, 1.7, 0.02, robust)[0] for b in (up, down))
+        fd[idx] = (f_up - f_down) / (2 * h)
+    np.testing.assert_allclose(grad, fd, rtol=1e-5, atol=1e-4)
+
+
+def test_body_3d_term_ignores_translation_and_vanishes_on_its_evidence() -> None:
+    from retarget_plugins.stages.unified import body_3d_term
+
+    body, ev = _body_3d_evidence(1)
+    value, grad = body_3d_term(body, ev, 1.0, 0.02, "cauchy")
+    moved, grad_moved = body_3d_term(body + np.array([0.3, -0.2, 1.0]), ev, 1.0, 0.02, "cauchy")
+    assert moved == pytest.approx(value, rel=1e-12)
+    np.testing.assert_allclose(grad_moved, grad, atol=1e-9)
+    np.testing.assert_allclose(grad.sum(axis=1), 0.0, atol=1e-9)  # translation-free
+    exact = ev._replace(body_3d=body[:, 1:] - body[:, :1])
+    value_exact, grad_exact = body_3d_term(body, exact, 1.0, 0.02, "cauchy")
+    assert value_exact == pytest.approx(0.0, abs=1e-20)
+    np.testing.assert_allclose(grad_exact, 0.0, atol=1e-12)
+    assert body_3d_term(body, ev, 0.0, 0.02, "cauchy")[0] == 0.0
+
+
+def test_lifted_or_unsure_3d_is_not_body_3d_evidence() -> None:
+    """Evidence weights: zero where the observer marks its 3D as derived (a 2D lift), where
+    a point or the neck is not finite, and in invalid frames."""
+    from dataclasses import replace
+
+    from retarget_plugins.stages.unified import evidence
+
+    obs = _observe("realistic")
+    ev = evidence(obs, torch.float64)
+    assert ev.body_3d.shape == (obs.frames, 6, 3) and np.all(ev.body_3d_w > 0)
+    body = obs.init_body_3d.copy()
+    body[3, 1] = np.nan  # the neck: every arm landmark of frame 3 loses its reference
+    body[4, 6] = np.nan  # the left wrist of frame 4
+    valid = obs.valid.copy()
+    valid[5] = False
+    ev = evidence(replace(obs, init_body_3d=body, valid=valid), torch.float64)
+    assert np.all(ev.body_3d_w[3] == 0) and np.all(ev.body_3d_w[5] == 0)
+    assert ev.body_3d_w[4, 4] == 0 and np.all(np.delete(ev.body_3d_w[4], 4) > 0)
+    assert np.all(np.isfinite(ev.body_3d))
+    lifted = replace(obs, init_body_3d_conf=np.zeros(obs.init_body_3d.shape[:2]))
+    assert not np.any(evidence(lifted, torch.float64).body_3d_w)
