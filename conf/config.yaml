@@ -34,3 +34,14 @@ output:
 hydra:
   job:
     chdir: false
+  # Hydra names its directories to the second, so two runs started in the same second
+  # shared one. To the microsecond and with the process id (a resolver of the framework),
+  # two processes never get one name; a sweep's jobs resolve its directory in their own
+  # processes, so it carries the microseconds only (and each job claims its directory).
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S.%f}-${retarget.pid:}
+  sweep:
+    dir: multirun/${now:%Y-%m-%d}/${now:%H-%M-%S.%f}
+  # Hydra's .hydra record is written by the run into the directory it claims
+  # (retarget_framework.cli.hydra_record), never by Hydra before the claim.
+  output_subdir: null

@@ -142,8 +142,12 @@ def _instantiate_all(cfg: Any) -> tuple[Any, dict[str, Any]]:
     return pipe, {str(k): v for k, v in container.items()}
 
 
-def run_config(cfg: Any) -> dict[str, Any]:
-    """Build the pipeline from a composed config and run it (used by the CLI and tests)."""
+def run_config(cfg: Any, record: dict[str, str] | None = None) -> dict[str, Any]:
+    """Build the pipeline from a composed config and run it (used by the CLI and tests).
+
+    ``record``: files to write into the claimed results directory before any result (the
+    CLI's Hydra record, :func:`hydra_record`).
+    """
     from retarget_framework import progress
     from retarget_framework.engine import run
 
@@ -155,12 +159,38 @@ def run_config(cfg: Any) -> dict[str, Any]:
         from hydra.core.hydra_config import HydraConfig
 
         out = Path(HydraConfig.get().runtime.output_dir)
-    return run(pipe, out, settings)
+    return run(pipe, out, settings, record)
+
+
+HYDRA_RECORD_DIR = ".hydra"  # where retarget-report reads a job's overrides and settings
+
+
+def hydra_record(cfg: Any) -> dict[str, str]:
+    """The Hydra record of this job (``.hydra/config.yaml``, ``hydra.yaml``,
+    ``overrides.yaml``: the files Hydra itself writes) for the directory the run claims.
+
+    ``conf/config.yaml`` turns Hydra's own copy off (``hydra.output_subdir: null``): Hydra
+    writes it into its run directory before the task starts, before the run has claimed
+    a directory, so two runs given one name (``hydra.run.dir=``, or a collision of
+    default names) would overwrite each other's record, and a run sent to ``<dir>-1``
+    would have none. Written by the run into the directory it claimed, the record always
+    describes the results beside it.
+    """
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import OmegaConf
+
+    hydra_cfg = HydraConfig.instance().cfg  # {"hydra": ...}, as Hydra writes hydra.yaml
+    assert hydra_cfg is not None, "hydra_record needs a running Hydra job"
+    return {
+        f"{HYDRA_RECORD_DIR}/config.yaml": OmegaConf.to_yaml(cfg),
+        f"{HYDRA_RECORD_DIR}/hydra.yaml": OmegaConf.to_yaml(hydra_cfg),
+        f"{HYDRA_RECORD_DIR}/overrides.yaml": OmegaConf.to_yaml(HydraConfig.get().overrides.task),
+    }
 
 
 def _task(cfg: Any) -> None:
     try:
-        summary = run_config(cfg)
+        summary = run_config(cfg, hydra_record(cfg))
     except RetargetError as exc:
         log.error("%s", exc)
         print(f"error: {exc}", file=sys.stderr)

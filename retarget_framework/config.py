@@ -7,6 +7,7 @@ would break command-line overrides and sweeps.
 from __future__ import annotations
 
 import functools
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -52,6 +53,10 @@ class RunConfig:
 
 @functools.cache
 def register_schemas() -> None:
+    """Store the run schema, and register the ``retarget.pid`` resolver that names a run's
+    default directory (``conf/config.yaml``: ``hydra.run.dir``)."""
     from hydra.core.config_store import ConfigStore
+    from omegaconf import OmegaConf
 
     ConfigStore.instance().store(name="run_schema", node=RunConfig, provider="retarget_framework")
+    OmegaConf.register_new_resolver("retarget.pid", os.getpid, replace=True)

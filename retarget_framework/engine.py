@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import logging
 import time
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from retarget_framework.errors import ConfigError, InputError, RetargetError
-from retarget_framework.io import atomic_write_text, safe_child, unique_run_dir
+from retarget_framework.io import atomic_write_text, claim_run_dir, safe_child
 from retarget_framework.metrics import retarget_errors, retarget_metrics, truth_retarget_metrics
 from retarget_framework.metrics_hands import hand_metrics
 from retarget_framework.metrics_reconstruction import reconstruction_metrics, truth_metrics
@@ -73,6 +73,8 @@ TIMED_STAGES = (
     "sinks",
 )
 INCOMPLETE_MARKER = "INCOMPLETE"  # present in a run directory until every sequence is written
+# A directory holding any of these holds an earlier run's results and is never reused.
+RESULT_PATTERNS = ("summary.json", "*/trajectory.npz")
 
 
 @dataclass
@@ -298,41 +300,72 @@ def _run_sequence(
     return metrics
 
 
-def resolve_output_dir(requested: Path) -> tuple[Path, bool]:
-    """The directory results go to, and whether this run created it.
+def claim_output_dir(requested: Path) -> tuple[Path, bool]:
+    """The directory this run's results go to, claimed for it alone, and whether the
+    claim created it.
 
-    A directory holding an earlier run is never reused: the run goes to ``<dir>-N``.
+    The README's contract ("What a run writes"): a directory that already holds results,
+    or in which another run is writing, is never reused; the run goes to ``<dir>-1``,
+    ``<dir>-2``, ... instead and says so. Taking the next free name rather than refusing
+    keeps a repeated ``output.dir=`` (and a reused sweep directory) working without ever
+    touching earlier results. The claim is the exclusive creation of the ``INCOMPLETE``
+    marker (:func:`~retarget_framework.io.claim_run_dir`), so two runs started at once
+    cannot both take one directory.
     """
     requested = requested.resolve()
-    if (requested / "summary.json").exists() or any(requested.glob("*/trajectory.npz")):
-        return unique_run_dir(requested), True
-    created = not requested.exists()
-    requested.mkdir(parents=True, exist_ok=True)
-    return requested, created
+    out_dir, created = claim_run_dir(requested, INCOMPLETE_MARKER, RESULT_PATTERNS)
+    if out_dir != requested:
+        log.warning(
+            "%s already holds results or another run's %s marker; this run writes to %s",
+            requested,
+            INCOMPLETE_MARKER,
+            out_dir,
+        )
+    return out_dir, created
 
 
-def _discard_if_empty(out_dir: Path, marker: Path, created: bool) -> None:
-    """After a failure before any sequence was written, leave no output behind."""
-    marker.unlink(missing_ok=True)
+def _discard(out_dir: Path, written: list[Path], created: bool) -> None:
+    """After a failure before any sequence was written, leave no output behind: the files
+    this run wrote (the marker, its record) go, and the directory if the run created it."""
+    for path in written:
+        path.unlink(missing_ok=True)
+    for directory in sorted({p.parent for p in written}, key=lambda d: -len(d.parts)):
+        if directory != out_dir and directory.is_dir() and not any(directory.iterdir()):
+            directory.rmdir()
     if created and out_dir.is_dir() and not any(out_dir.iterdir()):
         out_dir.rmdir()
 
 
-def run(pipe: Pipeline, out_dir: Path, settings: dict[str, Any]) -> dict[str, Any]:
+def run(
+    pipe: Pipeline,
+    out_dir: Path,
+    settings: dict[str, Any],
+    record: Mapping[str, str] | None = None,
+) -> dict[str, Any]:
     """Run every sequence of the observer; write ``summary.json``; return the summary.
 
-    While it runs the directory holds an ``INCOMPLETE`` marker. If the run fails before
-    any sequence is written, the marker (and a directory the run created) is removed; if
-    it fails later, the marker stays beside the sequences already written, naming them.
+    ``out_dir`` is claimed first (:func:`claim_output_dir`); ``record`` (a path relative
+    to the claimed directory → its text, e.g. the Hydra record ``.hydra/*.yaml``) is
+    written into it before any result, so the files beside the results always describe
+    the run that wrote them. While the run goes on the directory holds an ``INCOMPLETE``
+    marker. If the run fails before any sequence is written, the marker and the record
+    (and a directory the run created) are removed; if it fails later, the marker stays
+    beside the sequences already written, naming them.
     """
     names = pipe.observer.sequences()
     if not names:
         raise ConfigError("the observer selected no sequence")
-    out_dir, created = resolve_output_dir(out_dir)
+    out_dir, created = claim_output_dir(out_dir)
     marker = out_dir / INCOMPLETE_MARKER
-    atomic_write_text(marker, "this run has not finished; its results may be partial\n")
+    written = [marker]
     summary: dict[str, Any] = {"sequences": {}}
     try:
+        atomic_write_text(marker, "this run has not finished; its results may be partial\n")
+        for relative, text in (record or {}).items():
+            path = out_dir / relative
+            written.append(path)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            atomic_write_text(path, text)
         for name in names:
             clock = _Clock()
             with clock.stage("observe"):
@@ -344,8 +377,9 @@ def run(pipe: Pipeline, out_dir: Path, settings: dict[str, Any]) -> dict[str, An
     except BaseException:
         pipe.solver.close()
         done = list(summary["sequences"])
-        if not done and not any(p.name != INCOMPLETE_MARKER for p in out_dir.iterdir()):
-            _discard_if_empty(out_dir, marker, created)
+        ours = {out_dir / p.relative_to(out_dir).parts[0] for p in written}
+        if not done and all(p in ours for p in out_dir.iterdir()):
+            _discard(out_dir, written, created)
         else:
             atomic_write_text(
                 marker,

@@ -5,6 +5,9 @@ destination's directory (same filesystem, so the rename is atomic), is flushed t
 with ``fsync``, and is renamed over the destination with :func:`os.replace`. On any
 exception — ``KeyboardInterrupt`` included — the temporary file is removed and the
 destination is left untouched, so a run never leaves a half-written file behind.
+
+A run's directory is claimed the same way, by one atomic step: :func:`claim_run_dir`
+creates a marker file exclusively, so two processes can never write into one directory.
 """
 
 from __future__ import annotations
@@ -17,7 +20,7 @@ import os
 import re
 import tempfile
 import zipfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +29,7 @@ from numpy.typing import ArrayLike
 from retarget_framework.errors import RetargetError
 
 TEMP_SUFFIX = ".tmp"  # temporary files are ``.<name>.<random>.tmp`` beside the destination
-MAX_RUN_DIR_SUFFIX = 100_000  # unique_run_dir gives up after base-1 ... base-N
+MAX_RUN_DIR_SUFFIX = 100_000  # claim_run_dir gives up after base-1 ... base-N
 
 
 class OutputError(RetargetError):
@@ -161,37 +164,71 @@ def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
     return buffer.getvalue()
 
 
-def unique_run_dir(base: str | os.PathLike[str]) -> Path:
-    """Create and return an output directory that holds no earlier results.
+def claim_run_dir(
+    base: str | os.PathLike[str], marker: str, results: Sequence[str]
+) -> tuple[Path, bool]:
+    """Claim an output directory for this process alone; return it and whether it was made.
 
-    ``base`` itself when it does not exist or is an empty directory; otherwise the first
-    of ``base-1``, ``base-2``, ... that is. A directory is claimed with an exclusive
-    ``mkdir``, so two concurrent runs that race for the same new name get different ones.
+    ``base`` itself unless it holds earlier results (a path matching one of the glob
+    patterns ``results``) or another run's ``marker``; otherwise the first of ``base-1``,
+    ``base-2``, ... that holds neither. The claim is the exclusive creation
+    (``O_CREAT | O_EXCL``) of ``marker`` in the directory: of any number of processes
+    racing for one directory exactly one creates it, and the others move on to the next
+    name. Looking first ("is it empty?", "is there a summary yet?") cannot do this: two
+    racers both see a free directory and write into it together. The caller owns the
+    marker from then on and removes it when its results are complete.
 
     Raises:
-        OutputError: the parent cannot be created, or every candidate is taken.
+        OutputError: a directory cannot be created (the message names it), or every
+            candidate is taken.
     """
     base = Path(base)
-    try:
-        base.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise OutputError(
-            f"cannot create the output directory's parent {base.parent}: {exc}"
-        ) from exc
     for i in range(MAX_RUN_DIR_SUFFIX + 1):
         candidate = base if i == 0 else base.with_name(f"{base.name}-{i}")
-        try:
-            candidate.mkdir()
-            return candidate
-        except FileExistsError:
-            if candidate.is_dir() and not any(candidate.iterdir()):
-                return candidate
-        except OSError as exc:
-            raise OutputError(f"cannot create the output directory {candidate}: {exc}") from exc
+        if _holds_any(candidate, results):
+            continue  # finished results: not even a transient marker goes there
+        created = _make_directory(candidate)
+        if created is None or not _create_exclusive(candidate / marker):
+            continue  # a file of that name, or another run is (or was, until it died) there
+        if _holds_any(candidate, results):  # a run finished between the look and the claim
+            (candidate / marker).unlink()
+            continue
+        return candidate, created
     raise OutputError(
         f"no free output directory: {base} and {base.name}-1 ... {base.name}-"
-        f"{MAX_RUN_DIR_SUFFIX} all exist and are not empty"
+        f"{MAX_RUN_DIR_SUFFIX} all hold results or another run's {marker}; choose another "
+        "output.dir"
     )
+
+
+def _holds_any(directory: Path, patterns: Sequence[str]) -> bool:
+    return directory.is_dir() and any(
+        next(directory.glob(pattern), None) is not None for pattern in patterns
+    )
+
+
+def _make_directory(path: Path) -> bool | None:
+    """Create ``path`` and its parents: True if created, False if it was a directory
+    already, None if something else has the name."""
+    try:
+        path.mkdir(parents=True)
+        return True
+    except FileExistsError:
+        return False if path.is_dir() else None
+    except OSError as exc:
+        raise OutputError(f"cannot create the output directory {path}: {exc}") from exc
+
+
+def _create_exclusive(path: Path) -> bool:
+    """Create the empty file ``path`` unless it exists (atomically); True if created."""
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+    except FileExistsError:
+        return False
+    except OSError as exc:
+        raise OutputError(f"cannot create {path}: {exc}") from exc
+    os.close(fd)
+    return True
 
 
 _UNSAFE_NAME = re.compile(r"[^A-Za-z0-9._-]+")

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -17,7 +19,7 @@ from retarget_framework.io import (
     atomic_save_npz,
     atomic_write_bytes,
     atomic_write_text,
-    unique_run_dir,
+    claim_run_dir,
 )
 
 
@@ -104,34 +106,63 @@ def test_missing_directory_is_an_error_naming_the_path(tmp_path: Path) -> None:
         atomic_write_text(path, "x")
 
 
-def test_unique_run_dir_never_reuses_a_non_empty_directory(tmp_path: Path) -> None:
+MARKER = "INCOMPLETE"
+RESULTS = ("summary.json", "*/trajectory.npz")
+
+
+def _claim(base: Path) -> tuple[Path, bool]:
+    return claim_run_dir(base, MARKER, RESULTS)
+
+
+def test_claim_takes_a_new_or_free_directory_and_holds_it_with_the_marker(
+    tmp_path: Path,
+) -> None:
+    base = tmp_path / "a" / "b" / "run"  # parents are created
+    assert _claim(base) == (base, True)
+    assert (base / MARKER).is_file()
+    # Held by a run (its marker), or by a run that died (the marker stays): never shared.
+    assert _claim(base) == (tmp_path / "a" / "b" / "run-1", True)
+    free = tmp_path / "hydra"
+    free.mkdir()
+    (free / "cli.log").write_text("Hydra's log, written before the run starts\n")
+    assert _claim(free) == (free, False)  # a directory without results is taken as it is
+
+
+@pytest.mark.parametrize("result", ["summary.json", "person/trajectory.npz"])
+def test_claim_never_reuses_a_directory_with_results(tmp_path: Path, result: str) -> None:
     base = tmp_path / "run"
-    first = unique_run_dir(base)
-    assert first == base and first.is_dir()
-    assert unique_run_dir(base) == base  # still empty: reusable
-    (base / "metrics.json").write_text("{}")
-    second = unique_run_dir(base)
-    assert second == tmp_path / "run-1" and second.is_dir()
-    (second / "x").write_text("")
-    third = unique_run_dir(base)
-    assert third == tmp_path / "run-2"
-    (third / "x").write_text("")
-    seen = {first, second, third}
-    for _ in range(5):
-        new = unique_run_dir(base)
-        assert new not in seen and not any(new.iterdir())
-        (new / "x").write_text("")
-        seen.add(new)
+    (base / result).parent.mkdir(parents=True)
+    (base / result).write_text("an earlier run's result")
+    (tmp_path / "run-1").write_text("a file, not a directory")
+    claimed, created = _claim(base)
+    assert (claimed, created) == (tmp_path / "run-2", True)
+    assert not (base / MARKER).exists()  # the finished directory was not touched
+    assert sorted(p.name for p in base.rglob("*")) == sorted(Path(result).parts)
 
 
-def test_unique_run_dir_skips_a_file_with_the_name(tmp_path: Path) -> None:
-    (tmp_path / "run").write_text("not a directory")
-    assert unique_run_dir(tmp_path / "run") == tmp_path / "run-1"
+def test_claim_gives_racing_processes_distinct_directories(tmp_path: Path) -> None:
+    """Eight claimers released at once on one name: eight directories, one marker each
+    (the old look-then-write helper handed an existing empty directory to all of them)."""
+    base = tmp_path / "run"
+    base.mkdir()
+    racers = 8
+    barrier = threading.Barrier(racers)
+
+    def claim(_: int) -> Path:
+        barrier.wait()
+        return _claim(base)[0]
+
+    with ThreadPoolExecutor(racers) as pool:
+        claimed = list(pool.map(claim, range(racers)))
+    assert len(set(claimed)) == racers
+    assert set(claimed) == {base} | {tmp_path / f"run-{i}" for i in range(1, racers)}
+    assert all((d / MARKER).is_file() for d in claimed)
 
 
-def test_unique_run_dir_creates_parents(tmp_path: Path) -> None:
-    out = unique_run_dir(tmp_path / "a" / "b" / "run")
-    assert out.is_dir()
+def test_claim_names_the_directory_it_cannot_create(tmp_path: Path) -> None:
+    (tmp_path / "file").write_text("")
+    with pytest.raises(OutputError, match=str(tmp_path / "file")):
+        _claim(tmp_path / "file" / "run")
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root ignores directory permissions")
