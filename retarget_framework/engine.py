@@ -25,7 +25,13 @@ from typing import Any
 import numpy as np
 
 from retarget_framework.errors import ConfigError, InputError, RetargetError
-from retarget_framework.io import atomic_write_text, claim_run_dir, safe_child
+from retarget_framework.io import (
+    atomic_write_text,
+    claim_run_dir,
+    safe_child,
+    sequence_folder,
+    sequence_folders,
+)
 from retarget_framework.metrics import retarget_errors, retarget_metrics, truth_retarget_metrics
 from retarget_framework.metrics_hands import hand_metrics
 from retarget_framework.metrics_reconstruction import reconstruction_metrics, truth_metrics
@@ -153,15 +159,26 @@ def _trajectory(
 
 
 def run_sequence(
-    pipe: Pipeline, observations: Observations, clock: _Clock, out_dir: Path, settings: dict
+    pipe: Pipeline,
+    observations: Observations,
+    clock: _Clock,
+    out_dir: Path,
+    settings: dict,
+    folder: str | None = None,
 ) -> dict[str, Any]:
-    """Run every stage after observation on one sequence and write its outputs."""
+    """Run every stage after observation on one sequence and write its outputs into
+    ``out_dir / folder`` (default: :func:`~retarget_framework.io.sequence_folder`)."""
     with single_threaded():  # see retarget_framework.threads
-        return _run_sequence(pipe, observations, clock, out_dir, settings)
+        return _run_sequence(pipe, observations, clock, out_dir, settings, folder)
 
 
 def _run_sequence(
-    pipe: Pipeline, observations: Observations, clock: _Clock, out_dir: Path, settings: dict
+    pipe: Pipeline,
+    observations: Observations,
+    clock: _Clock,
+    out_dir: Path,
+    settings: dict,
+    folder: str | None,
 ) -> dict[str, Any]:
     robot = pipe.robot.kinematics
     seq = observations.sequence
@@ -258,7 +275,7 @@ def _run_sequence(
             f"IK stopped at its iteration budget on {int(late.sum())} frame(s) (frames "
             f"{frame_ranges(late)}); the best candidate found is used"
         )
-    seq_dir = safe_child(out_dir, seq)
+    seq_dir = safe_child(out_dir, folder if folder is not None else sequence_folder(seq))
     seq_dir.mkdir(parents=True, exist_ok=True)
     for key in TIMED_STAGES:
         metrics[f"timing.{key}_s"] = clock.seconds[key]
@@ -344,6 +361,11 @@ def run(
 ) -> dict[str, Any]:
     """Run every sequence of the observer; write ``summary.json``; return the summary.
 
+    The summary is ``{"sequences": {name: metrics}, "directories": {name: folder}}``:
+    the original names, and each sequence's folder in the run directory
+    (:func:`~retarget_framework.io.sequence_folders`: distinct even for names that
+    sanitise alike).
+
     ``out_dir`` is claimed first (:func:`claim_output_dir`); ``record`` (a path relative
     to the claimed directory → its text, e.g. the Hydra record ``.hydra/*.yaml``) is
     written into it before any result, so the files beside the results always describe
@@ -355,10 +377,11 @@ def run(
     names = pipe.observer.sequences()
     if not names:
         raise ConfigError("the observer selected no sequence")
+    folders = sequence_folders(names)
     out_dir, created = claim_output_dir(out_dir)
     marker = out_dir / INCOMPLETE_MARKER
     written = [marker]
-    summary: dict[str, Any] = {"sequences": {}}
+    summary: dict[str, Any] = {"sequences": {}, "directories": {}}
     try:
         atomic_write_text(marker, "this run has not finished; its results may be partial\n")
         for relative, text in (record or {}).items():
@@ -373,7 +396,10 @@ def run(
             log.info(
                 "sequence %s: %d frames at %.1f fps", name, observations.frames, observations.fps
             )
-            summary["sequences"][name] = run_sequence(pipe, observations, clock, out_dir, settings)
+            summary["sequences"][name] = run_sequence(
+                pipe, observations, clock, out_dir, settings, folders[name]
+            )
+            summary["directories"][name] = folders[name]
     except BaseException:
         pipe.solver.close()
         done = list(summary["sequences"])

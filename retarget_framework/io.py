@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import functools
+import hashlib
 import io
 import os
 import re
@@ -232,6 +233,62 @@ def _create_exclusive(path: Path) -> bool:
 
 
 _UNSAFE_NAME = re.compile(r"[^A-Za-z0-9._-]+")
+MAX_FOLDER_CHARS = 96  # of a sanitised name before its hash; far below NAME_MAX (255 bytes)
+NAME_HASH_CHARS = 12  # hex digits of the name's SHA-256 (48 bits) after a sanitised name
+
+
+def _sanitised(name: str) -> str:
+    return _UNSAFE_NAME.sub("_", name).lstrip(".")
+
+
+def _name_digest(name: str) -> str:
+    # surrogateescape: a file name that is not UTF-8 hashes as its own bytes
+    return hashlib.sha256(name.encode("utf-8", "surrogateescape")).hexdigest()
+
+
+def sequence_folder(name: str) -> str:
+    """The folder of sequence ``name`` in a run directory (one path component).
+
+    The name itself when it is a safe folder name (characters ``[A-Za-z0-9._-]``, no
+    leading dot, at most :data:`MAX_FOLDER_CHARS`); otherwise its sanitised form (each
+    run of other characters becomes ``_``, leading dots go, cut to the maximum) and
+    ``-`` and the first :data:`NAME_HASH_CHARS` hex digits of the name's SHA-256.
+    Sanitising alone sends names that differ only in what it replaces to one folder
+    (``日本`` and ``中国`` are both ``_``), where the last would overwrite the others; the
+    hash keeps them apart and, unlike a counter, gives a sequence the same folder in every
+    run whatever else ran (shards, reruns, readers that know only the name).
+    """
+    cleaned = _sanitised(name)[:MAX_FOLDER_CHARS]
+    if name and cleaned == name:
+        return name
+    return f"{cleaned or 'sequence'}-{_name_digest(name)[:NAME_HASH_CHARS]}"
+
+
+def sequence_folders(names: Sequence[str]) -> dict[str, str]:
+    """Distinct folders for the sequences of one run: ``name → folder``.
+
+    Each is :func:`sequence_folder`, unless that equals an earlier one of the run up to
+    case (one folder on a case-insensitive filesystem, macOS's and Windows' default) or
+    is another name's hashed form: then the name's full 64-digit hash follows instead.
+
+    Raises:
+        OutputError: a name is listed twice (its results would overwrite each other).
+    """
+    folders: dict[str, str] = {}
+    taken: set[str] = set()  # casefolded
+    for name in names:
+        if name in folders:
+            raise OutputError(
+                f"the observer lists sequence {name!r} twice: its results would overwrite "
+                "each other; give every sequence a distinct name"
+            )
+        folder = sequence_folder(name)
+        if folder.casefold() in taken:
+            cleaned = _sanitised(name)[:MAX_FOLDER_CHARS]
+            folder = f"{cleaned or 'sequence'}-{_name_digest(name)}"
+        folders[name] = folder
+        taken.add(folder.casefold())
+    return folders
 
 
 def safe_child(parent: str | os.PathLike[str], name: str) -> Path:
@@ -240,7 +297,7 @@ def safe_child(parent: str | os.PathLike[str], name: str) -> Path:
     Characters outside ``[A-Za-z0-9._-]`` become ``_`` and leading dots are dropped, so the
     result is one path component strictly inside ``parent``, never ``..`` or absolute.
     """
-    cleaned = _UNSAFE_NAME.sub("_", name).lstrip(".")
+    cleaned = _sanitised(name)
     if not cleaned:
         raise OutputError(f"sequence name {name!r} has no usable characters for a directory")
     base = Path(parent).resolve()

@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from retarget_framework.errors import InputError, RetargetError, choices
-from retarget_framework.io import atomic_write_bytes, atomic_write_text
+from retarget_framework.io import atomic_write_bytes, atomic_write_text, sequence_folder
 from retarget_framework.pipes import quiet_on_closed_stdout
 
 DEFAULT_RESAMPLES = 20_000  # the paper's bootstrap size
@@ -290,6 +290,16 @@ def _load_json(path: Path) -> Any:
         raise InputError(f"cannot read {path}: {exc}") from exc
 
 
+def _sequence_folder(name: str, directories: Any) -> str:
+    """A sequence's folder in its job: as ``summary.json`` records it, or by the writer's
+    rule for summaries from before the record (a recorded folder that is not one safe
+    path component is not followed)."""
+    folder = directories.get(name) if isinstance(directories, dict) else None
+    if isinstance(folder, str) and sequence_folder(folder) == folder:
+        return folder
+    return sequence_folder(name)
+
+
 def _job_config(job: Path) -> tuple[dict[str, str], float]:
     """(overrides, clearance margin [m]) of a job from its ``.hydra`` directory."""
     from omegaconf import OmegaConf
@@ -336,6 +346,7 @@ def load_sweep(sweep_dir: Path) -> list[Variant]:
         sequences = summary.get("sequences") if isinstance(summary, dict) else None
         if not isinstance(sequences, dict):
             raise InputError(f"{job / 'summary.json'} has no 'sequences' object")
+        directories = summary.get("directories")
         for name, metrics in sequences.items():
             if name in variant.sequences:
                 variant.notes.append(
@@ -344,7 +355,7 @@ def load_sweep(sweep_dir: Path) -> list[Variant]:
                 )
                 continue
             variant.sequences[name] = metrics
-            variant.sequence_dirs[name] = job / name
+            variant.sequence_dirs[name] = job / _sequence_folder(name, directories)
     return list(variants.values())
 
 
@@ -1015,9 +1026,8 @@ def write_report(
                 )
             sequence = trace_sequence or (common[0] if common else None)
             if sequence is not None:
-                path = plot_trace(
-                    c, sequence, out_dir / f"trace_{c.slug}_{sequence}.png", report.keys
-                )
+                trace_png = out_dir / f"trace_{c.slug}_{sequence_folder(sequence)}.png"
+                path = plot_trace(c, sequence, trace_png, report.keys)
                 if path is not None:
                     written.append(path)
     md = render_markdown(report, sweep_dir, settings, written)

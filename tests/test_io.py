@@ -207,3 +207,50 @@ def test_safe_child_rejects_empty_names(tmp_path: Path) -> None:
 
     with pytest.raises(OutputError, match="no usable characters"):
         safe_child(tmp_path, "...")
+
+
+@pytest.mark.parametrize("name", ["person", "thank_you", "clip-01.v2", "A.b_c-9"])
+def test_a_safe_sequence_name_is_its_own_folder(name: str) -> None:
+    from retarget_framework.io import sequence_folder
+
+    assert sequence_folder(name) == name
+
+
+def test_names_that_sanitise_alike_get_distinct_stable_folders() -> None:
+    """Before, ``日本`` and ``中国`` both went to ``_``: the last trajectory overwrote the
+    first. The folder is the sanitised name and a hash of the original, the same in every
+    run (pinned: readers of earlier runs rely on it)."""
+    from retarget_framework.io import sequence_folder
+
+    assert sequence_folder("日本") == "_-cf2abf0c5be3"
+    assert sequence_folder("中国") == "_-f0e9521611bb"
+    assert sequence_folder("a b") == "a_b-c8687a08aa5d" != sequence_folder("a_b")
+    assert sequence_folder("a?b") != sequence_folder("a b")
+
+
+@pytest.mark.parametrize("name", ["", ".", "..", ".hidden", "../../etc", "x" * 300, "é" * 200])
+def test_every_sequence_folder_is_one_safe_component(tmp_path: Path, name: str) -> None:
+    from retarget_framework.io import MAX_FOLDER_CHARS, NAME_HASH_CHARS, safe_child, sequence_folder
+
+    folder = sequence_folder(name)
+    assert len(folder) <= MAX_FOLDER_CHARS + 1 + NAME_HASH_CHARS
+    assert not folder.startswith(".") and "/" not in folder
+    assert safe_child(tmp_path, folder) == tmp_path.resolve() / folder
+    (tmp_path / folder).mkdir()  # the filesystem takes it
+
+
+def test_folders_of_one_run_differ_even_up_to_case() -> None:
+    """``Person`` and ``person`` are one folder on macOS's and Windows' filesystems."""
+    from retarget_framework.io import sequence_folders
+
+    folders = sequence_folders(["person", "Person", "日本", "中国", "_-cf2abf0c5be3"])
+    assert folders["person"] == "person" and folders["日本"] == "_-cf2abf0c5be3"
+    assert len({f.casefold() for f in folders.values()}) == 5
+    assert folders["Person"].startswith("Person-")
+
+
+def test_a_sequence_listed_twice_is_refused() -> None:
+    from retarget_framework.io import sequence_folders
+
+    with pytest.raises(OutputError, match="lists sequence 'clip' twice"):
+        sequence_folders(["clip", "other", "clip"])

@@ -177,6 +177,26 @@ def test_jobs_split_by_sequence_merge_into_one_variant(tmp_path: Path) -> None:
     assert comparison.name == "Gaussian conditioning"
 
 
+def test_sequence_folders_come_from_the_summary_or_the_naming_rule(tmp_path: Path) -> None:
+    """Per-frame traces are read from each sequence's own folder: the one summary.json
+    records, or for a summary without the record the writer's rule (a recorded folder
+    that would leave the job is not followed)."""
+    job = tmp_path / "0"
+    job.mkdir()
+    sequences = {name: _metrics(1, 1) for name in ("日本", "中国", "thank you", "person")}
+    directories = {"日本": "_-cf2abf0c5be3", "中国": "../elsewhere"}
+    (job / "summary.json").write_text(
+        json.dumps({"sequences": sequences, "directories": directories})
+    )
+    (variant,) = load_sweep(tmp_path)
+    assert {n: d.relative_to(job).as_posix() for n, d in variant.sequence_dirs.items()} == {
+        "日本": "_-cf2abf0c5be3",
+        "中国": "_-f0e9521611bb",
+        "thank you": "thank_you-844347e54f00",
+        "person": "person",
+    }
+
+
 def test_crossed_sweeps_compare_within_each_context(tmp_path: Path) -> None:
     num = 0
     for solver in ("placo", "pinocchio"):

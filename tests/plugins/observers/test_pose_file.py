@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -237,6 +238,56 @@ def test_retarget_runs_on_the_shared_pose_files(tmp_path: Path) -> None:
     for metrics in summary["sequences"].values():
         assert metrics["validation.finite"] == 1.0
         assert metrics["validation.joint_limit_violations"] == 0
+
+
+@pytest.mark.slow
+def test_sequences_whose_names_sanitise_alike_keep_their_own_folders(tmp_path: Path) -> None:
+    """``日本.pose`` and ``中国.pose`` both sanitise to ``_``: before, summary.json listed
+    both while ``_/`` held only the last trajectory (exit 0). Each now has its folder
+    (the sanitised name and a hash of the original), recorded in summary.json, and the
+    original name is kept in both JSON files."""
+    clips = tmp_path / "clips"
+    clips.mkdir()
+    frames = {}
+    for name, demo in (("日本", "person"), ("中国", "work")):
+        truth = demo_truth(demo)
+        write_holistic(clips / f"{name}.pose", truth)
+        frames[name] = truth.body_3d.shape[0]
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [
+            *(sys.executable, "-c", "from retarget_framework.cli import main; main()"),
+            *("+robot=haier_s01", "+solver=batched", "solver.library_size=256"),
+            *("solver.workers=1", "reconstruction=framewise", "repair=none"),
+            *("~sinks.plots", "~sinks.rerun", "~sinks.video", "progress=false"),
+            "observer=pose_file",
+            f"observer.path={clips}",
+            f"output.dir={out}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["sequences"]) == set(summary["directories"]) == set(frames)
+    folders = summary["directories"]
+    assert folders["日本"] != folders["中国"] and all(f.startswith("_-") for f in folders.values())
+    assert sorted(p.name for p in out.iterdir() if p.is_dir() and p.name != ".hydra") == sorted(
+        folders.values()
+    )
+    for name, folder in folders.items():
+        metrics = json.loads((out / folder / "metrics.json").read_text())
+        assert metrics["sequence"] == summary["sequences"][name]["sequence"] == name
+        assert metrics["frames"] == frames[name]
+        with np.load(out / folder / "trajectory.npz", allow_pickle=False) as npz:
+            assert npz["q"].shape == (frames[name], 26)
+        assert (out / folder / "frame_errors.npz").is_file()
+    # retarget-report finds each sequence's per-frame errors in its own folder.
+    from retarget_framework.report import load_sweep
+
+    (variant,) = load_sweep(out)
+    assert {n: d.name for n, d in variant.sequence_dirs.items()} == folders
 
 
 # ------------------------------------------------- synthetic files of the demo's truth
