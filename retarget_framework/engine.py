@@ -13,7 +13,6 @@ paper's common output stage), so their frames align with the human motion.
 
 from __future__ import annotations
 
-import json
 import logging
 import time
 from collections.abc import Iterator, Mapping
@@ -26,6 +25,7 @@ import numpy as np
 
 from retarget_framework.errors import ConfigError, InputError, RetargetError
 from retarget_framework.io import (
+    atomic_write_json,
     atomic_write_text,
     claim_run_dir,
     safe_child,
@@ -415,7 +415,7 @@ def run(
             )
         raise
     pipe.solver.close()
-    atomic_write_text(out_dir / "summary.json", json.dumps(summary, indent=2, sort_keys=True))
+    atomic_write_json(out_dir / "summary.json", summary, sort_keys=True)
     marker.unlink()
     summary["output_dir"] = str(out_dir)
     return summary

@@ -17,12 +17,15 @@ import errno
 import functools
 import hashlib
 import io
+import json
+import math
 import os
 import re
 import tempfile
 import zipfile
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -144,6 +147,64 @@ def atomic_save_npz(path: str | os.PathLike[str], **arrays: ArrayLike) -> Path:
             "to load; convert strings to a unicode array (dtype=str)"
         )
     return atomic_write_bytes(target, npz_bytes(converted))
+
+
+def json_text(value: Any, *, sort_keys: bool = False) -> str:
+    """``value`` as strict JSON (RFC 8259), indented by 2, with a final newline.
+
+    An undefined number (NaN or ±inf: a metric without the data to define it; its reason
+    is in ``report.md``) is written as ``null``. Python's default, the bare literals
+    ``NaN``/``Infinity``, is not JSON: ``JSON.parse``, ``jq`` and most languages' parsers
+    reject the whole file. ``allow_nan=False`` stays on behind the conversion, so a
+    non-finite number that reaches the encoder another way fails here, in the tests, not
+    in a user's parser. :func:`loads_json` reads ``null`` back as NaN.
+    """
+    return (
+        json.dumps(_undefined_as_null(value), indent=2, sort_keys=sort_keys, allow_nan=False) + "\n"
+    )
+
+
+def _undefined_as_null(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {key: _undefined_as_null(item) for key, item in value.items()}
+    if isinstance(value, list | tuple):
+        return [_undefined_as_null(item) for item in value]
+    return value
+
+
+def atomic_write_json(path: str | os.PathLike[str], value: Any, *, sort_keys: bool = False) -> Path:
+    """Write ``value`` to ``path`` as :func:`json_text`, atomically; return the path.
+
+    Raises:
+        OutputError: ``value`` holds something JSON cannot represent (named with the path).
+    """
+    target = Path(path)
+    try:
+        text = json_text(value, sort_keys=sort_keys)
+    except (TypeError, ValueError) as exc:
+        raise OutputError(f"cannot write {target} as JSON: {exc}") from exc
+    return atomic_write_text(target, text)
+
+
+def loads_json(text: str) -> Any:
+    """Parse JSON the product wrote: ``null`` is read back as NaN, so a reader computes
+    with the numbers the run had (and files from before, with bare ``NaN``, still parse).
+    """
+    return _null_as_nan(json.loads(text))
+
+
+def _null_as_nan(value: Any) -> Any:
+    if value is None:
+        return float("nan")
+    if isinstance(value, dict):
+        return {key: _null_as_nan(item) for key, item in value.items()}
+    if isinstance(value, list):
+        return [_null_as_nan(item) for item in value]
+    return value
 
 
 ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)  # fixed member time stamps: identical inputs, identical bytes

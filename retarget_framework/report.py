@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import io
-import json
 import math
 import re
 import sys
@@ -36,7 +35,13 @@ from typing import Any
 import numpy as np
 
 from retarget_framework.errors import InputError, RetargetError, choices
-from retarget_framework.io import atomic_write_bytes, atomic_write_text, sequence_folder
+from retarget_framework.io import (
+    atomic_write_bytes,
+    atomic_write_json,
+    atomic_write_text,
+    loads_json,
+    sequence_folder,
+)
 from retarget_framework.pipes import quiet_on_closed_stdout
 
 DEFAULT_RESAMPLES = 20_000  # the paper's bootstrap size
@@ -285,7 +290,7 @@ def _job_dirs(sweep_dir: Path) -> list[Path]:
 
 def _load_json(path: Path) -> Any:
     try:
-        return json.loads(path.read_text())
+        return loads_json(path.read_text())
     except (OSError, ValueError) as exc:
         raise InputError(f"cannot read {path}: {exc}") from exc
 
@@ -1032,9 +1037,7 @@ def write_report(
                     written.append(path)
     md = render_markdown(report, sweep_dir, settings, written)
     written.append(atomic_write_text(out_dir / "report.md", md))
-    written.append(
-        atomic_write_text(out_dir / "report.json", json.dumps(report.rows, indent=2) + "\n")
-    )
+    written.append(atomic_write_json(out_dir / "report.json", report.rows))
     return written
 
 

@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
 RETARGET = [sys.executable, "-c", "from retarget_framework.cli import main; main()"]
 PLUGINS = [sys.executable, "-c", "from retarget_framework.cli import plugins_main; plugins_main()"]
+REPORT = [sys.executable, "-c", "from retarget_framework.report import main; main()"]
 
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:
@@ -93,6 +96,42 @@ def test_main_job_writes_the_output_contract(solver: str, tmp_path: Path) -> Non
     assert again.returncode == 0, again.stderr
     assert (seq / "trajectory.npz").read_bytes() == first
     assert (tmp_path.parent / f"{tmp_path.name}-1" / "person" / "trajectory.npz").is_file()
+
+
+def _strict_json(text: str) -> Any:
+    """Parse RFC 8259 JSON: a bare NaN or Infinity is an error."""
+    return json.loads(text, parse_constant=lambda c: (_ for _ in ()).throw(ValueError(c)))
+
+
+@pytest.mark.slow
+def test_every_json_file_of_a_run_and_its_report_is_strict_json(tmp_path: Path) -> None:
+    """Undefined metrics are ``null`` (before: bare ``NaN``, which strict parsers such as
+    ``JSON.parse`` and ``jq`` reject), their reasons in report.md; retarget-report reads
+    them back as NaN."""
+    out = tmp_path / "run"
+    run = _run(
+        *RETARGET,
+        *("+robot=haier_s01", "+solver=batched", "solver.library_size=256", "solver.workers=1"),
+        *("reconstruction=framewise", "repair=none", "~sinks.rerun", "~sinks.video"),
+        *("observer.sequence=person", f"output.dir={out}", "progress=false"),
+    )
+    assert run.returncode == 0, run.stderr
+    report = _run(*REPORT, str(out), "--resamples", "200")
+    assert report.returncode == 0, report.stderr
+    files = sorted(out.rglob("*.json"))
+    names = [p.relative_to(out).as_posix() for p in files]
+    assert names == ["person/metrics.json", "report.json", "summary.json"]
+    parsed = {name: _strict_json(p.read_text()) for name, p in zip(names, files, strict=True)}
+    metrics = parsed["person/metrics.json"]
+    undefined = sorted(k for k, v in metrics.items() if v is None)
+    assert "task.wrist_approach_deg" in undefined  # a sign has no grasp to approach
+    assert parsed["summary.json"]["sequences"]["person"] == metrics
+    reasons = (out / "person" / "report.md").read_text()
+    assert all(f"| {key} | NaN | undefined:" in reasons for key in undefined)
+    from retarget_framework.report import load_sweep
+
+    (variant,) = load_sweep(out)
+    assert all(math.isnan(variant.sequences["person"][key]) for key in undefined)
 
 
 @pytest.mark.parametrize(

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import ast
 import json
+import math
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -18,8 +21,10 @@ from retarget_framework.io import (
     atomic_path,
     atomic_save_npz,
     atomic_write_bytes,
+    atomic_write_json,
     atomic_write_text,
     claim_run_dir,
+    loads_json,
 )
 
 
@@ -254,3 +259,75 @@ def test_a_sequence_listed_twice_is_refused() -> None:
 
     with pytest.raises(OutputError, match="lists sequence 'clip' twice"):
         sequence_folders(["clip", "other", "clip"])
+
+
+def _strict_json(text: str) -> Any:
+    """Parse RFC 8259 JSON: a bare NaN or Infinity is an error."""
+    return json.loads(text, parse_constant=lambda c: (_ for _ in ()).throw(ValueError(c)))
+
+
+def test_json_writes_undefined_numbers_as_null_at_any_depth(tmp_path: Path) -> None:
+    value = {
+        "nan": float("nan"),
+        "inf": -np.inf,
+        "numpy": np.float32("nan"),
+        "count": np.int64(3),
+        "flag": np.bool_(True),
+        "nested": {"rows": [{"ci_low": float("inf"), "n": 2}, (1.5, float("nan"))]},
+        "name": "日本",
+    }
+    path = atomic_write_json(tmp_path / "a.json", value)
+    strict = _strict_json(path.read_text(encoding="utf-8"))
+    assert strict == {
+        "nan": None,
+        "inf": None,
+        "numpy": None,
+        "count": 3,
+        "flag": True,
+        "nested": {"rows": [{"ci_low": None, "n": 2}, [1.5, None]]},
+        "name": "日本",
+    }
+    back = loads_json(path.read_text(encoding="utf-8"))
+    assert math.isnan(back["nan"]) and math.isnan(back["nested"]["rows"][1][1])
+    assert back["count"] == 3 and back["nested"]["rows"][0]["n"] == 2
+
+
+def test_loads_json_still_reads_the_bare_nan_of_older_files() -> None:
+    assert math.isnan(loads_json('{"x": NaN}')["x"])
+
+
+def test_json_that_cannot_be_written_names_the_file_and_leaves_none(tmp_path: Path) -> None:
+    path = tmp_path / "metrics.json"
+    with pytest.raises(OutputError, match=r"metrics\.json as JSON: .*not JSON serializable"):
+        atomic_write_json(path, {"q": np.zeros(2)})
+    assert list(tmp_path.iterdir()) == []
+
+
+# json.dumps calls allowed outside io.json_text, and why: nothing else may write JSON.
+JSON_DUMPS_ALLOWED = {
+    "retarget_framework/io.py": "json_text itself",
+    "plugins/observers/video.py": "the perception cache key: hashed, never written",
+}
+
+
+def test_every_json_the_product_writes_goes_through_the_strict_helper() -> None:
+    """A new writer calling ``json.dump(s)`` itself would write bare NaN again."""
+    root = Path(__file__).resolve().parents[1]
+    calls = []
+    for path in sorted([*root.glob("retarget_framework/**/*.py"), *root.glob("plugins/**/*.py")]):
+        relative = path.relative_to(root).as_posix()
+        if relative.startswith("plugins/robots/g1/build/"):
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if (
+                isinstance(node, ast.Attribute)
+                and node.attr in ("dump", "dumps")
+                and isinstance(node.value, ast.Name)
+                and node.value.id == "json"
+            ) or (
+                isinstance(node, ast.ImportFrom)
+                and node.module == "json"
+                and any(a.name in ("dump", "dumps") for a in node.names)
+            ):
+                calls.append(relative)
+    assert sorted(set(calls)) == sorted(JSON_DUMPS_ALLOWED), calls

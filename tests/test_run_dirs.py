@@ -16,6 +16,7 @@ import subprocess
 import sys
 from pathlib import Path
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -40,6 +41,11 @@ FAST = [
 RETARGET = [sys.executable, "-c", "from retarget_framework.cli import main; main()"]
 SEQUENCES = ("person", "work")  # one per process: each result says whose it is
 TIMEOUT_S = 600.0  # two runs sharing a loaded machine
+
+
+def _strict_json(text: str) -> Any:
+    """Parse RFC 8259 JSON: a bare NaN or Infinity is an error."""
+    return json.loads(text, parse_constant=lambda c: (_ for _ in ()).throw(ValueError(c)))
 
 
 def _run_two_at_once(cwd: Path, *args: str) -> list[subprocess.CompletedProcess[str]]:
@@ -76,7 +82,7 @@ def _check_separate_results(
         (line,) = [s for s in proc.stdout.splitlines() if s.startswith("results written to ")]
         out = Path(line.removeprefix("results written to "))
         assert out in directories
-        summary = json.loads((out / "summary.json").read_text())
+        summary = _strict_json((out / "summary.json").read_text())
         assert list(summary["sequences"]) == [sequence]
         assert summary["sequences"][sequence]["sequence"] == sequence
         overrides = (out / ".hydra" / "overrides.yaml").read_text()

@@ -4,18 +4,16 @@ They are not a config group: every run writes these files (DESIGN, "Outputs"), s
 engine takes them from :func:`default_sinks`. Every file is written atomically through
 :mod:`retarget_framework.io`.
 
-``metrics.json`` keeps Python's ``NaN`` literal for undefined metrics: the design asks
-for "a number (NaN only where undefined)", ``json.load`` and pandas read it back as a
-float NaN, and ``null`` would turn the column into objects for every reader that does.
-Strict JSON parsers (``JSON.parse``, ``jq``) reject the literal; the reason each NaN is
-undefined is in ``report.md``.
+``metrics.json`` writes an undefined metric (NaN in memory) as ``null``, the reason in
+``report.md`` (DESIGN, amendments): Python's bare ``NaN`` literal is not JSON, and
+strict parsers (``JSON.parse``, ``jq``) reject the whole file.
+:func:`retarget_framework.io.loads_json` reads ``null`` back as NaN.
 """
 
 from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 from collections.abc import Iterable, Mapping
 from pathlib import Path
@@ -23,7 +21,12 @@ from typing import Any
 
 import numpy as np
 
-from retarget_framework.io import OutputError, atomic_save_npz, atomic_write_text
+from retarget_framework.io import (
+    OutputError,
+    atomic_save_npz,
+    atomic_write_json,
+    atomic_write_text,
+)
 from retarget_framework.stages.sink import RunContext, SequenceResult, Sink
 from retarget_framework.types import RobotTrajectory
 
@@ -115,14 +118,14 @@ def _json_value(key: str, value: Any) -> float | int | str | bool:
 
 
 class MetricsSink(Sink):
-    """``metrics.json``: ``result.metrics`` as a flat object (NaN literal where undefined)."""
+    """``metrics.json``: ``result.metrics`` as a flat object (``null`` where undefined)."""
 
     publishes_metrics = True
 
     def write(self, result: SequenceResult, context: RunContext) -> list[Path]:
         path = _sequence_dir(context) / METRICS_JSON
         metrics = {key: _json_value(key, value) for key, value in result.metrics.items()}
-        return [atomic_write_text(path, json.dumps(metrics, indent=2, allow_nan=True) + "\n")]
+        return [atomic_write_json(path, metrics)]
 
 
 def _cell(value: Any) -> str:

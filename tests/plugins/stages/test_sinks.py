@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from retarget_framework.io import loads_json
 from retarget_framework.stages.sink import RunContext, SequenceResult
 from retarget_framework.types import (
     GeometricTargets,
@@ -161,20 +162,29 @@ def test_csv_round_trips_the_numbers(tmp_path: Path, rng: np.random.Generator) -
     np.testing.assert_allclose(table[:, 1:], q, rtol=1e-8)
 
 
-def test_metrics_json_keeps_nan_and_numbers(tmp_path: Path) -> None:
+def _strict_json(text: str) -> Any:
+    """Parse RFC 8259 JSON: a bare NaN or Infinity is an error."""
+    return json.loads(text, parse_constant=lambda c: (_ for _ in ()).throw(ValueError(c)))
+
+
+def test_metrics_json_writes_undefined_metrics_as_null(tmp_path: Path) -> None:
     metrics = {
         "frames": T,
         "sequence": "hello",
         "temporal.max_joint_step_deg": np.float64(1.5),
         "validation.joint_limit_violations": np.int64(0),
         "hands.grasp_onset_frame": float("nan"),
+        "validation.min_clearance_m": np.float64(np.inf),
     }
     path = MetricsSink().write(_result(np.zeros((T, 4)), metrics=metrics), _context(tmp_path))[0]
-    loaded = json.loads(path.read_text())
-    assert list(loaded) == list(metrics)
-    assert loaded["frames"] == T and loaded["temporal.max_joint_step_deg"] == 1.5
-    assert loaded["validation.joint_limit_violations"] == 0
-    assert math.isnan(loaded["hands.grasp_onset_frame"])
+    strict = _strict_json(path.read_text())  # before: a bare NaN, which this parser rejects
+    assert list(strict) == list(metrics)
+    assert strict["frames"] == T and strict["temporal.max_joint_step_deg"] == 1.5
+    assert strict["validation.joint_limit_violations"] == 0
+    assert strict["hands.grasp_onset_frame"] is None
+    assert strict["validation.min_clearance_m"] is None
+    loaded = loads_json(path.read_text())  # the project's readers see NaN again
+    assert math.isnan(loaded["hands.grasp_onset_frame"]) and loaded["frames"] == T
 
 
 def test_report_lists_stages_metrics_reasons_and_warnings(tmp_path: Path) -> None:
