@@ -25,6 +25,7 @@ import numpy as np
 
 from retarget_framework.errors import ConfigError, InputError, RetargetError
 from retarget_framework.io import (
+    INCOMPLETE_MARKER,
     atomic_write_json,
     atomic_write_text,
     claim_run_dir,
@@ -78,7 +79,6 @@ TIMED_STAGES = (
     "validate",
     "sinks",
 )
-INCOMPLETE_MARKER = "INCOMPLETE"  # present in a run directory until every sequence is written
 # A directory holding any of these holds an earlier run's results and is never reused.
 RESULT_PATTERNS = ("summary.json", "*/trajectory.npz")
 

@@ -32,6 +32,7 @@ from numpy.typing import ArrayLike
 
 from retarget_framework.errors import RetargetError
 
+INCOMPLETE_MARKER = "INCOMPLETE"  # present in a run directory until every sequence is written
 TEMP_SUFFIX = ".tmp"  # temporary files are ``.<name>.<random>.tmp`` beside the destination
 MAX_RUN_DIR_SUFFIX = 100_000  # claim_run_dir gives up after base-1 ... base-N
 

@@ -36,6 +36,7 @@ import numpy as np
 
 from retarget_framework.errors import InputError, RetargetError, choices
 from retarget_framework.io import (
+    INCOMPLETE_MARKER,
     atomic_write_bytes,
     atomic_write_json,
     atomic_write_text,
@@ -47,6 +48,13 @@ from retarget_framework.pipes import quiet_on_closed_stdout
 DEFAULT_RESAMPLES = 20_000  # the paper's bootstrap size
 DEFAULT_SEED = 0
 DEFAULT_CONFIDENCE = 0.95
+# Fewer paired sequences than this and a comparison gets no interval (--min-n): a percentile
+# bootstrap over 2 sequences resamples 3 distinct means, over 1 a single one (zero width).
+DEFAULT_MIN_N = 5
+# Intervals from fewer paired sequences than this are marked: the percentile bootstrap's
+# coverage falls below the nominal level for small n (it ignores the t quantile's width).
+SMALL_N = 10
+SMALL_N_MARK = "‡"
 DEFAULT_MARGIN_M = 0.02  # clearance margin when a job's config does not say [m]
 FRAME_ERRORS_NPZ = "frame_errors.npz"
 
@@ -288,6 +296,42 @@ def _job_dirs(sweep_dir: Path) -> list[Path]:
     return sorted(found, key=order)
 
 
+@dataclass(frozen=True)
+class SkippedJob:
+    """A job of the sweep with no ``summary.json``: not in any table."""
+
+    path: Path
+    reason: str
+
+
+def skipped_jobs(sweep_dir: Path) -> list[SkippedJob]:
+    """The sweep's job directories that hold no finished result, with why: unfinished
+    (its ``INCOMPLETE`` marker, which names the sequences it completed) or failed (a job
+    directory without a summary or a marker). A job is a numbered sub-directory or one
+    holding a Hydra record or a marker."""
+    sweep_dir = Path(sweep_dir)
+    if (sweep_dir / "summary.json").is_file() or not sweep_dir.is_dir():
+        return []
+    out = []
+    for child in sorted(
+        sweep_dir.iterdir(), key=lambda p: (not p.name.isdigit(), len(p.name), p.name)
+    ):
+        if not child.is_dir() or (child / "summary.json").is_file():
+            continue
+        if any(child.glob("*/summary.json")):
+            continue  # a job whose summary lies one level down
+        marker = child / INCOMPLETE_MARKER
+        if marker.is_file():
+            try:
+                first = marker.read_text(errors="replace").strip().splitlines()[0]
+            except (OSError, IndexError):
+                first = "its INCOMPLETE marker is unreadable"
+            out.append(SkippedJob(child, f"unfinished: {first}"))
+        elif child.name.isdigit() or (child / ".hydra").is_dir():
+            out.append(SkippedJob(child, "failed or still running: no summary.json, no marker"))
+    return out
+
+
 def _load_json(path: Path) -> Any:
     try:
         return loads_json(path.read_text())
@@ -447,6 +491,7 @@ class BootstrapSettings:
     resamples: int = DEFAULT_RESAMPLES
     seed: int = DEFAULT_SEED
     confidence: float = DEFAULT_CONFIDENCE
+    min_n: int = DEFAULT_MIN_N  # fewer paired sequences: no paired difference, no interval
 
 
 def comparison_row(
@@ -456,18 +501,21 @@ def comparison_row(
     n = len(pairs.sequences)
     if n == 0:
         return None
-    improvement = improvement_sign(metric) * (pairs.variant - pairs.baseline)  # (n,)
-    low, high = bootstrap_ci(improvement, settings.resamples, settings.seed, settings.confidence)
-    return {
+    row: dict[str, Any] = {
         "comparison": comparison,
         "metric": metric,
         "n": n,
         "baseline_mean": float(pairs.baseline.mean()),
         "variant_mean": float(pairs.variant.mean()),
-        "mean_diff": float(improvement.mean()),
-        "ci_low": low,
-        "ci_high": high,
     }
+    if n < settings.min_n:
+        # Too few pairs for evidence: the means are described, no difference is claimed.
+        nan = float("nan")
+        refused = f"n = {n} < --min-n {settings.min_n}"
+        return {**row, "mean_diff": nan, "ci_low": nan, "ci_high": nan, "refused": refused}
+    improvement = improvement_sign(metric) * (pairs.variant - pairs.baseline)  # (n,)
+    low, high = bootstrap_ci(improvement, settings.resamples, settings.seed, settings.confidence)
+    return {**row, "mean_diff": float(improvement.mean()), "ci_low": low, "ci_high": high}
 
 
 # -- comparisons -----------------------------------------------------------------------------
@@ -565,7 +613,10 @@ def _fmt(x: float, digits: int = 3) -> str:
 
 
 def _ci(row: Mapping[str, Any]) -> str:
-    return f"{_fmt(row['mean_diff'])} [{_fmt(row['ci_low'])}, {_fmt(row['ci_high'])}]"
+    if row.get("refused"):
+        return f"no interval ({row['refused']})"
+    text = f"{_fmt(row['mean_diff'])} [{_fmt(row['ci_low'])}, {_fmt(row['ci_high'])}]"
+    return f"{text} {SMALL_N_MARK}" if row["n"] < SMALL_N else text
 
 
 def _table(header: Sequence[str], rows: Iterable[Sequence[Any]]) -> list[str]:
@@ -860,7 +911,7 @@ def plot_paired(comparison: Comparison, settings: BootstrapSettings, path: Path)
     for metric in comparison.headline:
         pairs = paired_values(comparison.baseline.sequences, comparison.variant.sequences, metric)
         row = _row_for(comparison, metric)
-        if row is not None:
+        if row is not None and not row.get("refused"):
             panels.append((metric, pairs, row))
     if not panels:
         return None
@@ -936,6 +987,7 @@ class Report:
     comparisons: list[Comparison]
     within: list[dict[str, Any]]
     extra_rows: list[dict[str, Any]]
+    skipped: list[SkippedJob] = field(default_factory=list)
 
     @property
     def rows(self) -> list[dict[str, Any]]:
@@ -962,7 +1014,7 @@ def build_report(sweep_dir: Path, settings: BootstrapSettings) -> Report:
         for v in variants:
             label = f"Conditioning within run ({v.label(keys)})"
             within += within_run_rows(v, label, settings)
-    return Report(variants, keys, comparisons, within, extra)
+    return Report(variants, keys, comparisons, within, extra, skipped_jobs(sweep_dir))
 
 
 def render_markdown(
@@ -979,6 +1031,14 @@ def render_markdown(
         "higher agreement.",
         "",
     ]
+    if report.skipped:
+        lines += [
+            f"**{len(report.skipped)} job(s) skipped** (no finished result; every table below "
+            "is without them):",
+            "",
+            *(f"- `{job.path.name}`: {job.reason}" for job in report.skipped),
+            "",
+        ]
     lines += _table(
         ["Configuration", "Jobs", "Sequences"],
         [
@@ -997,6 +1057,23 @@ def render_markdown(
     if report.comparisons:
         lines += _all_differences(report.comparisons)
     lines += _per_sequence(report.variants, report.keys)
+    refused = [r for r in report.rows if r.get("refused")]
+    small = [r for r in report.rows if not r.get("refused") and r["n"] < SMALL_N]
+    if refused or small:
+        lines += ["## Small samples", ""]
+    if small:
+        lines += [
+            f"{SMALL_N_MARK} {len(small)} interval(s) come from fewer than {SMALL_N} paired "
+            "sequences: a percentile bootstrap covers less than its nominal level at small n, "
+            "so read them as indicative.",
+            "",
+        ]
+    if refused:
+        lines += [
+            f"{len(refused)} row(s) have fewer than {settings.min_n} paired sequences: their "
+            "means are shown, no paired difference or interval (`--min-n` lowers the bound).",
+            "",
+        ]
     if plots:
         lines += ["## Plots", ""]
         lines += [f"![{p.stem}]({p.name})" for p in plots]
@@ -1059,12 +1136,23 @@ def main(argv: list[str] | None = None) -> None:
         "--trace-sequence", default=None, help="sequence of the per-frame traces (default: first)"
     )
     parser.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    parser.add_argument(
+        "--min-n",
+        type=int,
+        default=DEFAULT_MIN_N,
+        help=f"fewest paired sequences for a paired difference and interval (default "
+        f"{DEFAULT_MIN_N})",
+    )
     args = parser.parse_args(argv)
+    if args.min_n < 1:
+        parser.error(f"--min-n must be >= 1, got {args.min_n}")
+    for job in skipped_jobs(args.sweep_dir):
+        print(f"warning: skipped job {job.path}: {job.reason}", file=sys.stderr)
     try:
         written = write_report(
             args.sweep_dir,
             args.out,
-            BootstrapSettings(args.resamples, args.seed, args.confidence),
+            BootstrapSettings(args.resamples, args.seed, args.confidence, args.min_n),
             args.trace_sequence,
             plots=not args.no_plots,
         )

@@ -84,7 +84,8 @@ def test_a_small_sweep_reproduces_the_palm_table(tmp_path: Path) -> None:
     assert out.returncode == 0, out.stderr[-3000:]
     # Four jobs: two variants x two sequences (one sequence each).
     assert len(list(sweep.glob("*/summary.json"))) == 4
-    report = _run(*REPORT, str(sweep), "--trace-sequence", "thank_you")
+    # Two paired sequences: below the default --min-n, lowered on purpose for this check.
+    report = _run(*REPORT, str(sweep), "--trace-sequence", "thank_you", "--min-n", "2")
     assert report.returncode == 0, report.stderr
     rows = json.loads((sweep / "report.json").read_text())
     palm = next(

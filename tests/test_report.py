@@ -31,7 +31,8 @@ ROW_KEYS = {
     "ci_low",
     "ci_high",
 }
-FAST = BootstrapSettings(resamples=2_000, seed=0)
+# The statistics tests use 3-sequence sweeps: min_n=1 lets them reach the interval.
+FAST = BootstrapSettings(resamples=2_000, seed=0, min_n=1)
 
 
 def test_identical_runs_give_a_zero_width_interval_at_zero() -> None:
@@ -224,7 +225,7 @@ def test_unknown_sweeps_compare_against_the_first_value(tmp_path: Path) -> None:
 
 def test_cli_writes_markdown_json_and_plots(tmp_path: Path, capsys) -> None:
     _palm_sweep(tmp_path)
-    main([str(tmp_path), "--resamples", "500"])
+    main([str(tmp_path), "--resamples", "500", "--min-n", "1"])
     rows = json.loads((tmp_path / "report.json").read_text())
     assert rows and all(set(r) == ROW_KEYS for r in rows)
     md = (tmp_path / "report.md").read_text()
@@ -239,3 +240,59 @@ def test_a_directory_without_jobs_is_a_clear_error(tmp_path: Path, capsys) -> No
         main([str(tmp_path)])
     assert exc.value.code == 2
     assert "summary.json" in capsys.readouterr().err
+
+
+def _strict(text: str) -> object:
+    def refuse(constant: str) -> float:
+        raise ValueError(f"not JSON: {constant}")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_too_few_paired_sequences_get_no_interval(tmp_path: Path, capsys) -> None:
+    """3 paired sequences < the default --min-n 5: the means are reported, no paired
+    difference and no interval (a bootstrap over 1 sequence gave "3.157 [3.157, 3.157]")."""
+    _palm_sweep(tmp_path, shift=3.0)
+    main([str(tmp_path)])  # plots too: a refused row has no interval to draw
+    rows = {r["metric"]: r for r in _strict((tmp_path / "report.json").read_text())}
+    palm = rows["retarget.palm_deg_mean"]
+    assert palm["n"] == 3 and palm["refused"] == "n = 3 < --min-n 5"
+    assert palm["mean_diff"] is None and palm["ci_low"] is None and palm["ci_high"] is None
+    assert palm["baseline_mean"] == pytest.approx(31 / 3)
+    md = (tmp_path / "report.md").read_text()
+    assert "no interval (n = 3 < --min-n 5)" in md
+    assert "fewer than 5 paired sequences" in md and "[3.000, 3.000]" not in md
+
+
+def test_intervals_from_small_n_are_marked(tmp_path: Path) -> None:
+    baseline = {name: 10.0 + i for i, name in enumerate("abcdef")}
+    for num, (value, shift) in enumerate([("False", 0.0), ("True", 2.0)]):
+        _job(
+            tmp_path,
+            num,
+            [*COMMON, f"targets.palm_calibration={value}"],
+            {s: _metrics(p - shift, 5.0) for s, p in baseline.items()},
+        )
+    main([str(tmp_path), "--no-plots", "--resamples", "500"])
+    md = (tmp_path / "report.md").read_text()
+    assert (
+        "| Palm calibration | Palm error (°) | 6 | 12.500 | 10.500 | 2.000 [2.000, 2.000] ‡ |" in md
+    )
+    assert "‡ " in md and "fewer than 10 paired sequences" in md
+
+
+def test_unfinished_and_failed_jobs_are_named(tmp_path: Path, capsys) -> None:
+    _palm_sweep(tmp_path)
+    stopped = tmp_path / "2"
+    (stopped / ".hydra").mkdir(parents=True)
+    (stopped / "INCOMPLETE").write_text(
+        "this run stopped before it finished; complete sequences: a\n"
+    )
+    (tmp_path / "3" / ".hydra").mkdir(parents=True)
+    main([str(tmp_path), "--no-plots", "--min-n", "1"])
+    err = capsys.readouterr().err
+    assert f"warning: skipped job {stopped}: unfinished: this run stopped" in err
+    assert "3: failed or still running: no summary.json, no marker" in err
+    md = (tmp_path / "report.md").read_text()
+    assert "**2 job(s) skipped**" in md
+    assert "- `2`: unfinished: this run stopped before it finished; complete sequences: a" in md
