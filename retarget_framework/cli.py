@@ -54,6 +54,53 @@ def check_arguments(argv: list[str]) -> None:
                 raise ConfigError(f"unknown {group} {name!r}; installed {plural}: {choices(valid)}")
 
 
+_APPENDED = re.compile(r"^\+(?!\+)(?P<key>[^=~]+)=")
+
+
+def check_appended(argv: list[str]) -> None:
+    """Refuse an appended key (``+key=value``) that is neither a config group nor under an
+    existing section, naming the closest valid ones: Hydra appends any unknown key to the
+    config silently, so ``+solvr=placo`` ran without the intended solver. Sweeps too: the
+    key is checked, not its values. ``++key`` (force-add) is left alone on purpose.
+    """
+    import difflib
+
+    appended = [m.group("key").strip() for a in argv if (m := _APPENDED.match(a))]
+    appended = [k for k in appended if not k.startswith(("hydra.", "hydra/"))]
+    if not appended:
+        return
+    from hydra import compose, initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.errors import HydraException
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    with initialize_config_module(config_module="retarget_conf", version_base="1.3"):
+        groups = sorted(
+            g for g in GlobalHydra.instance().config_loader().list_groups("") if g != "hydra"
+        )
+        try:
+            cfg = compose("config")
+        except (HydraException, OmegaConfBaseException):
+            cfg = None
+    for key in appended:
+        head, _, rest = key.replace("/", ".").partition(".")
+        sections = sorted(set(groups) | ({str(k) for k in cfg} if cfg is not None else set()))
+        if not rest and head in groups:
+            continue
+        if rest and cfg is not None and OmegaConf.select(cfg, key.rpartition(".")[0]) is not None:
+            continue
+        if rest and head in groups:
+            continue  # a field of a group chosen on the same command line: composed later
+        close = difflib.get_close_matches(head, sections, n=3, cutoff=0.6)
+        hint = f" (did you mean {' or '.join('+' + c for c in close)}?)" if close else ""
+        raise ConfigError(
+            f"+{key}: {head!r} is not a config group or option{hint}; config groups: "
+            f"{choices(groups)} (`+` appends a group's choice, e.g. +solver=placo; set an "
+            "existing option without it, e.g. solver.candidates=4)"
+        )
+
+
 _FULL_KEY = re.compile(r"full_key: (?P<key>[\w.\[\]]+)")
 
 
@@ -232,6 +279,7 @@ def main() -> None:
     try:
         register_configs()
         check_arguments(sys.argv[1:])
+        check_appended(sys.argv[1:])
         check_overrides(sys.argv[1:])
     except RetargetError as exc:
         print(f"error: {exc}", file=sys.stderr)

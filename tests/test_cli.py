@@ -40,6 +40,27 @@ def test_unknown_solver_lists_valid_ones() -> None:
     assert "unknown solver 'ikfast'" in out.stderr and "'pinocchio'" in out.stderr
 
 
+@pytest.mark.parametrize(
+    ("typo", "hint"),
+    [
+        ("+solvr=placo", "did you mean +solver?"),
+        ("+experimnt=ablation_palm", "did you mean +experiment?"),
+        ("+reconstrction.weights.body=2", "did you mean +reconstruction?"),
+    ],
+)
+def test_an_appended_typo_fails_before_anything_runs(tmp_path: Path, typo: str, hint: str) -> None:
+    """Hydra appends an unknown ``+key`` silently: these ran to exit 0 without the intended
+    choice. Also inside a sweep (the key is checked, not the values)."""
+    for sweep in ([], ["-m"]):
+        out = _run(
+            *RETARGET, *sweep, "+robot=haier_s01", "+solver=batched", typo, f"output.dir={tmp_path}"
+        )
+        assert out.returncode == 2, out.stderr[-2000:]
+        assert hint in out.stderr and "is not a config group or option" in out.stderr
+        assert "Traceback" not in out.stderr
+    assert not any(tmp_path.iterdir())
+
+
 def test_plugins_listing() -> None:
     out = _run(*PLUGINS)
     assert out.returncode == 0
