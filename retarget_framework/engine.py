@@ -187,6 +187,12 @@ def _run_sequence(
             f"sequence {seq!r} holds no frame (an empty file or directory, or a frame range "
             "that selects nothing): nothing to retarget"
         )
+    # The output length before any work: a degenerate resampling fails now, not at the end.
+    planned = pipe.resample.planned_frames(observations.frames, observations.fps)
+    if planned != observations.frames:
+        log.info(
+            "sequence %s: the trajectory will have %d frames (%r)", seq, planned, pipe.resample
+        )
     with clock.stage("reconstruct"):
         motion = pipe.reconstructor.reconstruct(observations)
     with clock.stage("repair"):

@@ -171,6 +171,11 @@ class Handshape(HandAdapter):
         with_grasp = sign_only.copy()
         with_grasp[..., grasp] = self.grasp_admissible(motion)
         notes: list[str] = []
+        if self.min_dwell_frames > T:
+            notes.append(
+                f"hands: min_dwell_frames={self.min_dwell_frames} is longer than the sequence "
+                f"({T} frames): each hand holds one state throughout"
+            )
         if self.mode == "sign":
             result, kind = self.decode(ll, confidence, sign_only), "sign"
         else:

@@ -32,6 +32,15 @@ DEFAULT_TRUNCATE = 3.0  # kernel half-width K = ceil(truncate * sigma) [frames]
 # its ends. Both keep a constant signal constant, unlike zero padding, which pulls the
 # ends toward 0 rad.
 EDGE_MODES = ("nearest", "reflect")
+# Bounds of the options, with why: a Gaussian of 10,000 frames (5.5 min at 30 fps) flattens
+# any motion already, and beyond it the kernel alone exhausts memory (sigma_frames=1e9 raised
+# a MemoryError); 10 kHz is ten times the fastest joint controllers' rate (1 kHz); 2 million
+# output frames are 33 min at 1 kHz (resample.fps=1e6 had run 284 s to 2.9 GB and counting).
+MAX_SIGMA_FRAMES = 10_000.0
+MAX_TRUNCATE = 10.0  # the Gaussian's tail beyond 10 sigma is below 1e-22
+MAX_FPS = 10_000.0
+MIN_SPEED, MAX_SPEED = 1e-3, 1e3
+MAX_OUTPUT_FRAMES = 2_000_000
 
 
 def _target(cls: type) -> str:
@@ -77,6 +86,12 @@ def gaussian_kernel(
     """
     sigma = _check_positive("filter.sigma_frames", sigma_frames)
     truncate = _check_positive("filter.truncate", truncate)
+    if sigma > MAX_SIGMA_FRAMES or truncate > MAX_TRUNCATE:
+        raise ConfigError(
+            f"filter.sigma_frames={sigma:g}, filter.truncate={truncate:g}: valid are "
+            f"sigma_frames <= {MAX_SIGMA_FRAMES:g} and truncate <= {MAX_TRUNCATE:g} (a wider "
+            "Gaussian flattens any motion and its kernel alone fills the memory)"
+        )
     K = math.ceil(truncate * sigma)
     k = np.arange(-K, K + 1, dtype=np.float64)
     g = np.exp(-(k**2) / (2.0 * sigma**2))
@@ -143,6 +158,36 @@ class ResampleFilter(Filter):
     def __init__(self, fps: float | None = None, speed: float = 1.0) -> None:
         self.fps = None if fps is None else _check_positive("resample.fps", fps)
         self.speed = _check_positive("resample.speed", speed)
+        if self.fps is not None and self.fps > MAX_FPS:
+            raise ConfigError(
+                f"resample.fps={self.fps:g} is above {MAX_FPS:g} frames/s, faster than any "
+                f"robot controller takes commands; valid: 0 < fps <= {MAX_FPS:g}"
+            )
+        if not MIN_SPEED <= self.speed <= MAX_SPEED:
+            raise ConfigError(
+                f"resample.speed={self.speed:g} is outside [{MIN_SPEED:g}, {MAX_SPEED:g}] "
+                "(a playback speed factor: 2 plays twice as fast)"
+            )
+
+    def planned_frames(self, frames: int, fps: float) -> int:
+        """``round(frames · fps_out / (fps · speed))``; refused when a clip of two or more
+        frames would become one, or longer than :data:`MAX_OUTPUT_FRAMES`."""
+        fps_out = fps if self.fps is None else self.fps
+        n_out = max(1, round(frames * fps_out / (fps * self.speed)))
+        seconds = frames / fps
+        if frames >= 2 and n_out < 2:
+            raise InputError(
+                f"{self!r}: {frames} frames at {fps:g} fps ({seconds:.2f} s) would become "
+                f"{n_out} frame: a trajectory needs at least 2; valid: resample.fps >= "
+                f"{2 * fps * self.speed / frames:.3g} at speed {self.speed:g}"
+            )
+        if n_out > MAX_OUTPUT_FRAMES:
+            raise InputError(
+                f"{self!r}: {frames} frames at {fps:g} fps ({seconds:.2f} s) would become "
+                f"{n_out:,} frames, more than {MAX_OUTPUT_FRAMES:,}; lower resample.fps or "
+                "raise resample.speed"
+            )
+        return n_out
 
     def apply(self, trajectory: RobotTrajectory, robot: RobotKinematics) -> RobotTrajectory:
         lower, upper = _limits(trajectory, robot)
@@ -157,7 +202,7 @@ class ResampleFilter(Filter):
                 f"{self!r}: trajectory {trajectory.sequence!r} has time stamps that do not "
                 "increase strictly"
             )
-        n_out = max(1, round(T * fps_out / (trajectory.fps * self.speed)))
+        n_out = self.planned_frames(T, trajectory.fps)
         j = np.arange(n_out, dtype=np.float64)
         t_out = t[0] + j / fps_out  # (T',) [s] output clock
         t_src = np.minimum(t[0] + j * self.speed / fps_out, t[-1])  # (T',) [s] source clock

@@ -134,6 +134,10 @@ def test_command_mismatch_is_an_error() -> None:
         (lambda: ResampleFilter(fps=0.0), "resample.fps must be > 0"),
         (lambda: ResampleFilter(fps=float("nan")), "resample.fps"),
         (lambda: ResampleFilter(speed=-2.0), "resample.speed must be > 0"),
+        # Degenerate settings that ran (minutes, gigabytes) or raised a bare MemoryError:
+        (lambda: ResampleFilter(fps=1e6), r"resample.fps=1e\+06 is above 10000"),
+        (lambda: ResampleFilter(speed=1e9), r"resample.speed=1e\+09 is outside \[0.001, 1000\]"),
+        (lambda: GaussianFilter(sigma_frames=1e9), "sigma_frames <= 10000"),
     ],
 )
 def test_invalid_parameters_name_the_option(build: Any, message: str) -> None:
@@ -179,6 +183,24 @@ def test_resample_single_frame() -> None:
     out = ResampleFilter(fps=90.0).apply(_trajectory(np.full((1, 3), 0.2)), _robot())
     assert out.frames == 3
     np.testing.assert_allclose(out.q, 0.2)
+
+
+@pytest.mark.parametrize(
+    ("resample", "message"),
+    [
+        # 106 frames at 30 fps collapsed to one (exit 0 before): refused, saying the bound.
+        (ResampleFilter(fps=0.001), r"106 frames at 30 fps \(3.53 s\) would become 1 frame"),
+        (ResampleFilter(speed=900.0), r"valid: resample.fps >= 509 at speed 900"),
+        (ResampleFilter(fps=10_000.0, speed=0.001), "more than 2,000,000"),
+    ],
+)
+def test_degenerate_resampling_is_refused_before_work(resample: Any, message: str) -> None:
+    with pytest.raises(InputError, match=message):
+        resample.planned_frames(106, 30.0)
+    with pytest.raises(InputError, match=message):
+        resample.apply(_trajectory(np.zeros((106, 3))), _robot())
+    assert ResampleFilter(fps=60.0).planned_frames(106, 30.0) == 212
+    assert IdentityFilter().planned_frames(106, 30.0) == 106
 
 
 def test_identity_returns_the_same_trajectory() -> None:
