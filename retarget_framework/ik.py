@@ -556,6 +556,14 @@ class ChunkedIKSolver(IKSolver):
         ):
             if value < least:
                 raise ConfigError(f"solver.{name} must be >= {least}, got {value}")
+        if c.candidates > c.library_size:
+            # The candidates are drawn from the start library (a numpy broadcast error in a
+            # worker process before this check).
+            raise ConfigError(
+                f"solver.candidates={c.candidates} exceeds solver.library_size="
+                f"{c.library_size}: the starts are drawn from the library; valid: candidates "
+                "<= library_size"
+            )
         for name, tol in (
             ("branch_tolerance", c.branch_tolerance),
             ("tolerance", c.tolerance),

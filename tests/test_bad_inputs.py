@@ -189,6 +189,12 @@ PLUGIN_CASES: list[tuple[str, type[RetargetError], Callable[..., object], list[s
         ["solver.candidates must be >= 1", "got 0"],
     ),
     (
+        "solver with more candidates than starts in its library",
+        ConfigError,
+        lambda _: _solver(candidates=100_000),
+        ["solver.candidates=100000 exceeds solver.library_size=2048", "valid: candidates"],
+    ),
+    (
         "solver option that does not exist",
         ConfigError,
         lambda _: _solver(candidatez=2),
