@@ -376,6 +376,11 @@ def _job_config(job: Path) -> tuple[dict[str, str], float]:
 def load_sweep(sweep_dir: Path) -> list[Variant]:
     """The variants of a sweep (or of one run directory), jobs in job-number order."""
     sweep_dir = Path(sweep_dir)
+    if sweep_dir.exists() and not sweep_dir.is_dir():
+        raise InputError(
+            f"{sweep_dir} is a file, not a sweep directory: give the directory `retarget -m` "
+            "wrote (hydra.sweep.dir, default multirun/<date>/<time>) or one run's directory"
+        )
     if not sweep_dir.is_dir():
         raise InputError(f"sweep directory {sweep_dir} does not exist")
     jobs = _job_dirs(sweep_dir)

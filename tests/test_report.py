@@ -296,3 +296,12 @@ def test_unfinished_and_failed_jobs_are_named(tmp_path: Path, capsys) -> None:
     md = (tmp_path / "report.md").read_text()
     assert "**2 job(s) skipped**" in md
     assert "- `2`: unfinished: this run stopped before it finished; complete sequences: a" in md
+
+
+def test_a_file_is_not_taken_for_a_missing_sweep(tmp_path: Path, capsys) -> None:
+    path = tmp_path / "summary.txt"
+    path.write_text("not a sweep")
+    with pytest.raises(SystemExit) as exc:
+        main([str(path)])
+    assert exc.value.code == 2
+    assert "is a file, not a sweep directory" in capsys.readouterr().err
