@@ -165,9 +165,34 @@ def npz_keys(path: str | Path) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
     return out
 
 
+def not_a_file(path: str | Path, expected: str = "a regular file") -> str:
+    """Why ``path`` is not a regular file to read, for an error message: missing, a
+    directory, or a device, FIFO or socket (a FIFO would block the run, ``/dev/zero``
+    never end)."""
+    p = Path(path)
+    if not p.exists():
+        return "no such file" if not p.is_symlink() else "a broken symbolic link"
+    if p.is_dir():
+        return f"is a directory; expected {expected}"
+    kind = next(
+        (
+            name
+            for test, name in (
+                (p.is_fifo, "a FIFO"),
+                (p.is_char_device, "a character device"),
+                (p.is_block_device, "a block device"),
+                (p.is_socket, "a socket"),
+            )
+            if test()
+        ),
+        "not a regular file",
+    )
+    return f"is {kind}, not a regular file; expected {expected}"
+
+
 def _open_zip(source: Path) -> zipfile.ZipFile:
     if not source.is_file():
-        raise InputError(f"{source}: no such file")
+        raise InputError(f"{source}: {not_a_file(source, 'an .npz archive')}")
     try:
         return zipfile.ZipFile(source)
     except CORRUPT_MEMBER_ERRORS as exc:

@@ -10,6 +10,7 @@ cases stay fast; ``tests/test_cli.py`` covers the same checks through a subproce
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
 from collections.abc import Callable
 from pathlib import Path
@@ -149,6 +150,11 @@ def _solver(**options: object) -> Callable[[], object]:
     return lambda: BatchedSolver(**options)
 
 
+def _fifo(path: Path) -> Path:
+    os.mkfifo(path)
+    return path
+
+
 def _video(path: Path | str, **options: object) -> Callable[[], object]:
     from retarget_plugins.observers.video import VideoObserver
 
@@ -205,6 +211,30 @@ PLUGIN_CASES: list[tuple[str, type[RetargetError], Callable[..., object], list[s
         InputError,
         lambda tmp: _video(tmp / "clip.mp4"),
         ["observer.path=", "clip.mp4", "no such file"],
+    ),
+    (
+        "video path that is a directory",
+        InputError,
+        lambda tmp: _video(tmp),
+        ["observer.path=", "is a directory; expected a video file"],
+    ),
+    (
+        "video path that is a device (it would never end)",
+        InputError,
+        lambda _: _video("/dev/zero"),
+        ["observer.path='/dev/zero'", "is a character device, not a regular file"],
+    ),
+    (
+        "video path that is a FIFO (it would block)",
+        InputError,
+        lambda tmp: _video(_fifo(tmp / "clip.mp4")),
+        ["is a FIFO, not a regular file; expected a video file"],
+    ),
+    (
+        "pose path that is a device",
+        InputError,
+        lambda _: _pose(Path("/dev/zero")),
+        ["is a character device, not a regular file; expected a .pose file"],
     ),
     (
         "video option out of range",

@@ -42,6 +42,7 @@ import numpy as np
 
 from retarget_framework.errors import ConfigError, InputError, PluginError, choices
 from retarget_framework.plugins import ConfigEntry
+from retarget_framework.safe_load import not_a_file
 from retarget_framework.stages.observer import Observer
 from retarget_framework.types import (
     BODY_KEYPOINTS,
@@ -565,7 +566,8 @@ class PoseFileObserver(Observer):
         elif root.is_file():
             files = [root]
         else:
-            raise InputError(f"observer.path={path!r}: no such file or directory")
+            why = not_a_file(root, f"a {SUFFIX} file or a directory of them")
+            raise InputError(f"observer.path={path!r}: {why}")
         self.path = root
         self.focal_px = None if focal_px is None else float(focal_px)
         self.person = int(person)

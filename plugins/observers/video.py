@@ -55,6 +55,7 @@ from retarget_framework.errors import ConfigError, InputError, PluginError
 from retarget_framework.io import atomic_save_npz
 from retarget_framework.plugins import ConfigEntry
 from retarget_framework.progress import progress
+from retarget_framework.safe_load import not_a_file
 from retarget_framework.stages.observer import Observer
 from retarget_framework.types import (
     BODY_KEYPOINTS,
@@ -269,7 +270,7 @@ def probe_video(path: Path, max_frames: int | None) -> tuple[int, int, float, in
     """
     cv2, _ = _import_mediapipe()
     if not path.is_file():
-        raise InputError(f"observer.path={str(path)!r}: no such file")
+        raise InputError(f"observer.path={str(path)!r}: {not_a_file(path, 'a video file')}")
     cap = cv2.VideoCapture(str(path))
     try:
         if not cap.isOpened():
@@ -469,7 +470,7 @@ class VideoObserver(Observer):
         # Validate the input before the run writes anything: a cached result proves the
         # file decoded completely once; otherwise every frame is decoded now.
         if not self.path.is_file():
-            raise InputError(f"observer.path={path!r}: no such file")
+            raise InputError(f"observer.path={path!r}: {not_a_file(self.path, 'a video file')}")
         self._sha256 = file_sha256(self.path)
         self._probe: tuple[int, int, float, int] | None = None
         if self._cached() is None:
