@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from retarget_framework.errors import ConfigError, RetargetError, choices
+from retarget_framework.interrupts import stops_quietly
 from retarget_framework.pipes import quiet_on_closed_stdout
 from retarget_framework.threads import no_blas_thread_pool
 
@@ -268,6 +269,7 @@ def default_gl_backend() -> None:
 
 
 @quiet_on_closed_stdout
+@stops_quietly("retarget")
 def main() -> None:
     """Entry point of ``retarget``."""
     default_gl_backend()
@@ -291,6 +293,7 @@ def main() -> None:
 
 
 @quiet_on_closed_stdout
+@stops_quietly("retarget-plugins")
 def plugins_main(argv: list[str] | None = None) -> None:
     """Entry point of ``retarget-plugins``: list every installed plugin option, or
     ``retarget-plugins check <robot>``: check a robot plugin (exit 1 naming each problem)."""

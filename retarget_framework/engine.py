@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from retarget_framework.errors import ConfigError, InputError, RetargetError
+from retarget_framework.interrupts import signal_of
 from retarget_framework.io import (
     INCOMPLETE_MARKER,
     atomic_write_json,
@@ -376,9 +377,12 @@ def run(
     to the claimed directory → its text, e.g. the Hydra record ``.hydra/*.yaml``) is
     written into it before any result, so the files beside the results always describe
     the run that wrote them. While the run goes on the directory holds an ``INCOMPLETE``
-    marker. If the run fails before any sequence is written, the marker and the record
-    (and a directory the run created) are removed; if it fails later, the marker stays
-    beside the sequences already written, naming them.
+    marker naming the sequences complete so far. If the run fails or is interrupted
+    before any sequence is written, the marker and the record (and a directory the run
+    created) are removed; if later, the marker stays beside the sequences already
+    written, naming them and what stopped the run. An interrupt (``KeyboardInterrupt``,
+    or :class:`~retarget_framework.interrupts.Terminated` for SIGTERM under the command
+    line) leaves with a note saying where they are.
     """
     names = pipe.observer.sequences()
     if not names:
@@ -389,7 +393,7 @@ def run(
     written = [marker]
     summary: dict[str, Any] = {"sequences": {}, "directories": {}}
     try:
-        atomic_write_text(marker, "this run has not finished; its results may be partial\n")
+        atomic_write_text(marker, _marker_text([]))
         for relative, text in (record or {}).items():
             path = out_dir / relative
             written.append(path)
@@ -406,18 +410,22 @@ def run(
                 pipe, observations, clock, out_dir, settings, folders[name]
             )
             summary["directories"][name] = folders[name]
-    except BaseException:
+            atomic_write_text(marker, _marker_text(list(summary["sequences"])))
+    except BaseException as exc:
         pipe.solver.close()
         done = list(summary["sequences"])
         ours = {out_dir / p.relative_to(out_dir).parts[0] for p in written}
-        if not done and all(p in ours for p in out_dir.iterdir()):
-            _discard(out_dir, written, created)
+        kept = bool(done) or not all(p in ours for p in out_dir.iterdir())
+        if kept:
+            atomic_write_text(marker, _marker_text(done, stopped_by=_cause(exc)))
         else:
-            atomic_write_text(
-                marker,
-                "this run stopped before it finished; complete sequences: "
-                + (", ".join(done) if done else "none")
-                + "\n",
+            _discard(out_dir, written, created)
+        if isinstance(exc, KeyboardInterrupt):  # the command line's one line says where
+            exc.add_note(
+                f"{len(done)} complete sequence(s) kept in {out_dir} (listed in its "
+                f"{INCOMPLETE_MARKER} marker)"
+                if kept
+                else "no sequence had finished; nothing was kept"
             )
         raise
     pipe.solver.close()
@@ -425,3 +433,19 @@ def run(
     marker.unlink()
     summary["output_dir"] = str(out_dir)
     return summary
+
+
+def _marker_text(done: list[str], stopped_by: str | None = None) -> str:
+    """The ``INCOMPLETE`` marker: the sequences complete so far, rewritten after each one,
+    so that even a run killed outright (SIGKILL, a lost machine) says what survived it."""
+    names = ", ".join(done) if done else "none"
+    if stopped_by is None:
+        return f"this run has not finished; complete sequences so far: {names}\n"
+    return f"this run stopped before it finished ({stopped_by}); complete sequences: {names}\n"
+
+
+def _cause(exc: BaseException) -> str:
+    """What stopped a run, for its marker: the signal of an interrupt, else the error."""
+    if isinstance(exc, KeyboardInterrupt):
+        return f"interrupted by {signal_of(exc).name}"
+    return type(exc).__name__

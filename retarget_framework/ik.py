@@ -26,6 +26,7 @@ from threadpoolctl import threadpool_limits
 
 from retarget_framework.continuity import apply_continuity, check_continuity, keep_candidates
 from retarget_framework.errors import ConfigError, SolverError
+from retarget_framework.lifeline import Lifeline
 from retarget_framework.objective import (
     ALL_TERMS,
     ARM_TERMS,
@@ -456,16 +457,18 @@ def available_cores() -> int:
 
 
 def _init_worker(
-    solver_ref: weakref.ReferenceType[ChunkedIKSolver], robot: RobotKinematics
+    solver_ref: weakref.ReferenceType[ChunkedIKSolver], robot: RobotKinematics, lifeline: Lifeline
 ) -> None:
     """Pool initializer. The pool forks, so the worker's memory is a copy of the parent's
     (nothing is pickled): the solver, with the per-robot state built in
     :meth:`ChunkedIKSolver.setup`, is alive there. It is passed by weak reference so
     that the parent's pool does not keep its own solver alive (solver → pool → solver):
-    dropping the solver shuts the workers down at once."""
+    dropping the solver shuts the workers down at once. The worker ends with its parent,
+    however the parent ends (:mod:`retarget_framework.lifeline`)."""
     from retarget_framework import progress as progress_module
 
     global _WORKER_STATE
+    lifeline.attach()
     solver = solver_ref()
     assert solver is not None, "the forked copy of the solver is alive in the worker"
     progress_module.set_enabled(False)
@@ -651,7 +654,9 @@ class ChunkedIKSolver(IKSolver):
                 )
             ]
         except BaseException:
-            self.close()  # a failed or interrupted pool is not reused
+            # A failed or interrupted pool is not reused, and its workers stop now rather
+            # than after the chunks they hold (Ctrl-C, SIGTERM: see ChunkedIKSolver.close).
+            self.close(at_once=True)
             raise
         return _concatenate(parts)
 
@@ -666,28 +671,37 @@ class ChunkedIKSolver(IKSolver):
         if self._pool is not None and self._pool_key == key:
             return self._pool
         self.close()
+        context = multiprocessing.get_context("fork")
+        # Made here, in the thread whose first submit forks the workers (ProcessPoolExecutor
+        # forks them all then, from the submitting thread, under the fork start method).
+        lifeline = Lifeline.for_pool(context)
         pool = ProcessPoolExecutor(
             workers,
-            mp_context=multiprocessing.get_context("fork"),
+            mp_context=context,
             initializer=_init_worker,
-            initargs=(weakref.ref(self), robot),
+            initargs=(weakref.ref(self), robot, lifeline),
         )
-        self._pool, self._pool_key = pool, key
+        self._pool, self._pool_key, self._pool_lifeline = pool, key, lifeline
         self._pool_finalizer = weakref.finalize(self, pool.shutdown, wait=False)
         return pool
 
-    def close(self) -> None:
+    def close(self, *, at_once: bool = False) -> None:
         """Stop the worker pool, if any (also done when the solver is garbage-collected
-        and at interpreter exit)."""
+        and at interpreter exit). ``at_once``: end the workers now, abandoning the chunks
+        they hold, instead of letting them finish their queued work first; the pool is
+        joined either way, so no worker outlives the call."""
         pool, self._pool, self._pool_key = self._pool, None, None
         if pool is not None:
             self._pool_finalizer.detach()
+            if at_once:
+                self._pool_lifeline.stop.set()
             pool.shutdown(wait=True, cancel_futures=True)
 
     def __getstate__(self) -> dict[str, Any]:
         # Copies (deepcopy, pickling to a launcher) get no pool: processes do not copy.
         state = self.__dict__.copy()
         state.pop("_pool_finalizer", None)
+        state.pop("_pool_lifeline", None)
         state["_pool"] = state["_pool_key"] = None
         return state
 

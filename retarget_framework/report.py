@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from retarget_framework.errors import InputError, RetargetError, choices
+from retarget_framework.interrupts import stops_quietly
 from retarget_framework.io import (
     INCOMPLETE_MARKER,
     atomic_write_bytes,
@@ -1124,6 +1125,7 @@ def write_report(
 
 
 @quiet_on_closed_stdout
+@stops_quietly("retarget-report")
 def main(argv: list[str] | None = None) -> None:
     """Entry point of ``retarget-report``."""
     parser = argparse.ArgumentParser(

@@ -7,6 +7,10 @@
 - ``KeyboardInterrupt`` (in-process, and SIGINT to a real ``retarget`` process) and
   SIGKILL leave the sequences finished before intact, no ``summary.json``, the
   ``INCOMPLETE`` marker, and no visible partial file.
+- A run with an IK worker pool stopped by Ctrl-C (SIGINT to its process group), SIGTERM or
+  SIGKILL leaves no worker behind; Ctrl-C and SIGTERM end it with one line on stderr, no
+  traceback, the signal's own exit status, and the marker naming the finished sequences
+  (which it names after SIGKILL too: it is rewritten after every sequence).
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import signal
 import subprocess
 import sys
 import time
+import uuid
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +51,8 @@ FAST = [
 RETARGET = [sys.executable, "-c", "from retarget_framework.cli import main; main()"]
 FIRST_RESULT_TIMEOUT_S = 240.0  # a loaded CI machine: start-up plus one demo sequence
 POLL_S = 0.05
+WORKERS_GONE_TIMEOUT_S = 5.0  # [s] after the parent has ended
+RUN_ID_VARIABLE = "RETARGET_TEST_RUN_ID"  # marks a run's processes, its forked workers too
 
 
 def _pipeline(*overrides: str) -> tuple[Any, dict[str, Any]]:
@@ -290,3 +297,96 @@ class _Fixed:
 
     def observe(self, name: str) -> Any:
         return self.observations
+
+
+def _processes_of_run(run_id: str) -> set[int]:
+    """Live processes whose environment carries ``run_id``: a run and its forked workers,
+    found even after they were reparented (a zombie's environment reads empty)."""
+    mark = f"{RUN_ID_VARIABLE}={run_id}".encode()
+    found = set()
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            environ = (entry / "environ").read_bytes()
+        except OSError:  # gone, or not ours to read
+            continue
+        if mark in environ.split(b"\0"):
+            found.add(int(entry.name))
+    return found
+
+
+def _start_with_workers(out: Path, run_id: str, stderr: Any) -> subprocess.Popen[bytes]:
+    """``retarget`` on every demo sequence with a pool of two IK workers, in its own
+    session (so that a signal to its process group reaches it and its workers only)."""
+    fast = [o for o in FAST if not o.startswith("solver.workers=")]
+    return subprocess.Popen(
+        [*RETARGET, *fast, "solver.workers=2", "observer.sequence=all", f"output.dir={out}"],
+        stdout=subprocess.DEVNULL,
+        stderr=stderr,
+        env={**os.environ, "PYTHONUNBUFFERED": "1", RUN_ID_VARIABLE: run_id},
+        start_new_session=True,
+    )
+
+
+def _wait_for_workers(proc: subprocess.Popen[bytes], run_id: str) -> set[int]:
+    """The run's workers, once the pool exists (it is kept for the next sequences)."""
+    deadline = time.monotonic() + FIRST_RESULT_TIMEOUT_S
+    while time.monotonic() < deadline and proc.poll() is None:
+        workers = _processes_of_run(run_id) - {proc.pid}
+        if len(workers) >= 2:
+            return workers
+        time.sleep(POLL_S)
+    pytest.fail(f"the run never had its two workers (exit status {proc.poll()})")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize(
+    ("sig", "to_group"),
+    [(signal.SIGINT, True), (signal.SIGTERM, False), (signal.SIGKILL, False)],
+    ids=["Ctrl-C", "SIGTERM", "SIGKILL"],
+)
+def test_a_stopped_run_leaves_no_worker_and_names_what_finished(
+    tmp_path: Path, sig: signal.Signals, to_group: bool
+) -> None:
+    """Before: after SIGTERM or SIGKILL both workers (~280 MB each) were alive minutes
+    later, reparented to PID 1; after SIGTERM the marker named no sequence; Ctrl-C
+    printed a 56-line KeyboardInterrupt traceback."""
+    out, run_id = tmp_path / "run", uuid.uuid4().hex
+    with open(tmp_path / "stderr.txt", "w+b") as stderr:
+        proc = _start_with_workers(out, run_id, stderr)
+        try:
+            _wait_for_first_sequence(proc, out)
+            workers = _wait_for_workers(proc, run_id)
+            if to_group:
+                os.killpg(proc.pid, sig)  # what a terminal's Ctrl-C does
+            else:
+                proc.send_signal(sig)
+            proc.wait(timeout=120)
+            deadline = time.monotonic() + WORKERS_GONE_TIMEOUT_S
+            while _processes_of_run(run_id) and time.monotonic() < deadline:
+                time.sleep(POLL_S)
+            left = _processes_of_run(run_id)
+        finally:
+            for pid in _processes_of_run(run_id):
+                os.kill(pid, signal.SIGKILL)
+            if proc.poll() is None:
+                proc.kill()
+        stderr.seek(0)
+        errors = stderr.read().decode()
+    assert not left, f"processes {sorted(left)} (workers: {sorted(workers)}) outlived the run"
+    assert proc.returncode == -sig, errors  # ended by the signal: a shell shows 128 + sig
+    if sig != signal.SIGKILL:
+        assert "Traceback" not in errors
+        assert len(errors.splitlines()) == 1, errors
+    done = _check_interrupted(out)
+    marker = (out / INCOMPLETE_MARKER).read_text()
+    assert all(name in marker for name in done), marker
+    if sig == signal.SIGKILL:
+        assert "complete sequences so far: " in marker
+        return
+    assert f"stopped before it finished (interrupted by {sig.name})" in marker
+    assert errors.strip() == (
+        f"retarget: stopped by {sig.name}; {len(done)} complete sequence(s) kept in {out} "
+        f"(listed in its {INCOMPLETE_MARKER} marker)"
+    )
