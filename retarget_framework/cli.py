@@ -32,8 +32,9 @@ def _selected(argv: list[str], group: str) -> list[str] | None:
 
 
 def check_arguments(argv: list[str]) -> None:
-    """Fail early, listing what is installed, when robot/solver are missing or unknown."""
-    from retarget_framework.plugins import GROUPS, options
+    """Fail early, listing what is installed, when robot/solver are missing or unknown
+    (and which installed plugins failed to load: the option may be theirs)."""
+    from retarget_framework.plugins import GROUPS, broken_note, options
 
     if any(a in ("--help", "-h", "--info", "--cfg", "-c", "--hydra-help") for a in argv):
         return
@@ -42,6 +43,8 @@ def check_arguments(argv: list[str]) -> None:
         lines = [f"retarget needs {' and '.join('+' + g + '=<name>' for g in missing)}."]
         for group in REQUIRED_GROUPS:
             lines.append(f"  installed {group}s: {choices(options(group))}")
+        if note := broken_note():
+            lines.append(f"  note: {note}")
         lines.append("example: retarget +robot=haier_s01 +solver=placo")
         raise ConfigError("\n".join(lines))
     for group in GROUPS:
@@ -52,7 +55,23 @@ def check_arguments(argv: list[str]) -> None:
         for name in chosen:
             if name not in valid and not Path(name).suffix:
                 plural = group if group.endswith("s") else f"{group}s"
-                raise ConfigError(f"unknown {group} {name!r}; installed {plural}: {choices(valid)}")
+                message = f"unknown {group} {name!r}; installed {plural}: {choices(valid)}"
+                if note := broken_note():
+                    message += f"; {note}"
+                raise ConfigError(message)
+
+
+def warn_broken_plugins() -> None:
+    """One line on stderr per installed plugin that failed to load: a run that does not
+    need it goes on, but its user should know the package is broken and how to act."""
+    from retarget_framework.plugins import broken_plugins
+
+    for broken in broken_plugins():
+        print(
+            f"warning: {broken.describe()}; running without it (fix or uninstall "
+            f"{broken.distribution!r}; 'retarget-plugins' lists it)",
+            file=sys.stderr,
+        )
 
 
 _APPENDED = re.compile(r"^\+(?!\+)(?P<key>[^=~]+)=")
@@ -282,6 +301,7 @@ def main() -> None:
         register_configs()
         check_arguments(sys.argv[1:])
         check_appended(sys.argv[1:])
+        warn_broken_plugins()  # after the checks: an unknown option's error names them
         check_overrides(sys.argv[1:])
     except RetargetError as exc:
         print(f"error: {exc}", file=sys.stderr)
@@ -295,11 +315,12 @@ def main() -> None:
 @quiet_on_closed_stdout
 @stops_quietly("retarget-plugins")
 def plugins_main(argv: list[str] | None = None) -> None:
-    """Entry point of ``retarget-plugins``: list every installed plugin option, or
-    ``retarget-plugins check <robot>``: check a robot plugin (exit 1 naming each problem)."""
+    """Entry point of ``retarget-plugins``: list every installed plugin option and every
+    plugin that failed to load, or ``retarget-plugins check <robot>``: check a robot
+    plugin (exit 1 naming each problem, a broken plugin included)."""
     import argparse
 
-    from retarget_framework.plugins import registered_entries
+    from retarget_framework.plugins import GROUPS, broken_plugins, registered_entries
 
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["check"]:
@@ -307,29 +328,41 @@ def plugins_main(argv: list[str] | None = None) -> None:
         return
     parser = argparse.ArgumentParser(
         prog="retarget-plugins",
-        description="List the installed retarget_framework plugins. "
-        "'retarget-plugins check <robot>' checks a robot plugin.",
+        description="List the installed retarget_framework plugins (and those that failed "
+        "to load). 'retarget-plugins check <robot>' checks a robot plugin.",
     )
-    parser.add_argument("--group", help="only this config group")
+    parser.add_argument("--group", help=f"only this config group ({', '.join(sorted(GROUPS))})")
     args = parser.parse_args(argv)
+    if args.group is not None and args.group not in GROUPS:
+        parser.error(f"unknown group {args.group!r}; valid groups: {choices(GROUPS)}")
     try:
         entries = registered_entries()
     except RetargetError as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
-    rows = [
-        (r.entry.group, r.entry.name, r.distribution, r.entry.description)
-        for r in entries
-        if args.group is None or r.entry.group == args.group
-    ]
-    widths = [
-        max([len(h)] + [len(row[i]) for row in rows])
-        for i, h in enumerate(("group", "name", "provider"))
-    ]
-    header = ("group", "name", "provider")
-    print("  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True)) + "  description")
-    for row in rows:
-        print("  ".join(c.ljust(w) for c, w in zip(row[:3], widths, strict=True)) + "  " + row[3])
+    _print_table(
+        ("group", "name", "provider", "description"),
+        [
+            (r.entry.group, r.entry.name, r.distribution, r.entry.description)
+            for r in entries
+            if args.group is None or r.entry.group == args.group
+        ],
+    )
+    broken = broken_plugins()
+    if broken:
+        print("\nbroken (failed to load; runs go on without them: fix or uninstall each):")
+        _print_table(
+            ("distribution", "entry point", "target", "cause"),
+            [(b.distribution, b.entry_point, b.target, b.cause) for b in broken],
+        )
+
+
+def _print_table(header: tuple[str, ...], rows: list[tuple[str, ...]]) -> None:
+    """Columns padded to their widest cell; the last column is left ragged."""
+    widths = [max([len(h)] + [len(row[i]) for row in rows]) for i, h in enumerate(header[:-1])]
+    for row in [header, *rows]:
+        cells = [c.ljust(w) for c, w in zip(row[:-1], widths, strict=True)]
+        print("  ".join([*cells, row[-1]]))
 
 
 def _check_main(argv: list[str]) -> None:
@@ -341,6 +374,7 @@ def _check_main(argv: list[str]) -> None:
         FK_SAMPLES,
         ROUND_TRIP_FRAMES,
         check_robot,
+        installed_plugins_load,
         load_robot,
     )
 
@@ -363,6 +397,7 @@ def _check_main(argv: list[str]) -> None:
     except RetargetError as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
+    report.results.extend(installed_plugins_load())
     print(report.text())
     if not report.ok:
         sys.exit(1)

@@ -98,17 +98,32 @@ def load_robot(name: str) -> Robot:
     return _instantiate_entry("robot", name, {})
 
 
+def installed_plugins_load() -> list[CheckResult]:
+    """One failed check per installed plugin that failed to load (none if all loaded).
+
+    The robot may pass on its own, but the installation it was checked in is broken: a
+    run that needs that plugin fails, and every run warns. So the check fails too.
+    """
+    from retarget_framework.plugins import broken_plugins
+
+    return [
+        CheckResult("plugins", False, f"{b.describe()}; fix or uninstall {b.distribution!r}")
+        for b in broken_plugins()
+    ]
+
+
 def _instantiate_entry(group: str, name: str, overrides: dict[str, Any]) -> Any:
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
-    from retarget_framework.plugins import registered_entries
+    from retarget_framework.plugins import broken_note, registered_entries
 
     entries = {r.entry.name: r.entry for r in registered_entries() if r.entry.group == group}
     if name not in entries:
-        raise PluginError(
-            f"no {group} {name!r} is installed; installed {group}s: {choices(entries)}"
-        )
+        message = f"no {group} {name!r} is installed; installed {group}s: {choices(entries)}"
+        if note := broken_note():
+            message += f"; {note}"
+        raise PluginError(message)
     cfg = OmegaConf.merge(OmegaConf.structured(entries[name].node), overrides)
     try:
         return instantiate(cfg, _convert_="all")

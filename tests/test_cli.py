@@ -69,6 +69,14 @@ def test_plugins_listing() -> None:
     assert any(line.split()[:3] == ["robot", "haier_s01", "retarget-framework"] for line in lines)
 
 
+def test_plugins_listing_of_an_unknown_group_is_a_usage_error() -> None:
+    """Before: exit 0 and an empty table, as if no plugin of the group were installed."""
+    out = _run(*PLUGINS, "--group", "nosuch")
+    assert out.returncode == 2 and out.stdout == ""
+    assert "unknown group 'nosuch'; valid groups: " in out.stderr
+    assert "'robot'" in out.stderr and "'solver'" in out.stderr
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("solver", ["pinocchio", "placo"])
 def test_main_job_writes_the_output_contract(solver: str, tmp_path: Path) -> None:

@@ -1,11 +1,23 @@
-"""The plugin mechanism: entry points -> pluggy -> ConfigStore -> Hydra selection."""
+"""The plugin mechanism: entry points -> pluggy -> ConfigStore -> Hydra selection.
+
+A broken plugin is isolated: a distribution whose entry point fails to import, validate
+or register is set aside with its distribution, entry-point name and cause, and the
+others load. Tested on throwaway distributions: a ``*.dist-info`` directory (METADATA and
+entry_points.txt) and a module beside it on ``sys.path``, which ``importlib.metadata``
+discovers like an installed package (in this process, and on ``PYTHONPATH`` for the real
+command lines).
+"""
 
 from __future__ import annotations
 
+import importlib
 import inspect
+import os
 import subprocess
 import sys
+import textwrap
 import types
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,12 +28,14 @@ from retarget_framework.errors import PluginError
 from retarget_framework.plugins import (
     GROUPS,
     ConfigEntry,
+    broken_plugins,
     hookimpl,
     hookspecs,
     options,
     register_configs,
     registered_entries,
 )
+from retarget_framework.plugins import manager as manager_module
 from retarget_framework.plugins.manager import plugin_manager
 
 FIXTURE_DIST = Path(__file__).parent / "fixtures" / "plugin_dist"
@@ -149,3 +163,170 @@ def test_out_of_tree_plugin_is_installed_and_selected(tmp_path: Path) -> None:
         assert (tmp_path / "thank_you" / "trajectory.npz").is_file()
     finally:
         subprocess.run([*pip, "uninstall", "-q", "-y", "retarget-test-plugin"], check=True)
+
+
+BROKEN_DIST = "retarget-broken-plugin"
+BROKEN_ENTRY_POINT = "broken_robot"
+BROKEN_MODULE = "retarget_broken_plugin"
+PLUGINS = [sys.executable, "-c", "from retarget_framework.cli import plugins_main; plugins_main()"]
+RETARGET = [sys.executable, "-c", "from retarget_framework.cli import main; main()"]
+FAST_RUN = [
+    "observer.sequence=good",
+    "solver.candidates=2",
+    "solver.library_size=256",
+    "reconstruction=framewise",
+    "repair=none",
+    "progress=false",
+    "~sinks.plots",
+    "~sinks.rerun",
+    "~sinks.video",
+    "~sinks.frame_errors",
+]
+_REGISTER = """
+from dataclasses import dataclass
+from retarget_framework.plugins import ConfigEntry, hookimpl
+
+@dataclass{decorator}
+class BrokenRobotConfig:
+    _target_: str = "retarget_plugins.robots.haier_s01.HaierS01"
+
+@hookimpl
+def {hook}():
+    {body}
+"""
+# What a broken plugin's module holds, and the cause retarget-plugins shows for it.
+BROKEN_MODULES = {
+    "import raises": ("1/0", "ZeroDivisionError: division by zero"),
+    "hook raises": (
+        _REGISTER.format(
+            decorator="",
+            hook="retarget_framework_register",
+            body='raise RuntimeError("no licence server")',
+        ),
+        "RuntimeError: no licence server",
+    ),
+    "hook returns a dict": (
+        _REGISTER.format(
+            decorator="",
+            hook="retarget_framework_register",
+            body='return {"robot": BrokenRobotConfig}',
+        ),
+        "PluginError: retarget_framework_register must return a list of ConfigEntry, got dict",
+    ),
+    "misspelt hook": (
+        _REGISTER.format(decorator="", hook="retarget_framework_regster", body="return []"),
+        "PluginError: implements a hook that does not exist",
+    ),
+    "frozen config": (
+        _REGISTER.format(
+            decorator="(frozen=True)",
+            hook="retarget_framework_register",
+            body='return [ConfigEntry("robot", "broken_robot", BrokenRobotConfig, "")]',
+        ),
+        "PluginError: config entry robot/broken_robot: BrokenRobotConfig is frozen",
+    ),
+}
+
+
+def _broken_distribution(root: Path, module_source: str = "1/0") -> Path:
+    """A distribution named BROKEN_DIST under ``root`` whose entry point's module holds
+    ``module_source``; returns ``root`` (the directory to put on ``sys.path``)."""
+    info = root / f"{BROKEN_MODULE}-0.1.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {BROKEN_DIST}\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(
+        f"[{hookspecs.PROJECT}]\n{BROKEN_ENTRY_POINT} = {BROKEN_MODULE}\n"
+    )
+    (root / f"{BROKEN_MODULE}.py").write_text(textwrap.dedent(module_source))
+    return root
+
+
+@pytest.fixture
+def fresh_plugins() -> Iterator[None]:
+    """Plugins loaded anew in this test, and again for the tests after it."""
+
+    def clear() -> None:
+        manager_module._plugins.cache_clear()
+        registered_entries.cache_clear()
+        sys.modules.pop(BROKEN_MODULE, None)
+        importlib.invalidate_caches()
+
+    clear()
+    yield
+    clear()
+
+
+@pytest.mark.parametrize("case", list(BROKEN_MODULES))
+def test_a_broken_plugin_is_set_aside_and_the_others_load(
+    case: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fresh_plugins: None
+) -> None:
+    source, cause = BROKEN_MODULES[case]
+    monkeypatch.syspath_prepend(str(_broken_distribution(tmp_path, source)))
+    (broken,) = broken_plugins()
+    assert (broken.distribution, broken.entry_point, broken.target) == (
+        BROKEN_DIST,
+        BROKEN_ENTRY_POINT,
+        BROKEN_MODULE,
+    )
+    assert broken.cause.startswith(cause), broken.cause
+    assert "\n" not in broken.cause
+    assert not plugin_manager().has_plugin(BROKEN_ENTRY_POINT)
+    assert {"haier_s01", "pinocchio", "placo"} <= set(options("robot") + options("solver"))
+    assert "broken_robot" not in options("robot")
+
+
+def _with_broken_plugin(tmp_path: Path) -> dict[str, str]:
+    """The environment of a command line that finds the broken distribution installed."""
+    root = str(_broken_distribution(tmp_path / "site"))
+    path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
+    return {**os.environ, "PYTHONPATH": path}
+
+
+def _run(args: list[str], env: dict[str, str]) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(args, capture_output=True, text=True, env=env, timeout=600)
+
+
+CAUSE_LINE = (
+    f"plugin {BROKEN_ENTRY_POINT!r} ({BROKEN_MODULE}) of distribution {BROKEN_DIST!r} "
+    "failed to load: ZeroDivisionError: division by zero"
+)
+
+
+def test_retarget_plugins_lists_a_broken_plugin_and_check_fails(tmp_path: Path) -> None:
+    """Before: both exited 2 with 'loading a 'retarget_framework' entry point failed:
+    division by zero', naming neither the plugin nor its distribution."""
+    env = _with_broken_plugin(tmp_path)
+    listing = _run(PLUGINS, env)
+    assert listing.returncode == 0, listing.stderr
+    lines = listing.stdout.splitlines()
+    assert any(line.split()[:3] == ["robot", "haier_s01", "retarget-framework"] for line in lines)
+    start = lines.index("broken (failed to load; runs go on without them: fix or uninstall each):")
+    assert lines[start + 1].split() == ["distribution", "entry", "point", "target", "cause"]
+    row = [BROKEN_DIST, BROKEN_ENTRY_POINT, BROKEN_MODULE, "ZeroDivisionError: division by zero"]
+    assert lines[start + 2].split(maxsplit=3) == row
+    check = _run([*PLUGINS, "check", "haier_s01", "--solver", "batched", "--frames", "2"], env)
+    assert check.returncode == 1, check.stdout + check.stderr
+    assert f"FAIL  plugins: {CAUSE_LINE}; fix or uninstall {BROKEN_DIST!r}" in check.stdout
+
+
+def test_a_run_goes_on_beside_a_broken_plugin_and_one_that_selects_it_fails(
+    tmp_path: Path,
+) -> None:
+    """The issue's acceptance: with a deliberately broken plugin installed,
+    ``retarget +robot=haier_s01 +solver=placo`` completes (with one warning line); asking
+    for an option the broken plugin may provide fails with the usual list of valid ones
+    and names it."""
+    env = _with_broken_plugin(tmp_path)
+    out = tmp_path / "run"
+    run = _run(
+        [*RETARGET, "+robot=haier_s01", "+solver=placo", *FAST_RUN, f"output.dir={out}"], env
+    )
+    assert run.returncode == 0, run.stderr
+    assert (out / "good" / "trajectory.npz").is_file()
+    (warning,) = [line for line in run.stderr.splitlines() if line.strip()]
+    assert warning.startswith(f"warning: {CAUSE_LINE}; running without it"), warning
+    selected = _run([*RETARGET, f"+robot={BROKEN_ENTRY_POINT}", "+solver=placo"], env)
+    assert selected.returncode == 2
+    assert f"unknown robot {BROKEN_ENTRY_POINT!r}; installed robots: " in selected.stderr
+    assert "'haier_s01'" in selected.stderr and CAUSE_LINE in selected.stderr
+    assert "warning:" not in selected.stderr  # named once, in the error

@@ -3,6 +3,9 @@
 from retarget_framework.plugins.entry import GROUPS, ConfigEntry
 from retarget_framework.plugins.hookspecs import hookimpl
 from retarget_framework.plugins.manager import (
+    BrokenPlugin,
+    broken_note,
+    broken_plugins,
     options,
     plugin_manager,
     register_configs,
@@ -11,7 +14,10 @@ from retarget_framework.plugins.manager import (
 
 __all__ = [
     "GROUPS",
+    "BrokenPlugin",
     "ConfigEntry",
+    "broken_note",
+    "broken_plugins",
     "hookimpl",
     "options",
     "plugin_manager",

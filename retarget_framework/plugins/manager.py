@@ -2,16 +2,28 @@
 
 Built-in stages are ordinary plugins registered through this project's own entry points.
 Nothing is loaded at import time; :func:`plugin_manager` builds the manager on first use.
+
+Each installed entry point is loaded, validated and asked for its config entries on its
+own. One that fails (its module raises at import, it implements a hook that does not
+exist, its registration hook raises or returns something else than config entries) is
+set aside as a :class:`BrokenPlugin`, named with its distribution, and everything else
+loads: one broken third-party package must not stop every run. pluggy's own
+``load_setuptools_entrypoints`` stops at the first failure with the bare exception
+(``division by zero``), which names neither the plugin nor its package; this loader does
+what it does (every distribution's entry points in the group, first of a name wins) with
+each step isolated.
 """
 
 from __future__ import annotations
 
 import functools
+import importlib.metadata
 from dataclasses import dataclass
+from typing import Any
 
 import pluggy
 
-from retarget_framework.errors import PluginError
+from retarget_framework.errors import PluginError, choices
 from retarget_framework.plugins import hookspecs
 from retarget_framework.plugins.entry import ConfigEntry
 
@@ -25,62 +37,140 @@ class RegisteredEntry:
     distribution: str
 
 
+@dataclass(frozen=True)
+class BrokenPlugin:
+    """An installed entry point that failed to load or register; runs go on without it.
+
+    Attributes:
+        distribution: the package that declares it (what to fix or uninstall).
+        entry_point: its name in the ``retarget_framework`` group.
+        target: what it points at (``module`` or ``module:attribute``).
+        cause: one line: the exception's type and message.
+    """
+
+    distribution: str
+    entry_point: str
+    target: str
+    cause: str
+
+    def describe(self) -> str:
+        return (
+            f"plugin {self.entry_point!r} ({self.target}) of distribution "
+            f"{self.distribution!r} failed to load: {self.cause}"
+        )
+
+
+@dataclass(frozen=True)
+class _Plugins:
+    manager: pluggy.PluginManager
+    entries: tuple[RegisteredEntry, ...]  # of the plugins that loaded, in loading order
+    broken: tuple[BrokenPlugin, ...]
+
+
+def _one_line(exc: BaseException) -> str:
+    """``Type: message`` on one line (the first line of a long message)."""
+    message = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {message[0]}" if message else type(exc).__name__
+
+
 @functools.cache
-def plugin_manager() -> pluggy.PluginManager:
-    """Build the manager, load every installed entry point and validate implementations."""
+def _plugins() -> _Plugins:
+    """Load every entry point of the group, each on its own (see the module docstring)."""
     pm = pluggy.PluginManager(hookspecs.PROJECT)
     pm.add_hookspecs(hookspecs)
-    try:
-        pm.load_setuptools_entrypoints(hookspecs.PROJECT)
-    except Exception as exc:  # a broken third-party package must not hide which one it was
-        raise PluginError(f"loading a '{hookspecs.PROJECT}' entry point failed: {exc}") from exc
+    entries: list[RegisteredEntry] = []
+    broken: list[BrokenPlugin] = []
+    for dist in list(importlib.metadata.distributions()):
+        distribution = dist.metadata["Name"] or "(unknown)"
+        for ep in dist.entry_points:
+            if ep.group != hookspecs.PROJECT or pm.has_plugin(ep.name):
+                continue
+            try:
+                entries.extend(_load(pm, ep, distribution))
+            except Exception as exc:  # whatever a third party's import or hook raises
+                if pm.has_plugin(ep.name):
+                    pm.unregister(name=ep.name)
+                broken.append(BrokenPlugin(distribution, ep.name, ep.value, _one_line(exc)))
+    return _Plugins(pm, tuple(entries), tuple(broken))
+
+
+def _load(
+    pm: pluggy.PluginManager, ep: importlib.metadata.EntryPoint, distribution: str
+) -> list[RegisteredEntry]:
+    """Import, register and validate one entry point; return its config entries."""
+    plugin = ep.load()
+    pm.register(plugin, name=ep.name)
     try:
         pm.check_pending()
     except pluggy.PluginValidationError as exc:
+        hooks = [n for n in dir(pm.hook) if n.startswith(hookspecs.PROJECT)]
         raise PluginError(
-            f"a plugin implements a hook that does not exist: {exc}. Valid hooks: "
-            + ", ".join(n for n in dir(pm.hook) if n.startswith(hookspecs.PROJECT))
+            f"implements a hook that does not exist ({exc}); valid hooks: {choices(hooks)}"
         ) from exc
-    return pm
+    found: list[RegisteredEntry] = []
+    for impl in pm.hook.retarget_framework_register.get_hookimpls():
+        if impl.plugin is plugin:
+            found.extend(RegisteredEntry(e, ep.name, distribution) for e in _entries_of(impl))
+    return found
 
 
-def _distributions(pm: pluggy.PluginManager) -> dict[int, str]:
-    return {id(plugin): dist.project_name for plugin, dist in pm.list_plugin_distinfo()}
+def _entries_of(impl: Any) -> list[ConfigEntry]:
+    """The config entries one registration hook returns, checked."""
+    entries = impl.function()
+    if not isinstance(entries, list | tuple):
+        raise PluginError(
+            "retarget_framework_register must return a list of ConfigEntry, got "
+            f"{type(entries).__name__}"
+        )
+    for entry in entries:
+        if not isinstance(entry, ConfigEntry):
+            raise PluginError(f"registered {entry!r}; expected ConfigEntry")
+    return list(entries)
+
+
+def plugin_manager() -> pluggy.PluginManager:
+    """The manager, with every installed plugin that loaded and validated registered."""
+    return _plugins().manager
+
+
+def broken_plugins() -> tuple[BrokenPlugin, ...]:
+    """The installed entry points that failed to load or register, with their causes."""
+    return _plugins().broken
 
 
 @functools.cache
 def registered_entries() -> tuple[RegisteredEntry, ...]:
-    """Every entry of every installed plugin; duplicates (same group and name) are an error."""
-    pm = plugin_manager()
-    dists = _distributions(pm)
+    """Every entry of every plugin that loaded; duplicates (same group and name) are an
+    error: which of the two a run selected would depend on the order of ``sys.path``."""
     seen: dict[tuple[str, str], RegisteredEntry] = {}
-    for impl in pm.hook.retarget_framework_register.get_hookimpls():
-        plugin_name = impl.plugin_name
-        entries = impl.function()
-        if not isinstance(entries, list | tuple):
+    for reg in _plugins().entries:
+        key = (reg.entry.group, reg.entry.name)
+        if key in seen:
             raise PluginError(
-                f"plugin {plugin_name!r}: retarget_framework_register must return a list of "
-                f"ConfigEntry, got {type(entries).__name__}"
+                f"{reg.entry.group}/{reg.entry.name} is registered by both "
+                f"{seen[key].plugin!r} ({seen[key].distribution}) and {reg.plugin!r} "
+                f"({reg.distribution}); uninstall one of them"
             )
-        for entry in entries:
-            if not isinstance(entry, ConfigEntry):
-                raise PluginError(
-                    f"plugin {plugin_name!r} registered {entry!r}; expected ConfigEntry"
-                )
-            reg = RegisteredEntry(entry, plugin_name, dists.get(id(impl.plugin), "(unknown)"))
-            key = (entry.group, entry.name)
-            if key in seen:
-                raise PluginError(
-                    f"{entry.group}/{entry.name} is registered by both {seen[key].plugin!r} "
-                    f"and {plugin_name!r}; uninstall one of them"
-                )
-            seen[key] = reg
+        seen[key] = reg
     return tuple(sorted(seen.values(), key=lambda r: (r.entry.group, r.entry.name)))
 
 
 def options(group: str) -> list[str]:
     """Names registered in one config group."""
     return [r.entry.name for r in registered_entries() if r.entry.group == group]
+
+
+def broken_note() -> str:
+    """For a message about an option that is not installed: the plugins that failed to
+    load, which may be the ones providing it ("" when every plugin loaded)."""
+    broken = broken_plugins()
+    if not broken:
+        return ""
+    return (
+        f"{len(broken)} installed plugin(s) failed to load, and their options are missing: "
+        + "; ".join(b.describe() for b in broken)
+        + " (fix or uninstall it; 'retarget-plugins' lists it)"
+    )
 
 
 @functools.cache
