@@ -255,11 +255,20 @@ def hydra_record(cfg: Any) -> dict[str, str]:
     }
 
 
+def _log_to_files(level: int, message: str) -> None:
+    """``message`` into the run's log files (Hydra's ``cli.log``) only: the console shows an
+    error once, as the ``error: ...`` line (it was printed twice, as a log line too)."""
+    record = log.makeRecord(log.name, level, __file__, 0, "%s", (message,), None)
+    for handler in logging.getLogger().handlers:
+        if isinstance(handler, logging.FileHandler):
+            handler.handle(record)
+
+
 def _task(cfg: Any) -> None:
     try:
         summary = run_config(cfg, hydra_record(cfg))
     except RetargetError as exc:
-        log.error("%s", exc)
+        _log_to_files(logging.ERROR, str(exc))
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(1)
     for name, metrics in summary["sequences"].items():

@@ -61,6 +61,17 @@ def test_an_appended_typo_fails_before_anything_runs(tmp_path: Path, typo: str, 
     assert not any(tmp_path.iterdir())
 
 
+def test_an_input_error_is_printed_once_and_logged(tmp_path: Path) -> None:
+    """The console shows one `error:` line (it showed a log line with the same text too);
+    the run's cli.log keeps the error."""
+    out = _run(*RETARGET, "+robot=haier_s01", "+solver=batched", "observer=video",
+               "observer.path=/dev/zero", f"hydra.run.dir={tmp_path / 'run'}")  # fmt: skip
+    assert out.returncode == 1
+    console = out.stdout + out.stderr
+    assert console.count("is a character device") == 1 and "error: observer.path=" in out.stderr
+    assert "is a character device" in (tmp_path / "run" / "cli.log").read_text()
+
+
 def test_plugins_listing() -> None:
     out = _run(*PLUGINS)
     assert out.returncode == 0
