@@ -18,6 +18,7 @@ import functools
 import hashlib
 import io
 import json
+import logging
 import math
 import os
 import re
@@ -31,6 +32,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from retarget_framework.errors import RetargetError
+
+log = logging.getLogger(__name__)
 
 INCOMPLETE_MARKER = "INCOMPLETE"  # present in a run directory until every sequence is written
 TEMP_SUFFIX = ".tmp"  # temporary files are ``.<name>.<random>.tmp`` beside the destination
@@ -367,3 +370,54 @@ def safe_child(parent: str | os.PathLike[str], name: str) -> Path:
     if child.parent != base:
         raise OutputError(f"sequence name {name!r} would write outside {base}")
     return child
+
+
+def user_cache_dir(name: str, env: str | None = None, *, create: bool = True) -> Path:
+    """A writable cache directory for ``name`` (created), the one place every stage and
+    plugin gets its cache from: ``$<env>`` when that variable is set, else
+    ``$XDG_CACHE_HOME/<name>``, else ``~/.cache/<name>``.
+
+    A location that cannot be created or written (a read-only or missing home, a path under
+    a file) degrades to ``<tmp>/retarget-<uid>/<name>`` with one warning naming it and the
+    variable that chooses another place; a cache is an optimisation, not a reason to fail.
+
+    ``create=False`` returns the preferred location as is, creating nothing (for a stage
+    that may not use its cache).
+
+    Raises:
+        OutputError: the temporary fallback cannot be created either (both paths named).
+    """
+    if env and os.environ.get(env):
+        preferred = Path(os.environ[env]).expanduser()
+    else:
+        base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+        preferred = Path(base).expanduser() / name
+    if not create:
+        return preferred
+    try:
+        return _writable_dir(preferred)
+    except OSError as exc:
+        fallback = Path(tempfile.gettempdir()) / f"retarget-{os.getuid()}" / name
+        try:
+            path = _writable_dir(fallback)
+        except OSError as exc2:
+            raise OutputError(
+                f"no writable cache directory for {name}: {preferred} ({exc.strerror or exc}) "
+                f"and {fallback} ({exc2.strerror or exc2}); set "
+                f"{env or 'XDG_CACHE_HOME'} to a writable directory"
+            ) from exc2
+        log.warning(
+            "cache directory %s is not writable (%s); using %s (set %s to choose one)",
+            preferred,
+            exc.strerror or exc,
+            path,
+            env or "XDG_CACHE_HOME",
+        )
+        return path
+
+
+def _writable_dir(path: Path) -> Path:
+    path.mkdir(parents=True, exist_ok=True)
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise PermissionError(errno.EACCES, "not writable", str(path))
+    return path

@@ -331,3 +331,38 @@ def test_every_json_the_product_writes_goes_through_the_strict_helper() -> None:
             ):
                 calls.append(relative)
     assert sorted(set(calls)) == sorted(JSON_DUMPS_ALLOWED), calls
+
+
+def test_user_cache_dir_prefers_the_variable_then_xdg(tmp_path: Path, monkeypatch) -> None:
+    from retarget_framework.io import user_cache_dir
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert user_cache_dir("thing") == tmp_path / "xdg" / "thing"
+    assert (tmp_path / "xdg" / "thing").is_dir()
+    monkeypatch.setenv("RETARGET_TEST_CACHE", str(tmp_path / "mine"))
+    assert user_cache_dir("thing", env="RETARGET_TEST_CACHE") == tmp_path / "mine"
+    # create=False names the place and creates nothing.
+    assert user_cache_dir("other", create=False) == tmp_path / "xdg" / "other"
+    assert not (tmp_path / "xdg" / "other").exists()
+
+
+def test_an_unwritable_cache_home_degrades_to_a_temporary_directory(
+    tmp_path: Path, monkeypatch, caplog
+) -> None:
+    """A home that cannot hold a cache (here a path under a file: root ignores permission
+    bits) gave chained tracebacks in the G1 plugin; now a warning and a temporary cache."""
+    import tempfile
+
+    from retarget_framework.io import user_cache_dir
+
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocker / "cache"))
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+    with caplog.at_level("WARNING"):
+        path = user_cache_dir("thing")
+    assert path == tmp_path / "tmp" / f"retarget-{os.getuid()}" / "thing" and path.is_dir()
+    assert "is not writable" in caplog.text and "XDG_CACHE_HOME" in caplog.text
+    monkeypatch.setattr(tempfile, "tempdir", str(blocker / "tmp"))
+    with pytest.raises(OutputError, match="no writable cache directory for thing"):
+        user_cache_dir("thing")

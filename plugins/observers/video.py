@@ -42,7 +42,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -52,7 +51,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from retarget_framework.errors import ConfigError, InputError, PluginError
-from retarget_framework.io import atomic_save_npz
+from retarget_framework.io import atomic_save_npz, user_cache_dir
 from retarget_framework.plugins import ConfigEntry
 from retarget_framework.progress import progress
 from retarget_framework.safe_load import not_a_file
@@ -108,9 +107,10 @@ BODY_WRIST = (BODY_KEYPOINTS.index("left_wrist"), BODY_KEYPOINTS.index("right_wr
 VIDEO_SUFFIXES = (".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".gif")
 
 
-def _default_cache_dir() -> Path:
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "retarget_framework" / "perception"
+def _default_cache_dir(create: bool = True) -> Path:
+    """``$XDG_CACHE_HOME/retarget_framework/perception`` (or a temporary fallback, with a
+    warning, where it cannot be written: :func:`~retarget_framework.io.user_cache_dir`)."""
+    return user_cache_dir(str(Path("retarget_framework") / "perception"), create=create)
 
 
 @dataclass
@@ -466,7 +466,10 @@ class VideoObserver(Observer):
         }
         self.require_body = bool(require_body)
         self.cache = bool(cache)
-        self.cache_dir = Path(cache_dir).expanduser() if cache_dir else _default_cache_dir()
+        # The default location is created (or replaced by a fallback) only if it is used.
+        self.cache_dir = (
+            Path(cache_dir).expanduser() if cache_dir else _default_cache_dir(create=self.cache)
+        )
         # Validate the input before the run writes anything: a cached result proves the
         # file decoded completely once; otherwise every frame is decoded now.
         if not self.path.is_file():

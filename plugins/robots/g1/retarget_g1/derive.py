@@ -18,7 +18,6 @@ so a new ``example-robot-data`` or a change here never reuses a stale file.
 from __future__ import annotations
 
 import hashlib
-import os
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from importlib import metadata
@@ -27,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from retarget_framework.errors import RobotDescriptionError
-from retarget_framework.io import atomic_write_text
+from retarget_framework.io import atomic_write_text, user_cache_dir
 from retarget_framework.types import SIDES, FloatArray
 
 DISTRIBUTION = "example-robot-data"
@@ -266,11 +265,10 @@ def derived_urdf_text(source: Path, package_root: Path) -> str:
 
 
 def cache_dir() -> Path:
-    """``$RETARGET_G1_CACHE``, else ``$XDG_CACHE_HOME/retarget_g1``, else ``~/.cache/...``."""
-    if os.environ.get(CACHE_ENV):
-        return Path(os.environ[CACHE_ENV])
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "retarget_g1"
+    """``$RETARGET_G1_CACHE``, else ``$XDG_CACHE_HOME/retarget_g1``, else ``~/.cache/...``;
+    a temporary directory (with a warning) when none of these can be written
+    (:func:`retarget_framework.io.user_cache_dir`)."""
+    return user_cache_dir("retarget_g1", env=CACHE_ENV)
 
 
 def derived_urdf() -> Path:

@@ -163,6 +163,21 @@ def test_derived_urdf_is_cached_per_source_and_version(tmp_path, monkeypatch):
             assert f'<link name="{derive.frame_name(side, role)}"' in text
 
 
+def test_an_unwritable_home_gives_a_temporary_cache(tmp_path, monkeypatch):
+    """With HOME not writable (here under a file) and no cache variable, the derived URDF
+    goes to a temporary directory with one warning (it raised three chained tracebacks)."""
+    import tempfile
+
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    monkeypatch.delenv(derive.CACHE_ENV, raising=False)
+    monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
+    monkeypatch.setenv("HOME", str(blocker / "home"))
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path / "tmp"))
+    path = derive.derived_urdf()
+    assert path.is_relative_to(tmp_path / "tmp") and path.is_file()
+
+
 @pytest.mark.slow
 def test_g1_passes_every_check():
     report = check_robot(retarget_g1.G1(), fk_samples=8, round_trip_frames=8)
