@@ -31,6 +31,28 @@ def _selected(argv: list[str], group: str) -> list[str] | None:
     return None
 
 
+# Hydra's flags whose next word is their value, not an override.
+HYDRA_FLAGS_WITH_VALUE = (
+    "--config-dir", "-cd", "--config-path", "-cp", "--config-name", "-cn", "--cfg", "-c",
+    "--package", "-p", "--info", "-i", "--experimental-rerun",
+)  # fmt: skip
+
+
+def check_bare_words(argv: list[str]) -> None:
+    """A word without ``=`` among the overrides is usually the rest of a path with spaces
+    that the shell split (Hydra said "mismatched input ... expecting ID" and nothing about
+    quoting); name it and show the quoting."""
+    for i, arg in enumerate(argv):
+        if arg.startswith("-") or "=" in arg or (i > 0 and argv[i - 1] in HYDRA_FLAGS_WITH_VALUE):
+            continue
+        before = argv[i - 1] if i > 0 and "=" in argv[i - 1] else None
+        example = f'"{before} {arg}"' if before else '"observer.path=my clip.mp4"'
+        raise ConfigError(
+            f"{arg!r} is not an override (key=value): a value with spaces must be one shell "
+            f"word, e.g. {example}"
+        )
+
+
 def check_arguments(argv: list[str]) -> None:
     """Fail early, listing what is installed, when robot/solver are missing or unknown
     (and which installed plugins failed to load: the option may be theirs)."""
@@ -308,6 +330,7 @@ def main() -> None:
 
     try:
         register_configs()
+        check_bare_words(sys.argv[1:])
         check_arguments(sys.argv[1:])
         check_appended(sys.argv[1:])
         warn_broken_plugins()  # after the checks: an unknown option's error names them

@@ -72,6 +72,16 @@ def test_an_input_error_is_printed_once_and_logged(tmp_path: Path) -> None:
     assert "is a character device" in (tmp_path / "run" / "cli.log").read_text()
 
 
+def test_a_path_split_by_the_shell_is_named_with_the_quoting(tmp_path: Path) -> None:
+    """An unquoted path with a space becomes two words; Hydra said "mismatched input ...
+    expecting ID". Quoted as one word, the same path runs (Hydra takes inner spaces)."""
+    out = _run(*RETARGET, "+robot=haier_s01", "+solver=batched", "observer=pose_file",
+               f"observer.path={tmp_path}/my", "clip.pose")  # fmt: skip
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert "'clip.pose' is not an override (key=value)" in out.stderr
+    assert f'"observer.path={tmp_path}/my clip.pose"' in out.stderr
+
+
 def test_plugins_listing() -> None:
     out = _run(*PLUGINS)
     assert out.returncode == 0
