@@ -32,6 +32,86 @@ def _selected(argv: list[str], group: str) -> list[str] | None:
 
 
 # Hydra's flags whose next word is their value, not an override.
+HELP_EXAMPLES = (
+    ("the main job, on the built-in demo", "retarget +robot=haier_s01 +solver=placo"),
+    ("a video", "retarget +robot=haier_s01 +solver=batched observer=video observer.path=clip.mp4"),
+    (
+        "keypoint files (.pose)",
+        "retarget +robot=haier_s01 +solver=batched observer=pose_file observer.path=DIR",
+    ),
+    ("an option", "retarget +robot=haier_s01 +solver=placo solver.candidates=4 filter=none"),
+    (
+        "a paper ablation, then its tables",
+        "retarget -m +robot=haier_s01 +solver=placo +experiment=ablation_palm "
+        "hydra/launcher=joblib hydra.sweep.dir=sweeps/palm && retarget-report sweeps/palm",
+    ),
+    ("a path with spaces", '"observer.path=my clip.mp4" (one shell word)'),
+)
+
+
+def _experiments() -> list[str]:
+    """The experiment presets (``conf/experiment/*.yaml``)."""
+    from importlib.resources import files
+
+    try:
+        folder = files("retarget_conf").joinpath("experiment")
+        return sorted(p.name[: -len(".yaml")] for p in folder.iterdir() if p.name.endswith(".yaml"))
+    except (OSError, ModuleNotFoundError):
+        return []
+
+
+def product_help() -> str:
+    """``retarget --help``: the product's groups with their installed options (the default
+    marked), how options are set, and examples. Hydra's generic page listed its internal
+    ``base_*`` schema entries and "cli is powered by Hydra"; it stays at ``--hydra-help``."""
+    from omegaconf import OmegaConf
+
+    from retarget_framework.plugins import GROUPS, options
+
+    defaults: dict[str, set[str]] = {}  # group -> its options in the primary defaults list
+    try:
+        from importlib.resources import files
+
+        primary = OmegaConf.to_container(
+            OmegaConf.create(files("retarget_conf").joinpath("config.yaml").read_text())
+        )
+        entries = primary.get("defaults", []) if isinstance(primary, dict) else []
+        for entry in entries:
+            if isinstance(entry, dict):
+                for key, value in entry.items():
+                    defaults.setdefault(str(key).split("@")[0], set()).add(str(value))
+    except (OSError, ValueError, ModuleNotFoundError):
+        defaults = {}
+    width = max(len(g) for g in GROUPS)
+    lines = [
+        "retarget: a monocular video of a person -> joint commands for a dual-arm robot",
+        "",
+        "usage: retarget +robot=<robot> +solver=<solver> [group=option ...] [key=value ...]",
+        "       retarget -m ... (a sweep: comma-separated values)  |  retarget-plugins  |  "
+        "retarget-report <sweep dir>",
+        "",
+        "groups and their installed options ([x] = the default; + appends robot and solver):",
+    ]
+    for group in GROUPS:
+        chosen = defaults.get(group, set())
+        names = [f"[{n}]" if n in chosen else n for n in options(group)]
+        required = " (required: +" + group + "=...)" if group in REQUIRED_GROUPS else ""
+        lines.append(f"  {group:<{width}}  {', '.join(names)}{required}")
+    lines.append(f"  {'experiment':<{width}}  {', '.join(_experiments())} (+experiment=...)")
+    lines += [
+        "",
+        "options: every field of a chosen group, as group.field=value (solver.candidates=4,",
+        "  reconstruction.weights.temporal=0.5); `--cfg job` prints the composed configuration",
+        "  with every field and its value; the README documents each group.",
+        "",
+        "examples:",
+        *(f"  {what}:\n    {command}" for what, command in HELP_EXAMPLES),
+        "",
+        "Hydra's own flags and help: retarget --hydra-help",
+    ]
+    return "\n".join(lines)
+
+
 HYDRA_FLAGS_WITH_VALUE = (
     "--config-dir", "-cd", "--config-path", "-cp", "--config-name", "-cn", "--cfg", "-c",
     "--package", "-p", "--info", "-i", "--experimental-rerun",
@@ -328,6 +408,10 @@ def main() -> None:
 
     from retarget_framework.plugins import register_configs
 
+    if any(a in ("--help", "-h") for a in sys.argv[1:]):
+        register_configs()
+        print(product_help())
+        return
     try:
         register_configs()
         check_bare_words(sys.argv[1:])

@@ -82,6 +82,20 @@ def test_a_path_split_by_the_shell_is_named_with_the_quoting(tmp_path: Path) -> 
     assert f'"observer.path={tmp_path}/my clip.pose"' in out.stderr
 
 
+def test_help_is_the_products_page() -> None:
+    """Hydra's generic page ("powered by Hydra", internal base_* entries) is replaced by the
+    product's: groups with their installed options and defaults, how to set options,
+    examples; Hydra's own stays at --hydra-help."""
+    out = _run(*RETARGET, "--help")
+    assert out.returncode == 0, out.stderr
+    page = out.stdout
+    assert "groups and their installed options" in page and "base_" not in page
+    assert "powered by Hydra" not in page and "--hydra-help" in page
+    assert "[unified]" in page and "haier_s01" in page and "ablation_palm" in page
+    assert "retarget +robot=haier_s01 +solver=placo" in page
+    assert _run(*RETARGET, "--hydra-help").returncode == 0
+
+
 def test_plugins_listing() -> None:
     out = _run(*PLUGINS)
     assert out.returncode == 0
