@@ -366,7 +366,20 @@ def _log_to_files(level: int, message: str) -> None:
             handler.handle(record)
 
 
+# Libraries whose INFO lines reach the console in every run (OpenGL's "No
+# OpenGL_accelerate module loaded", matplotlib's font cache, MediaPipe's absl).
+QUIET_LIBRARIES = ("OpenGL", "matplotlib", "absl", "PIL", "numba", "h5py", "urllib3", "jax")
+
+
+def quiet_libraries(verbose: bool) -> None:
+    """Third-party loggers at WARNING unless ``verbose`` (``verbose=true`` on the command
+    line brings their INFO lines back)."""
+    for name in QUIET_LIBRARIES:
+        logging.getLogger(name).setLevel(logging.NOTSET if verbose else logging.WARNING)
+
+
 def _task(cfg: Any) -> None:
+    quiet_libraries(bool(cfg.get("verbose", False)))
     try:
         summary = run_config(cfg, hydra_record(cfg))
     except RetargetError as exc:

@@ -34,6 +34,9 @@ class RunConfig:
 
     seed: int = 0
     progress: bool = True
+    # Third-party libraries' log lines below WARNING (OpenGL, matplotlib, absl, ...) are
+    # silenced unless verbose; the product's own INFO lines stay.
+    verbose: bool = False
     output: OutputConfig = field(default_factory=OutputConfig)
     observer: Any = None
     reconstruction: Any = None

@@ -230,3 +230,23 @@ def test_gl_backend_defaults_to_software_rendering_without_a_display(
     monkeypatch.setenv("MUJOCO_GL", "glfw")
     default_gl_backend()
     assert os.environ["MUJOCO_GL"] == "glfw"  # the user's choice is kept
+
+
+def test_third_party_info_lines_are_quiet_unless_verbose() -> None:
+    """Every run printed OpenGL's "No OpenGL_accelerate module loaded" INFO line."""
+    import logging
+
+    from retarget_framework.cli import quiet_libraries
+
+    child = logging.getLogger("OpenGL.acceleratesupport")
+    root_level = logging.getLogger().level
+    logging.getLogger().setLevel(logging.INFO)
+    try:
+        quiet_libraries(verbose=False)
+        assert not child.isEnabledFor(logging.INFO) and child.isEnabledFor(logging.WARNING)
+        assert logging.getLogger("retarget").isEnabledFor(logging.INFO)
+        quiet_libraries(verbose=True)
+        assert child.isEnabledFor(logging.INFO)
+    finally:
+        logging.getLogger().setLevel(root_level)
+        quiet_libraries(verbose=False)
