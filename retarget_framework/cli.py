@@ -206,6 +206,8 @@ def check_appended(argv: list[str]) -> None:
         except (HydraException, OmegaConfBaseException):
             cfg = None
     for key in appended:
+        if "@" in key and key.split("@", 1)[0].split("/", 1)[0] in groups:
+            continue  # a group's option placed at another package: +observer@observer.sources.x
         head, _, rest = key.replace("/", ".").partition(".")
         sections = sorted(set(groups) | ({str(k) for k in cfg} if cfg is not None else set()))
         if not rest and head in groups:

@@ -250,3 +250,21 @@ def test_third_party_info_lines_are_quiet_unless_verbose() -> None:
     finally:
         logging.getLogger().setLevel(root_level)
         quiet_libraries(verbose=False)
+
+
+def test_valid_appends_pass_the_typo_check() -> None:
+    from retarget_framework.cli import check_appended
+    from retarget_framework.plugins import register_configs
+
+    register_configs()
+    check_appended(
+        [
+            "+robot=haier_s01",
+            "+solver=placo",
+            "+experiment=ablation_palm",
+            "+observer@observer.sources.body=sam3d_body",
+            "+solver.new_option=1",
+            "++anything=1",
+            "+hydra.job.env_set.X=1",
+        ]
+    )
