@@ -123,7 +123,9 @@ def check_bare_words(argv: list[str]) -> None:
     that the shell split (Hydra said "mismatched input ... expecting ID" and nothing about
     quoting); name it and show the quoting."""
     for i, arg in enumerate(argv):
-        if arg.startswith("-") or "=" in arg or (i > 0 and argv[i - 1] in HYDRA_FLAGS_WITH_VALUE):
+        if arg.startswith(("-", "~")) or "=" in arg:
+            continue  # flags, deletions (~sinks.plots) and overrides
+        if i > 0 and argv[i - 1] in HYDRA_FLAGS_WITH_VALUE:
             continue
         before = argv[i - 1] if i > 0 and "=" in argv[i - 1] else None
         example = f'"{before} {arg}"' if before else '"observer.path=my clip.mp4"'

@@ -5,16 +5,12 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-
-RETARGET = [sys.executable, "-c", "from retarget_framework.cli import main; main()"]
-PLUGINS = [sys.executable, "-c", "from retarget_framework.cli import plugins_main; plugins_main()"]
-REPORT = [sys.executable, "-c", "from retarget_framework.report import main; main()"]
+from cli_commands import PLUGINS, REPORT, RETARGET
 
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:
@@ -80,6 +76,9 @@ def test_a_path_split_by_the_shell_is_named_with_the_quoting(tmp_path: Path) -> 
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert "'clip.pose' is not an override (key=value)" in out.stderr
     assert f'"observer.path={tmp_path}/my clip.pose"' in out.stderr
+    from retarget_framework.cli import check_bare_words
+
+    check_bare_words(["~sinks.plots", "--cfg", "job", "-m", "filter=none"])  # not bare words
 
 
 def test_help_is_the_products_page() -> None:

@@ -28,27 +28,13 @@ from typing import Any
 
 import numpy as np
 import pytest
+from cli_commands import FAST, RETARGET
 
 from retarget_framework.engine import INCOMPLETE_MARKER, run
 from retarget_framework.errors import RetargetError
 from retarget_framework.stages import Sink
 from retarget_framework.types import IKResult
 
-FAST = [
-    "+robot=haier_s01",
-    "+solver=batched",
-    "solver.candidates=2",
-    "solver.library_size=256",
-    "solver.workers=1",
-    "reconstruction=framewise",
-    "repair=none",
-    "progress=false",
-    "~sinks.plots",
-    "~sinks.rerun",
-    "~sinks.video",
-    "~sinks.frame_errors",
-]
-RETARGET = [sys.executable, "-c", "from retarget_framework.cli import main; main()"]
 FIRST_RESULT_TIMEOUT_S = 240.0  # a loaded CI machine: start-up plus one demo sequence
 POLL_S = 0.05
 WORKERS_GONE_TIMEOUT_S = 5.0  # [s] after the parent has ended

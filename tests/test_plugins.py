@@ -23,6 +23,7 @@ from pathlib import Path
 
 import pluggy
 import pytest
+from cli_commands import PLUGINS, QUICK_STAGES, RETARGET
 
 from retarget_framework.errors import PluginError
 from retarget_framework.plugins import (
@@ -168,20 +169,7 @@ def test_out_of_tree_plugin_is_installed_and_selected(tmp_path: Path) -> None:
 BROKEN_DIST = "retarget-broken-plugin"
 BROKEN_ENTRY_POINT = "broken_robot"
 BROKEN_MODULE = "retarget_broken_plugin"
-PLUGINS = [sys.executable, "-c", "from retarget_framework.cli import plugins_main; plugins_main()"]
-RETARGET = [sys.executable, "-c", "from retarget_framework.cli import main; main()"]
-FAST_RUN = [
-    "observer.sequence=good",
-    "solver.candidates=2",
-    "solver.library_size=256",
-    "reconstruction=framewise",
-    "repair=none",
-    "progress=false",
-    "~sinks.plots",
-    "~sinks.rerun",
-    "~sinks.video",
-    "~sinks.frame_errors",
-]
+FAST_RUN = ["observer.sequence=good", *QUICK_STAGES]
 _REGISTER = """
 from dataclasses import dataclass
 from retarget_framework.plugins import ConfigEntry, hookimpl

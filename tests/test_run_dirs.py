@@ -13,32 +13,17 @@ from __future__ import annotations
 
 import json
 import subprocess
-import sys
 from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 import pytest
+from cli_commands import FAST, RETARGET
 
 from retarget_framework.engine import INCOMPLETE_MARKER, run
 from retarget_framework.errors import InputError
 
-FAST = [
-    "+robot=haier_s01",
-    "+solver=batched",
-    "solver.candidates=2",
-    "solver.library_size=256",
-    "solver.workers=1",
-    "reconstruction=framewise",
-    "repair=none",
-    "progress=false",
-    "~sinks.plots",
-    "~sinks.rerun",
-    "~sinks.video",
-    "~sinks.frame_errors",
-]
-RETARGET = [sys.executable, "-c", "from retarget_framework.cli import main; main()"]
 SEQUENCES = ("person", "work")  # one per process: each result says whose it is
 TIMEOUT_S = 600.0  # two runs sharing a loaded machine
 
