@@ -23,3 +23,12 @@ QUICK_STAGES = [
 ]
 # A whole quick run on the S01 in one process.
 FAST = ["+robot=haier_s01", "+solver=batched", "solver.workers=1", *QUICK_STAGES]
+
+
+def default_sigint() -> None:
+    """``preexec_fn`` of a child that must take SIGINT as Ctrl-C. A shell without job control
+    starts background commands (CI scripts run with ``&``) with SIGINT ignored, the child
+    inherits that, and Python installs no KeyboardInterrupt handler for an ignored signal."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

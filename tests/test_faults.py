@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from cli_commands import FAST, RETARGET
+from cli_commands import FAST, RETARGET, default_sigint
 
 from retarget_framework.engine import INCOMPLETE_MARKER, run
 from retarget_framework.errors import RetargetError
@@ -190,6 +190,7 @@ def _start(out: Path) -> subprocess.Popen[bytes]:
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         env=env,
+        preexec_fn=default_sigint,
     )
 
 
@@ -312,6 +313,7 @@ def _start_with_workers(out: Path, run_id: str, stderr: Any) -> subprocess.Popen
         stderr=stderr,
         env={**os.environ, "PYTHONUNBUFFERED": "1", RUN_ID_VARIABLE: run_id},
         start_new_session=True,
+        preexec_fn=default_sigint,
     )
 
 

@@ -141,6 +141,9 @@ def test_an_interrupted_solve_stops_its_workers_at_once() -> None:
     targets, robot = SimpleNamespace(frames=8), SimpleNamespace()
     main = threading.main_thread().ident
     assert main is not None and threading.current_thread().ident == main
+    # SIGINT as Ctrl-C even where this process was started with it ignored (a background
+    # job of a shell without job control, as CI scripts run).
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
     timer = threading.Timer(2.0, signal.pthread_kill, (main, signal.SIGINT))
     timer.start()
     start = time.monotonic()
@@ -151,6 +154,7 @@ def test_an_interrupted_solve_stops_its_workers_at_once() -> None:
     finally:
         timer.cancel()
         solver.close(at_once=True)
+        signal.signal(signal.SIGINT, before)
     assert elapsed < 2.0 + GONE_TIMEOUT_S, f"the interrupted solve took {elapsed:.1f} s"
     assert solver._pool is None
     assert not multiprocessing.active_children(), "a worker outlived the interrupted solve"
