@@ -18,6 +18,7 @@ its own signal policy.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import logging
 import os
@@ -71,11 +72,10 @@ def _end_by(prog: str, interrupt: KeyboardInterrupt) -> NoReturn:
     signum = signal_of(interrupt)
     notes = getattr(interrupt, "__notes__", [])
     line = f"{prog}: stopped by {signum.name}" + "".join(f"; {note}" for note in notes)
-    try:
+    # A terminal that went away with the interrupt has nobody left to tell.
+    with contextlib.suppress(OSError):
         print(line, file=sys.stderr, flush=True)
         sys.stdout.flush()
-    except OSError:
-        pass  # the terminal went away with the interrupt: nothing left to tell
     logging.shutdown()
     if sys.platform != "win32":
         signal.signal(signum, signal.SIG_DFL)
