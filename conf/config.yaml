@@ -11,6 +11,7 @@ defaults:
   - clearance: bilateral
   - filter: gaussian
   - resample: none
+  - limits: clamp
   - validator: mujoco_playback
   # The trajectory first (a later sink that fails cannot lose it); the plots, recording
   # and video before the report, which embeds and links them; metrics.json and report.md

@@ -306,6 +306,7 @@ def _instantiate_all(cfg: Any) -> tuple[Any, dict[str, Any]]:
         hands=build(cfg.hands, "hands"),
         filter=build(cfg.filter, "filter"),
         resample=build(cfg.resample, "resample"),
+        limits=build(cfg.limits, "limits") if cfg.get("limits") is not None else None,
         sinks=sinks,
         validators=validators,
         clearance=build(cfg.clearance, "clearance") if cfg.get("clearance") is not None else None,
@@ -401,6 +402,17 @@ def _task(cfg: Any) -> None:
             metrics["validation.joint_limit_violations"],
         )
     print(f"results written to {summary['output_dir']}")
+    unsafe = summary.get("unsafe") or {}
+    for name, problems in unsafe.items():
+        for problem in problems:
+            print(f"warning: sequence {name}: {problem}", file=sys.stderr)
+    if unsafe and summary.get("strict"):
+        print(
+            f"error: validator.strict=true and {len(unsafe)} sequence(s) are unsafe to send "
+            "to the robot as written (listed above)",
+            file=sys.stderr,
+        )
+        sys.exit(3)
 
 
 def default_gl_backend() -> None:

@@ -48,6 +48,7 @@ class RunConfig:
     clearance: Any = None
     filter: Any = None
     resample: Any = None
+    limits: Any = None
     validator: Any = None
     human: Any = None
     experiment: Any = None

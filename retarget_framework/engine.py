@@ -3,12 +3,14 @@
 It knows the stage ABCs only; every stage object comes from ``hydra.utils.instantiate``
 of the selected config entry. Per sequence, with per-stage timing:
 
-observe → reconstruct → repair → targets → ik → hands → clearance → filter → clearance
-(again: conditioning can pull a frame back toward its neighbours) → (metrics) → resample
-→ validate → sinks
+observe → reconstruct → repair → targets → ik → hands → clearance → filter → (limits →
+clearance, repeated until both hold: a clearance change can make a step too fast, the
+limits can pull a frame back toward its neighbours) → (metrics) → resample → (limits →
+clearance again: a faster playback can re-create a violation) → validate → sinks
 
 Retargeting metrics are taken on the conditioned trajectory before resampling (the
-paper's common output stage), so their frames align with the human motion.
+paper's common output stage), so their frames align with the human motion; a retimed
+trajectory (``limits=retime``) is measured on the path it follows.
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ from retarget_framework.metrics_temporal import (
     temporal_metrics,
     temporal_nan_reasons,
     validation_basic,
+    validation_limits,
 )
 from retarget_framework.robot import Robot, RobotKinematics
 from retarget_framework.stages import (
@@ -77,6 +80,7 @@ TIMED_STAGES = (
     "hands",
     "clearance",
     "filter",
+    "limits",
     "validate",
     "sinks",
 )
@@ -100,6 +104,7 @@ class Pipeline:
     sinks: dict[str, Sink]
     validators: list[Validator] = field(default_factory=list)
     clearance: ClearanceAdjuster | None = None
+    limits: Filter | None = None
 
     def describe(self) -> dict[str, str]:
         stages: dict[str, Any] = {
@@ -115,6 +120,8 @@ class Pipeline:
         }
         if self.clearance is not None:
             stages["clearance"] = self.clearance
+        if self.limits is not None:
+            stages["limits"] = self.limits
         for i, v in enumerate(self.validators):
             stages[f"validator[{i}]"] = v
         for name, sink in self.sinks.items():
@@ -157,6 +164,51 @@ def _trajectory(
         residual=residual,
         hand_states=hands.states,
     )
+
+
+# Rounds of limits → clearance before the run says which frames still violate one of them.
+CONDITIONING_ROUNDS = 8
+
+
+@dataclass(frozen=True)
+class _Conditioned:
+    adjusted: np.ndarray  # (T,) frames the clearance stage changed in any round
+    infeasible: np.ndarray | None  # (T,) frames still closer than the margin (None: unmeasured)
+    notes: tuple[str, ...]
+
+
+def _condition(
+    pipe: Pipeline, trajectory: RobotTrajectory, robot: RobotKinematics, clock: _Clock
+) -> tuple[RobotTrajectory, _Conditioned]:
+    """Velocity limits, then clearance under them, repeated until both hold (a clearance
+    change can make a step too fast; the limits can pull a frame back toward its
+    neighbours). Ends on the limits when the rounds run out: the velocity limits are the
+    hard guarantee, a remaining clearance violation is counted and reported."""
+    adjusted: np.ndarray = np.zeros(0, dtype=bool)
+    infeasible: np.ndarray | None = None
+    notes: tuple[str, ...] = ()
+    for _ in range(CONDITIONING_ROUNDS):
+        if pipe.limits is not None:
+            with clock.stage("limits"):
+                trajectory = pipe.limits.apply(trajectory, robot)
+        if pipe.clearance is None:
+            break
+        with clock.stage("clearance"):
+            result = pipe.clearance.adjust(trajectory, robot)
+        adjusted = result.adjusted | (
+            adjusted if adjusted.shape == result.adjusted.shape else False
+        )
+        notes = result.notes
+        if np.all(np.isfinite(result.min_distance_m)):
+            infeasible = result.infeasible
+        trajectory = result.trajectory
+        if not result.adjusted.any():
+            break
+    else:
+        if pipe.limits is not None:
+            with clock.stage("limits"):
+                trajectory = pipe.limits.apply(trajectory, robot)
+    return trajectory, _Conditioned(adjusted, infeasible, notes)
 
 
 def run_sequence(
@@ -207,23 +259,40 @@ def _run_sequence(
         hands = pipe.hands.adapt(motion, robot)
     raw = _trajectory(seq, robot, ik.q_arms, hands, motion.fps, ik.residual)
     clearance_notes: list[str] = []
-    adjusted = infeasible = None
+    adjusted_mask = np.zeros(raw.frames, dtype=bool)
     if pipe.clearance is not None:
         with clock.stage("clearance"):
             before = pipe.clearance.adjust(raw, robot)
         raw = before.trajectory
+        adjusted_mask |= before.adjusted
+        clearance_notes.extend(before.notes)
     with clock.stage("filter"):
-        conditioned = pipe.filter.apply(raw, robot)
-    if pipe.clearance is not None:
-        with clock.stage("clearance"):
-            after = pipe.clearance.adjust(conditioned, robot)
-        conditioned = after.trajectory
-        adjusted = int((before.adjusted | after.adjusted).sum())
-        if np.all(np.isfinite(after.min_distance_m)):
-            infeasible = int(after.infeasible.sum())
-        clearance_notes = [*before.notes, *(f"after filtering, {n}" for n in after.notes)]
+        filtered = pipe.filter.apply(raw, robot)
+    conditioned, first = _condition(pipe, filtered, robot, clock)
+    clearance_notes.extend(f"after filtering, {n}" for n in first.notes)
+    if conditioned.frames == raw.frames:
+        aligned = conditioned  # the metrics' frames are the human motion's
+        if pipe.clearance is not None:
+            adjusted_mask |= first.adjusted
+    else:
+        # A retimed trajectory has more frames than the motion: its fidelity is that of
+        # the path it follows, the filtered commands under clearance.
+        aligned = filtered
+        if pipe.clearance is not None:
+            with clock.stage("clearance"):
+                path = pipe.clearance.adjust(filtered, robot)
+            aligned = path.trajectory
+            adjusted_mask |= path.adjusted
+    adjusted = int(adjusted_mask.sum()) if pipe.clearance is not None else None
+    infeasible = int(first.infeasible.sum()) if first.infeasible is not None else None
+    last = first
     with clock.stage("filter"):
-        final = pipe.resample.apply(conditioned, robot)
+        resampled = pipe.resample.apply(conditioned, robot)
+    final = conditioned
+    if resampled is not conditioned:  # resampling can speed a motion up again
+        final, last = _condition(pipe, resampled, robot, clock)
+        clearance_notes.extend(f"after resampling, {n}" for n in last.notes)
+    conditioned = aligned
     metrics: dict[str, Any] = {"sequence": seq, "frames": observations.frames}
     nan_reasons: dict[str, str] = {}
     q_arms = conditioned.q[:, : robot.arm_dof]
@@ -264,9 +333,16 @@ def _run_sequence(
         nan_reasons.update(reasons)
     with clock.stage("validate"):
         metrics.update(validation_basic(final.q, robot.lower, robot.upper))
+        m, reasons = validation_limits(
+            final.q, final.t, robot.velocity_limit, robot.acceleration_limit
+        )
+        metrics.update(m)
+        nan_reasons.update(reasons)
         for validator in pipe.validators:
             metrics.update(validator.validate(final, robot))
+    metrics["limits.retimed_duration_s"] = float(final.t[-1] - final.t[0]) if final.frames else 0.0
     warnings = [*robot.notes, *motion.notes, *targets.notes, *hands.notes, *clearance_notes]
+    warnings.extend(_safety_warnings(metrics, last))
     unconverged = int((~ik.converged).sum())
     fallback = ik.fallback if ik.fallback is not None else np.zeros(ik.converged.shape, bool)
     metrics["ik.unconverged_frames"] = unconverged
@@ -324,6 +400,32 @@ def _run_sequence(
     return metrics
 
 
+def _safety_warnings(metrics: Mapping[str, Any], last: _Conditioned | None = None) -> list[str]:
+    """What makes the written commands unsafe to send as they are: said in the report and
+    at the end of the run (``validator.strict=true`` makes the run exit non-zero)."""
+    out = []
+    clear = metrics.get("validation.clearance_violations")
+    if isinstance(clear, int) and clear > 0:
+        where = (
+            f" (clearance stage: frames {frame_ranges(last.infeasible)})"
+            if last is not None and last.infeasible is not None and last.infeasible.any()
+            else ""
+        )
+        out.append(
+            f"UNSAFE: {clear} frame(s) of the written trajectory have the arms closer than "
+            f"the clearance margin{where}; validation.clearance_violations"
+        )
+    for key, what in (
+        ("validation.velocity_violations", "joint steps faster than the velocity limits"),
+        ("validation.acceleration_violations", "joint accelerations beyond the limits"),
+        ("validation.joint_limit_violations", "commands outside the joint limits"),
+    ):
+        value = metrics.get(key)
+        if isinstance(value, int) and value > 0:
+            out.append(f"UNSAFE: {value} {what} in the written trajectory; {key}")
+    return out
+
+
 def claim_output_dir(requested: Path) -> tuple[Path, bool]:
     """The directory this run's results go to, claimed for it alone, and whether the
     claim created it.
@@ -368,10 +470,11 @@ def run(
 ) -> dict[str, Any]:
     """Run every sequence of the observer; write ``summary.json``; return the summary.
 
-    The summary is ``{"sequences": {name: metrics}, "directories": {name: folder}}``:
-    the original names, and each sequence's folder in the run directory
-    (:func:`~retarget_framework.io.sequence_folders`: distinct even for names that
-    sanitise alike).
+    The summary is ``{"sequences": {name: metrics}, "directories": {name: folder},
+    "unsafe": {name: [what is unsafe]}, "strict": bool}``: the original names, each
+    sequence's folder in the run directory (:func:`~retarget_framework.io.sequence_folders`:
+    distinct even for names that sanitise alike), the sequences whose written trajectory
+    violates clearance, velocity or position limits, and whether a validator is strict.
 
     ``out_dir`` is claimed first (:func:`claim_output_dir`); ``record`` (a path relative
     to the claimed directory → its text, e.g. the Hydra record ``.hydra/*.yaml``) is
@@ -429,6 +532,9 @@ def run(
             )
         raise
     pipe.solver.close()
+    unsafe = {n: w for n, m in summary["sequences"].items() if (w := _safety_warnings(m))}
+    summary["unsafe"] = unsafe
+    summary["strict"] = any(v.strict for v in pipe.validators)
     atomic_write_json(out_dir / "summary.json", summary, sort_keys=True)
     marker.unlink()
     summary["output_dir"] = str(out_dir)

@@ -1,9 +1,12 @@
 """The project's numba decorators for compiled kernels.
 
-Kernels are compiled on first use and cached on disk next to their module (numba falls
-back to a user-wide cache directory where that is not writable), so only the first run
-on a machine pays the compilation (about 20 s for every kernel of the pipeline); later
-processes load them in well under a second. ``nogil`` lets callers run kernels in
+Kernels are compiled on first use and cached on disk in the user's cache directory
+(:func:`~retarget_framework.io.user_cache_dir`: ``$RETARGET_KERNEL_CACHE``, else
+``$XDG_CACHE_HOME/retarget-framework/kernels``, else ``~/.cache/...``; numba's own
+``NUMBA_CACHE_DIR`` still wins when set), never inside the installed source tree (a
+read-only or shared install, a wheel, an editable checkout under version control), so
+only the first run on a machine pays the compilation; later processes load them in well
+under a second. ``nogil`` lets callers run kernels in
 threads; ``error_model="numpy"`` gives IEEE results (inf/nan) instead of exceptions on
 division by zero, like numpy.
 
@@ -120,17 +123,32 @@ def _covering(base: type) -> type:
     return Locator
 
 
+KERNEL_CACHE_ENV = "RETARGET_KERNEL_CACHE"  # where compiled kernels go (a directory)
+KERNEL_CACHE_NAME = "retarget-framework/kernels"
+
+
+class ProductCacheLocator(caching.UserWideCacheLocator):
+    """numba's user-wide locator, in this product's cache directory."""
+
+    def __init__(self, py_func: Callable[..., Any], py_file: str) -> None:
+        from retarget_framework.io import user_cache_dir
+
+        self._py_file = py_file
+        self._lineno = py_func.__code__.co_firstlineno
+        root = user_cache_dir(KERNEL_CACHE_NAME, KERNEL_CACHE_ENV)
+        self._cache_path = os.path.join(str(root), self.get_suitable_cache_subpath(py_file))
+
+
 def _install_locators() -> None:
-    """Put the covering locators first, in numba's own order of preference (unless the
-    user chose the locators with ``NUMBA_CACHE_LOCATOR_CLASSES``)."""
+    """Put the covering locators first: numba's ``NUMBA_CACHE_DIR`` when the user set it,
+    then the product's cache directory (unless the user chose the locators with
+    ``NUMBA_CACHE_LOCATOR_CLASSES``)."""
     classes: list[Any] = caching.CacheImpl._locator_classes
     if os.environ.get("NUMBA_CACHE_LOCATOR_CLASSES") or any(
         getattr(c, "covering", False) for c in classes
     ):
         return
-    bases = (caching.UserProvidedCacheLocator, caching.InTreeCacheLocator,
-             caching.UserWideCacheLocator)  # fmt: skip
-    classes[:0] = [_covering(b) for b in bases]
+    classes[:0] = [_covering(b) for b in (caching.UserProvidedCacheLocator, ProductCacheLocator)]
 
 
 _install_locators()

@@ -85,6 +85,10 @@ class RobotDescription:
     package_dirs: tuple[Path, ...] = ()  # where ``package://`` mesh URIs resolve
     mujoco_compatible: bool = True
     notes: tuple[str, ...] = ()  # facts about the robot every run's report states
+    # command -> acceleration limit [rad/s^2]; URDF has no such attribute, so a plugin
+    # states them here (commands not named have none). Velocity limits come from the
+    # URDF's <limit velocity=...>.
+    acceleration_limits: Mapping[str, float] = field(default_factory=dict)
 
 
 class Robot(ABC):
@@ -152,6 +156,10 @@ class RobotKinematics:
         command_names: ``C`` command names in the documented order.
         arm_dof: ``A`` = number of arm joints over both arms.
         lower, upper: (C,) command limits [rad].
+        velocity_limit: (C,) |q̇| bound per command [rad/s] from the URDF's ``velocity``
+            attribute; ``inf`` where the URDF gives none (0 or missing).
+        acceleration_limit: (C,) |q̈| bound per command [rad/s²] from
+            ``RobotDescription.acceleration_limits``; ``inf`` where none is stated.
     """
 
     def __init__(self, description: RobotDescription) -> None:
@@ -234,6 +242,25 @@ class RobotKinematics:
                 f"robot {description.name!r}: joints with lower > upper limit: {bad}"
             )
         self.lower, self.upper = lower, upper
+        velocity = np.asarray(self.model.velocityLimit)[self.command_v_index].astype(np.float64)
+        # Pinocchio reads a missing velocity attribute as 0 (and some exporters write 0):
+        # no limit, not a joint that cannot move.
+        self.velocity_limit = np.where(np.isfinite(velocity) & (velocity > 0), velocity, np.inf)
+        unknown = sorted(set(description.acceleration_limits) - set(self.command_names))
+        if unknown:
+            raise RobotDescriptionError(
+                f"robot {description.name!r}: acceleration_limits names {unknown}, which are "
+                f"not commands; commands: {choices(self.command_names)}"
+            )
+        bad_acc = {n: a for n, a in description.acceleration_limits.items() if not a > 0}
+        if bad_acc:
+            raise RobotDescriptionError(
+                f"robot {description.name!r}: acceleration limits must be > 0 [rad/s^2], "
+                f"got {bad_acc}"
+            )
+        self.acceleration_limit = np.array(
+            [float(description.acceleration_limits.get(n, np.inf)) for n in self.command_names]
+        )
         for name in description.reference:
             if name not in arm_joints:
                 raise RobotDescriptionError(

@@ -86,3 +86,37 @@ def rotation_median(R: FloatArray, weights: FloatArray | None = None) -> FloatAr
         if np.linalg.norm(step) < MEDIAN_TOLERANCE_RAD:
             break
     return M
+
+
+def bridge_rotation_gaps(
+    R: FloatArray, seen: np.ndarray, max_gap_frames: int
+) -> tuple[FloatArray, np.ndarray]:
+    """Rotations (T, 3, 3) with each unseen gap of at most ``max_gap_frames`` frames that
+    has a seen frame on both sides filled by the geodesic interpolation (slerp) between
+    those two frames, and the (T,) mask of frames seen or so filled.
+
+    A detector that loses a hand for a frame or two leaves that frame's rotation to
+    whatever filled it (a held or drifting estimate); bridged, the rotation moves on the
+    shortest path between its observed neighbours. Leading and trailing gaps, and longer
+    ones, are left as they are (unfilled in the mask).
+    """
+    R = np.asarray(R, dtype=np.float64).copy()
+    seen = np.asarray(seen, dtype=bool)
+    filled = seen.copy()
+    T = seen.shape[0]
+    t = 0
+    while t < T:
+        if seen[t]:
+            t += 1
+            continue
+        end = t
+        while end < T and not seen[end]:
+            end += 1
+        if t > 0 and end < T and end - t <= max_gap_frames:
+            a, b = t - 1, end
+            relative = _log(R[a].T @ R[b])  # (3,) [rad]
+            w = (np.arange(t, end) - a) / (b - a)  # (gap,)
+            R[t:end] = R[a] @ _exp(w[:, None] * relative)
+            filled[t:end] = True
+        t = end
+    return R, filled

@@ -10,6 +10,8 @@ import sys
 import textwrap
 from pathlib import Path
 
+from retarget_framework.jit import KERNEL_CACHE_ENV
+
 HELPER = """
 from retarget_framework.jit import jit_inline
 
@@ -30,7 +32,7 @@ def twice(x):
 
 
 def _run(root: Path) -> str:
-    env = {**os.environ, "PYTHONPATH": str(root)}
+    env = {**os.environ, "PYTHONPATH": str(root), KERNEL_CACHE_ENV: str(root / "cache")}
     env.pop("NUMBA_CACHE_DIR", None)
     code = "from kernelpkg.kernel import twice; print(twice(1.0))"
     done = subprocess.run(
@@ -47,7 +49,9 @@ def test_editing_an_inlined_helper_recompiles_its_callers(tmp_path: Path) -> Non
     helper = pkg / "helper.py"
     helper.write_text(textwrap.dedent(HELPER.format(increment="1.0")))
     assert _run(tmp_path) == "3.0"
-    assert list((pkg / "__pycache__").glob("kernel.twice-*.nbi")), "the kernel was cached"
+    # Cached in the product's cache directory, never beside the source.
+    assert list((tmp_path / "cache").rglob("kernel.twice-*.nbi")), "the kernel was cached"
+    assert not list(pkg.rglob("*.nbi")), "a kernel cache was written into the source tree"
     assert _run(tmp_path) == "3.0"  # loaded from the cache
     helper.write_text(textwrap.dedent(HELPER.format(increment="10.0")))
     stat = helper.stat()

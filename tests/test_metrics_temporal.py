@@ -21,6 +21,8 @@ KEYS = (
     "temporal.p95_second_diff_deg",
     "temporal.max_second_diff_deg_before",
     "temporal.max_second_diff_deg",
+    "temporal.p95_joint_step_deg_before",
+    "temporal.p95_joint_step_deg",
 )
 
 
@@ -40,6 +42,10 @@ def test_quadratic_second_difference_is_2a_exactly() -> None:
     assert m["temporal.max_second_diff_deg"] == pytest.approx(1.0, abs=1e-9)
     # largest step: a((T-1)² - (T-2)²) = a(2T-3)
     assert m["temporal.max_joint_step_deg"] == pytest.approx(0.5 * (2 * frames - 3), abs=1e-9)
+    # steps a(2t+1), t = 0..T-2, of both joints: numpy's linear-interpolated percentile
+    steps = np.degrees(a) * (2 * np.arange(frames - 1) + 1)
+    expected = np.percentile(np.concatenate([steps, steps]), 95)
+    assert m["temporal.p95_joint_step_deg"] == pytest.approx(expected, abs=1e-9)
 
 
 def test_before_and_after_are_kept_apart() -> None:

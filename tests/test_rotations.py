@@ -7,7 +7,12 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from retarget_framework.geometry import rotation_angle_deg
-from retarget_framework.rotations import nearest_rotation, rotation_median, smooth_rotations
+from retarget_framework.rotations import (
+    bridge_rotation_gaps,
+    nearest_rotation,
+    rotation_median,
+    smooth_rotations,
+)
 
 
 def test_nearest_rotation_recovers_a_perturbed_rotation(rng: np.random.Generator) -> None:
@@ -74,3 +79,23 @@ def test_median_weights_and_errors() -> None:
         rotation_median(np.zeros((0, 3, 3)))
     with pytest.raises(ValueError, match="weights"):
         rotation_median(np.stack([a, b]), np.array([0.0, 0.0]))
+
+
+def test_bridging_fills_short_interior_gaps_on_the_geodesic() -> None:
+    # A rotation about z at 10°/frame, unseen in frames 0-1, 4-6, 10-19 (too long) and 25-.
+    T = 28
+    truth = Rotation.from_rotvec(np.outer(np.deg2rad(10.0 * np.arange(T)), [0, 0, 1])).as_matrix()
+    seen = np.ones(T, dtype=bool)
+    seen[[0, 1, 4, 5, 6, *range(10, 20), 25, 26, 27]] = False
+    garbage = truth.copy()
+    garbage[~seen] = np.eye(3)  # what a detector's hold would leave there
+    bridged, filled = bridge_rotation_gaps(garbage, seen, max_gap_frames=5)
+    np.testing.assert_array_equal(filled, seen | np.isin(np.arange(T), [4, 5, 6]))
+    # The 3-frame gap lies on the rotation between its neighbours (here the truth itself).
+    np.testing.assert_allclose(bridged[4:7], truth[4:7], atol=1e-12)
+    # Seen frames, leading/trailing gaps and the long gap are untouched.
+    untouched = ~np.isin(np.arange(T), [4, 5, 6])
+    np.testing.assert_array_equal(bridged[untouched], garbage[untouched])
+    # With max_gap_frames=0 nothing is filled.
+    _, none = bridge_rotation_gaps(garbage, seen, max_gap_frames=0)
+    np.testing.assert_array_equal(none, seen)

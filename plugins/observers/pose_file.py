@@ -113,12 +113,14 @@ class PoseFileObserverConfig:
         path: a ``.pose`` file, or a directory whose ``*.pose`` files are each a sequence.
         focal_px: camera focal length [px]; ``None`` estimates ``sqrt(W² + H²)``.
         person: index of the person to read in multi-person files.
+        upright: turn the keypoints of a rotated recording upright (:func:`turned_upright`).
     """
 
     _target_: str = "retarget_plugins.observers.pose_file.PoseFileObserver"
     path: str = "???"
     focal_px: float | None = None
     person: int = 0
+    upright: bool = True
 
 
 def config_entries() -> list[ConfigEntry]:
@@ -152,6 +154,14 @@ class PoseFile:
     hands_present: np.ndarray  # (T, 2) bool
     world_m: FloatArray | None  # (T, P, 3) hip-centred [m], if the layout has it
     world_rescaled: bool  # the export quirk was undone
+    # The image width MediaPipe's relative hand depth is a fraction of [px]: the file's
+    # width, also after the keypoints were turned upright (which swaps width and height).
+    depth_width: int = 0
+    quarter_turns: int = 0  # quarter turns applied by turned_upright() (0: as recorded)
+
+    @property
+    def z_width(self) -> int:
+        return self.depth_width or self.width
 
 
 def _component_slices(header: Any) -> dict[str, tuple[slice, Any]]:
@@ -303,6 +313,12 @@ def observations_from_pose_file(pf: PoseFile, K: FloatArray, sequence: str) -> O
     """Camera geometry, hand sides and 3D from one read file."""
     T = pf.body_px.shape[0]
     notes = [f"pose_file: {pf.path.name}, {pf.layout} layout, {T} frames at {pf.fps:.2f} fps"]
+    if pf.quarter_turns:
+        notes.append(
+            f"pose_file: a rotated recording (the body's vertical {90 * pf.quarter_turns}° "
+            "clockwise from the image's up in most frames): the keypoints were turned "
+            "upright before reconstruction (observer.upright=false keeps them as recorded)"
+        )
     index = body_index_map(pf.body_names)
     missing = [k for k, i in zip(BODY_KEYPOINTS, index, strict=True) if i is None]
     if missing and missing != ["neck"]:
@@ -474,7 +490,7 @@ def _hands_with_depth(
     )
     t_ok, d_ok, s_ok = t_idx[ok], d_idx[ok], sides[ok]
     points = perspective_hands(
-        pf.hands_px[t_ok, d_ok], pf.hands_z[t_ok, d_ok], depth[ok], K, pf.width
+        pf.hands_px[t_ok, d_ok], pf.hands_z[t_ok, d_ok], depth[ok], K, pf.z_width
     )
     init_hand[t_ok, s_ok] = points
     hand_local[t_ok, s_ok] = points - points[:, :1]
@@ -530,6 +546,59 @@ def image_notes(
     return notes
 
 
+def turned_upright(pf: PoseFile) -> PoseFile:
+    """The file's keypoints turned by quarter turns so the body's vertical points up the
+    image, when a rotated recording (a phone held sideways, a video whose rotation flag
+    was lost) has it along the image's x axis or upside down in most frames.
+
+    A quarter turn about the image centre is a roll of the camera about its optical axis:
+    the pixels turn about the principal point (the image's centre, which the default
+    camera uses; width and height swap), the camera-aligned world landmarks turn about
+    the depth axis, MediaPipe's relative hand depth is unchanged. Every later stage (the
+    lift, the reconstruction, the torso frame, which take the image's up when the hips are
+    unseen) then sees an upright person. Only quarter turns: a recording's rotation is
+    one, and a person's lean or tilted head is not corrected for.
+    """
+    index = body_index_map(pf.body_names)
+    body_2d, body_conf = map_body(pf.body_px, pf.body_conf, index)
+    seen = body_conf > 0
+    body_2d[~seen] = np.nan
+    up = _body_up_px(body_2d, seen)  # (T, 2)
+    has_up = np.isfinite(up).all(axis=1)
+    if not has_up.any():
+        return pf
+    # 0 = image up, positive toward the image's +x; the circular mean of the frames.
+    angles = np.arctan2(up[has_up, 0], -up[has_up, 1])
+    mean = float(np.arctan2(np.sin(angles).mean(), np.cos(angles).mean()))
+    k = int(np.round(mean / (np.pi / 2))) % 4
+    tilted = np.abs(np.angle(np.exp(1j * (angles - k * np.pi / 2)))) < np.deg2rad(ROTATED_AXIS_DEG)
+    if k == 0 or tilted.mean() <= ROTATED_FRAME_FRACTION:
+        return pf
+    theta = -k * np.pi / 2  # the turn that brings the body's up to the image's up
+    c, s_ = round(np.cos(theta)), round(np.sin(theta))
+    R = np.array([[c, -s_], [s_, c]], dtype=np.float64)  # image axes (x right, y down)
+    W, H = (pf.height, pf.width) if k % 2 else (pf.width, pf.height)
+    centre_in, centre_out = np.array([pf.width, pf.height]) / 2.0, np.array([W, H]) / 2.0
+
+    def turn_px(px: FloatArray) -> FloatArray:
+        return (px - centre_in) @ R.T + centre_out
+
+    world = pf.world_m
+    if world is not None:
+        world = world.copy()
+        world[..., :2] = world[..., :2] @ R.T
+    return replace(
+        pf,
+        width=W,
+        height=H,
+        body_px=turn_px(pf.body_px),
+        hands_px=turn_px(pf.hands_px),
+        world_m=world,
+        depth_width=pf.z_width,
+        quarter_turns=k,
+    )
+
+
 def _body_up_px(body_2d: FloatArray, seen: np.ndarray) -> FloatArray:
     """(T, 2) the body's upward direction in the image [px] (hip centre -> shoulder centre,
     else shoulder centre -> nose; NaN where neither is seen)."""
@@ -551,7 +620,9 @@ def _body_up_px(body_2d: FloatArray, seen: np.ndarray) -> FloatArray:
 class PoseFileObserver(Observer):
     """One sequence per ``.pose`` file (its stem); every file is read and checked up front."""
 
-    def __init__(self, path: str, focal_px: float | None = None, person: int = 0) -> None:
+    def __init__(
+        self, path: str, focal_px: float | None = None, person: int = 0, upright: bool = True
+    ) -> None:
         if not path or path == "???":
             raise ConfigError("observer=pose_file needs observer.path=<.pose file or directory>")
         if focal_px is not None and not (np.isfinite(focal_px) and focal_px > 0):
@@ -571,8 +642,11 @@ class PoseFileObserver(Observer):
         self.path = root
         self.focal_px = None if focal_px is None else float(focal_px)
         self.person = int(person)
+        self.upright = bool(upright)
         # Reading everything now means a bad file fails the run before it writes anything.
         self._files = {f.stem: read_pose_file(f, self.person) for f in files}
+        if self.upright:
+            self._files = {stem: turned_upright(pf) for stem, pf in self._files.items()}
 
     def sequences(self) -> list[str]:
         return list(self._files)
@@ -596,5 +670,5 @@ class PoseFileObserver(Observer):
     def __repr__(self) -> str:
         return (
             f"PoseFileObserver(path={str(self.path)!r}, focal_px={self.focal_px}, "
-            f"person={self.person}, sequences={self.sequences()!r})"
+            f"person={self.person}, upright={self.upright}, sequences={self.sequences()!r})"
         )

@@ -12,7 +12,8 @@ frame is reported infeasible). Only the frames that violate the margin are touch
 the retargeted pose is kept everywhere else.
 
 Cost: a frame that clears the margin costs one C++ call (placements and every pair's
-distance, ~20 µs); the distance gradients (Jacobians and witness points, ~50× more) are
+distance: ~20 µs on the Haier S01's primitives, ~110 µs on the G1's 25 pairs of mesh
+hulls); the distance gradients (Jacobians and witness points, ~50× more) are
 computed only for the violating pairs of the frames being adjusted.
 """
 
@@ -52,7 +53,7 @@ class BilateralClearanceConfig:
     """
 
     _target_: str = "retarget_plugins.stages.clearance.BilateralClearance"
-    margin_m: float = 0.01
+    margin_m: float = 0.02
     max_iterations: int = 20
 
 
@@ -95,6 +96,15 @@ class _ArmGeometry:
         for a in sides[0]:
             for b in sides[1]:
                 self.model.addCollisionPair(pin.CollisionPair(a, b))
+        # Meshes as their convex hulls: GJK on a hull is ~15x faster than on the triangle
+        # mesh (the G1's 25 arm pairs: 0.11 instead of 38 ms a frame), the hull contains
+        # the mesh (its distance is the conservative one), and it is what MuJoCo, the
+        # validator, measures a mesh by.
+        for i in sorted({g for side in sides for g in side}):
+            shape = self.model.geometryObjects[i].geometry
+            if hasattr(shape, "buildConvexHull"):
+                shape.buildConvexHull(True, "Qt")
+                self.model.geometryObjects[i].geometry = shape.convex
         self.data = pin.GeometryData(self.model)
         for request in self.data.distanceRequests:
             request.gjk_tolerance = GJK_TOLERANCE
@@ -105,7 +115,7 @@ class _ArmGeometry:
 class BilateralClearance(ClearanceAdjuster):
     """Keeps the arms ``margin_m`` apart by minimal joint changes (module docstring)."""
 
-    def __init__(self, margin_m: float = 0.01, max_iterations: int = 20) -> None:
+    def __init__(self, margin_m: float = 0.02, max_iterations: int = 20) -> None:
         if not (np.isfinite(margin_m) and margin_m >= 0):
             raise ConfigError(f"clearance.margin_m must be a distance >= 0 [m], got {margin_m}")
         if int(max_iterations) != max_iterations or max_iterations < 1:

@@ -34,11 +34,13 @@ from retarget_framework.geometry import (
 )
 from retarget_framework.plugins import ConfigEntry
 from retarget_framework.robot import RobotKinematics
+from retarget_framework.rotations import bridge_rotation_gaps
 from retarget_framework.stages.target_extractor import TargetExtractor
 from retarget_framework.types import FloatArray, GeometricTargets, HumanMotion
 from retarget_plugins.stages.repair import motion_confidence
 
 TORSO_SMOOTHING_FRAMES = 2.0  # σ [frames] of the torso frame's smoothing (as the root's)
+PALM_BRIDGE_FRAMES = 8  # longest unseen-hand gap a palm target is interpolated across
 
 
 @dataclass
@@ -57,6 +59,9 @@ class RelativeGeometryConfig:
     bend_zero_weight_deg: flexion up to which it gets none (a resting arm's elbow).
     active_threshold_deg: an arm whose forearm leaves the hanging direction by more than
         this anywhere in the sequence is active.
+    palm_bridge_frames: a hand unseen for at most this many frames between two seen ones
+        keeps a palm target, interpolated between them (else the wrist would drop to its
+        regularised pose for the gap and jump back).
     """
 
     _target_: str = "retarget_plugins.stages.targets.RelativeGeometry"
@@ -69,6 +74,7 @@ class RelativeGeometryConfig:
     bend_full_weight_deg: float = 30.0
     bend_zero_weight_deg: float = 15.0
     active_threshold_deg: float = 30.0
+    palm_bridge_frames: int = PALM_BRIDGE_FRAMES
 
 
 @dataclass
@@ -82,6 +88,7 @@ class AbsolutePositionConfig:
     calibration_frame: Any = AUTO
     palm_calibration: bool = True
     active_threshold_deg: float = 30.0
+    palm_bridge_frames: int = PALM_BRIDGE_FRAMES
 
 
 class _FrameAndPalm:
@@ -98,8 +105,18 @@ class _FrameAndPalm:
         torso_smoothing_frames: float,
         calibration_frame: int | str,
         palm_calibration: bool,
+        palm_bridge_frames: int = PALM_BRIDGE_FRAMES,
     ) -> None:
         self.frame = check_frame(frame)
+        if (
+            isinstance(palm_bridge_frames, bool)
+            or int(palm_bridge_frames) != palm_bridge_frames
+            or palm_bridge_frames < 0
+        ):
+            raise ConfigError(
+                f"targets.palm_bridge_frames must be an integer >= 0, got {palm_bridge_frames!r}"
+            )
+        self.palm_bridge_frames = int(palm_bridge_frames)
         if not (np.isfinite(torso_smoothing_frames) and torso_smoothing_frames >= 0):
             raise ConfigError(
                 "targets.torso_smoothing_frames must be >= 0 (0 = no smoothing), got "
@@ -143,10 +160,25 @@ class _FrameAndPalm:
             palms = calibration.rotation[None] @ palms
         return palms, calibration
 
+    def _bridged_palms(
+        self, palms: FloatArray, motion: HumanMotion
+    ) -> tuple[FloatArray, FloatArray]:
+        """Palm targets with short unseen gaps interpolated, and their (T, H) weights: 1
+        where the hand is seen or bridged, 0 elsewhere (the wrist is then free)."""
+        out = palms.copy()
+        weight = np.zeros(motion.hand_valid.shape)
+        for h in range(motion.hand_valid.shape[1]):
+            out[:, h], filled = bridge_rotation_gaps(
+                palms[:, h], motion.hand_valid[:, h], self.palm_bridge_frames
+            )
+            weight[:, h] = filled
+        return out, weight
+
     def _settings(self) -> str:
         return (
             f"frame={self.frame!r}, calibration_frame={self.calibration_frame!r}, "
-            f"palm_calibration={self.palm_calibration}"
+            f"palm_calibration={self.palm_calibration}, "
+            f"palm_bridge_frames={self.palm_bridge_frames}"
         )
 
 
@@ -174,8 +206,11 @@ class RelativeGeometry(_FrameAndPalm, TargetExtractor):
         bend_full_weight_deg: float = 30.0,
         bend_zero_weight_deg: float = 15.0,
         active_threshold_deg: float = 30.0,
+        palm_bridge_frames: int = PALM_BRIDGE_FRAMES,
     ) -> None:
-        super().__init__(frame, torso_smoothing_frames, calibration_frame, palm_calibration)
+        super().__init__(
+            frame, torso_smoothing_frames, calibration_frame, palm_calibration, palm_bridge_frames
+        )
         if height_bound <= 0:
             raise ConfigError(f"targets.height_bound must be > 0, got {height_bound}")
         if not 0 < bend_full_weight_deg <= 90:
@@ -205,6 +240,7 @@ class RelativeGeometry(_FrameAndPalm, TargetExtractor):
         )
         active = active_arms(arm.forearm, motion.valid, self.active_threshold_deg)
         palm, calibration = self._palms(motion, robot, frame, arm.upper_arm, arm.forearm)
+        palm, palm_weight = self._bridged_palms(palm, motion)
         relation = weight = None
         if self.bilateral:
             relation = human_bilateral_relation(
@@ -224,7 +260,7 @@ class RelativeGeometry(_FrameAndPalm, TargetExtractor):
             elbow_bend_weight=np.ones_like(arm.bend_weight),
             wrist_relation=relation,
             bilateral_weight=weight,
-            palm_weight=motion.hand_valid.astype(np.float64),
+            palm_weight=palm_weight,
             **_frame_fields(frame, calibration),
         )
 
@@ -243,8 +279,11 @@ class AbsolutePosition(_FrameAndPalm, TargetExtractor):
         calibration_frame: int | str = AUTO,
         palm_calibration: bool = True,
         active_threshold_deg: float = 30.0,
+        palm_bridge_frames: int = PALM_BRIDGE_FRAMES,
     ) -> None:
-        super().__init__(frame, torso_smoothing_frames, calibration_frame, palm_calibration)
+        super().__init__(
+            frame, torso_smoothing_frames, calibration_frame, palm_calibration, palm_bridge_frames
+        )
         self.active_threshold_deg = active_threshold_deg
 
     def extract(self, motion: HumanMotion, robot: RobotKinematics) -> GeometricTargets:
@@ -269,6 +308,7 @@ class AbsolutePosition(_FrameAndPalm, TargetExtractor):
         )  # (H,)
         scale = (robot_len / np.maximum(human_len, 1e-6))[None, :, None]
         palm, calibration = self._palms(motion, robot, frame, arm.upper_arm, arm.forearm)
+        palm, palm_weight = self._bridged_palms(palm, motion)
         return GeometricTargets(
             sequence=motion.sequence,
             fps=motion.fps,
@@ -276,7 +316,7 @@ class AbsolutePosition(_FrameAndPalm, TargetExtractor):
             palm_rotation_robot=palm,
             elbow_position_robot=ref.shoulder[None] + scale * (elbow - shoulder),
             wrist_position_robot=ref.shoulder[None] + scale * (wrist - shoulder),
-            palm_weight=motion.hand_valid.astype(np.float64),
+            palm_weight=palm_weight,
             **_frame_fields(frame, calibration),
         )
 

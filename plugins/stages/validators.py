@@ -10,7 +10,15 @@ no controller), and the simulator's own model is the judge. Per trajectory:
 - ``validation.min_clearance_m``: the smallest distance over the sequence between any
   left-arm and any right-arm collision geometry (links of ``ArmSpec.collision_links``);
 - ``validation.clearance_ok_fraction``: fraction of frames whose cross-arm distance is at
-  least ``margin_m``.
+  least ``margin_m``; ``validation.clearance_violations``: the number of frames that are
+  not (by default ``margin_m`` is the clearance stage's ``clearance.margin_m``, so the
+  stage and the judge use one margin);
+- ``validation.playback_velocity_violations``: (interval, command) pairs whose played-back
+  joint state moves faster than the URDF velocity limit (the engine's own
+  ``validation.velocity_violations`` counts the commands; this counts what MuJoCo holds).
+
+With ``strict=True`` a run whose written trajectory violates clearance, velocity or
+position limits exits non-zero (after writing its results).
 
 MuJoCo turns URDF ``<mimic>`` couplings into equality constraints, which only dynamics
 would enforce; for kinematic playback the coupled joints are set from
@@ -26,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from retarget_framework.errors import ConfigError, RobotDescriptionError, choices
+from retarget_framework.metrics_temporal import VELOCITY_SLACK
 from retarget_framework.plugins import ConfigEntry
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.stages.validator import Validator
@@ -40,11 +49,15 @@ class MujocoPlaybackConfig:
     """Schema of ``validator=mujoco_playback``.
 
     Attributes:
-        margin_m: cross-arm clearance a frame needs to count as clear [m].
+        margin_m: cross-arm clearance a frame needs to count as clear [m]; by default the
+            clearance stage's ``clearance.margin_m`` (0.02 m when ``clearance=none``).
+        strict: exit non-zero when the written trajectory is unsafe (clearance, velocity
+            or position limits violated).
     """
 
     _target_: str = "retarget_plugins.stages.validators.MujocoPlayback"
-    margin_m: float = 0.02
+    margin_m: float = "${oc.select:clearance.margin_m,0.02}"  # type: ignore[assignment]
+    strict: bool = False
 
 
 @dataclass(frozen=True)
@@ -129,15 +142,17 @@ class _Playback:
     finite: np.ndarray  # bool: joint states and body poses finite
     limit_violations: np.ndarray  # int: joints outside their MuJoCo range
     clearance_m: FloatArray  # min left/right arm geometry distance [m]; NaN if not played
+    commanded_q: FloatArray  # (T, C) the commanded joints' played-back states [rad]
 
 
 class MujocoPlayback(Validator):
     """Plays a trajectory back kinematically in MuJoCo; see the module docstring."""
 
-    def __init__(self, margin_m: float = 0.02) -> None:
+    def __init__(self, margin_m: float = 0.02, strict: bool = False) -> None:
         if not (np.isfinite(margin_m) and margin_m >= 0):
             raise ConfigError(f"validator.margin_m must be a number >= 0 [m], got {margin_m}")
         self.margin_m = float(margin_m)
+        self.strict = bool(strict)
 
     def _model(self, robot: RobotKinematics) -> _PlaybackModel:
         description = robot.description
@@ -171,6 +186,9 @@ class MujocoPlayback(Validator):
         finite = np.ones(T, dtype=bool)
         violations = np.zeros(T, dtype=np.int64)
         clearance = np.full(T, np.nan)
+        commanded = np.full((T, robot.n_commands), np.nan)
+        pin_to_qpos = dict(zip(pm.pin_q_index.tolist(), pm.qpos_index.tolist(), strict=True))
+        command_qpos = [pin_to_qpos.get(int(i), -1) for i in robot.command_q_index]
         for t in range(T):
             joint_q = robot.configuration(trajectory.q[t])[pm.pin_q_index]  # (n,) [rad]
             if not np.all(np.isfinite(joint_q)):
@@ -185,23 +203,33 @@ class MujocoPlayback(Validator):
                 (joint_q < pm.lower - LIMIT_SLACK_RAD) | (joint_q > pm.upper + LIMIT_SLACK_RAD)
             )
             violations[t] = int(np.count_nonzero(outside))
+            commanded[t] = [data.qpos[i] if i >= 0 else np.nan for i in command_qpos]
             clearance[t] = min(
                 mujoco.mj_geomDistance(model, data, gl, gr, DISTANCE_CUTOFF_M, None)
                 for gl in pm.arm_geoms[0]
                 for gr in pm.arm_geoms[1]
             )
-        return _Playback(finite=finite, limit_violations=violations, clearance_m=clearance)
+        return _Playback(
+            finite=finite,
+            limit_violations=violations,
+            clearance_m=clearance,
+            commanded_q=commanded,
+        )
 
     def validate(self, trajectory: RobotTrajectory, robot: RobotKinematics) -> dict[str, float]:
         result = self.playback(trajectory, robot)
         played = np.isfinite(result.clearance_m)
+        clear = played & (np.nan_to_num(result.clearance_m) >= self.margin_m)
+        velocity = np.abs(np.diff(result.commanded_q, axis=0)) / np.diff(trajectory.t)[:, None]
         return {
+            "validation.clearance_violations": int(np.count_nonzero(~clear)),
+            "validation.playback_velocity_violations": int(
+                np.count_nonzero(velocity > robot.velocity_limit * (1 + VELOCITY_SLACK))
+            ),
             "validation.finite": 1.0 if bool(result.finite.all()) else 0.0,
             "validation.joint_limit_violations": int(result.limit_violations.sum()),
             # A frame that could not be played back is not clear.
-            "validation.clearance_ok_fraction": float(
-                np.mean(played & (np.nan_to_num(result.clearance_m) >= self.margin_m))
-            )
+            "validation.clearance_ok_fraction": float(np.mean(clear))
             if trajectory.frames
             else float("nan"),
             "validation.min_clearance_m": float(result.clearance_m[played].min())
@@ -210,7 +238,7 @@ class MujocoPlayback(Validator):
         }
 
     def __repr__(self) -> str:
-        return f"MujocoPlayback(margin_m={self.margin_m})"
+        return f"MujocoPlayback(margin_m={self.margin_m}, strict={self.strict})"
 
 
 def config_entries() -> list[ConfigEntry]:

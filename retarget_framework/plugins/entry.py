@@ -19,6 +19,7 @@ GROUPS: dict[str, str] = {
     "clearance": "ClearanceAdjuster",
     "filter": "Filter",
     "resample": "Filter",
+    "limits": "Filter",
     "validator": "Validator",
     "human": "HumanModel",
     "sink": "Sink",

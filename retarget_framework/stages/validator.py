@@ -9,6 +9,10 @@ from retarget_framework.types import RobotTrajectory
 
 
 class Validator(ABC):
+    # A strict validator makes a run whose written trajectory is unsafe (its
+    # ``validation.*`` violation counts above zero) exit non-zero, after writing it.
+    strict: bool = False
+
     @abstractmethod
     def validate(self, trajectory: RobotTrajectory, robot: RobotKinematics) -> dict[str, float]:
         """Flat ``validation.*`` metrics for one trajectory."""

@@ -106,10 +106,104 @@ def test_unseen_hands_hold_their_state(haier) -> None:
     assert out.states is not None and set(out.states[1][40:50]) == {"fist"}
 
 
+@pytest.mark.parametrize(("unseen_state", "expected"), [(None, "open"), ("fist", "fist")])
+def test_a_hand_not_seen_yet_or_any_more_holds_the_unseen_state(
+    haier, unseen_state: str | None, expected: str
+) -> None:
+    """Never a state decoded from nothing: before the right hand is first seen, after it
+    is last seen and in a long gap it holds the robot hand's reference state (or the
+    option's); a short gap keeps the decoded state (test above)."""
+    import dataclasses
+
+    _, motion = _demo("can")
+    hand_valid = motion.hand_valid.copy()
+    hand_valid[:20, 1] = hand_valid[-15:, 1] = False
+    hand_valid[40:70, 1] = False  # 30 frames: beyond the 15-frame bridge
+    hands = motion.hands.copy()
+    hands[~hand_valid[:, 1], 1] = hands[~hand_valid[:, 1], 1, :1]  # collapsed to the wrist
+    lost = dataclasses.replace(motion, hands=hands, hand_valid=hand_valid)
+    adapter = Handshape(unseen_state=unseen_state)
+    out = adapter.adapt(lost, haier)
+    assert out.states is not None
+    right = np.asarray(out.states[1])
+    for frames in (slice(0, 20), slice(40, 70), slice(-15, None)):
+        assert set(right[frames]) == {expected}
+    assert any("unseen in frames 0-19, 40-69" in n for n in out.notes)
+    mask = adapter.unseen(hand_valid.astype(float))
+    np.testing.assert_array_equal(mask[:, 1], ~hand_valid[:, 1])
+
+
+def _reach(path_m: np.ndarray, fps: float = 30.0) -> HumanMotion:
+    """A motion whose right wrist follows ``path_m`` (T, 3) relative to its shoulder."""
+    T = path_m.shape[0]
+    shoulders = np.tile(np.array([[0.2, 0.0, 2.0], [-0.2, 0.0, 2.0]]), (T, 1, 1))
+    wrists = shoulders + np.array([0.0, 0.5, 0.0])
+    wrists[:, 1] = shoulders[:, 1] + path_m
+    elbows = 0.5 * (shoulders + wrists)
+    hands = np.repeat(wrists[:, :, None], 21, axis=2)
+    return HumanMotion(
+        sequence="reach",
+        fps=fps,
+        shoulders=shoulders,
+        elbows=elbows,
+        wrists=wrists,
+        hands=hands,
+        valid=np.ones(T, dtype=bool),
+        hand_valid=np.ones((T, 2), dtype=bool),
+    )
+
+
+def test_grasp_is_admitted_at_the_end_of_a_direct_decelerating_reach_only() -> None:
+    T = 60
+    s = np.linspace(0.0, 1.0, 40)
+    profile = 10 * s**3 - 15 * s**4 + 6 * s**5  # minimum jerk: accelerates, decelerates
+    start, goal = np.array([0.0, 0.5, 0.0]), np.array([0.0, 0.1, -0.4])
+    reach = np.vstack([start + profile[:, None] * (goal - start), np.tile(goal, (T - 40, 1))])
+    admitted = Handshape().grasp_admissible(_reach(reach))[:, 1]
+    assert admitted[45:].all()  # arrived, slowed down, held
+    assert not admitted[:25].any()  # on the way, at speed
+    # A sign: the wrist swings out and back twice before stopping at the same place.
+    swings = np.concatenate([profile, profile[::-1], profile])
+    wander = (
+        start
+        + swings[:, None] * (goal - start)
+        + np.outer(np.sin(np.linspace(0, 6 * np.pi, swings.size)), [0.25, 0.0, 0.0])
+    )
+    wander = np.vstack([wander, np.tile(wander[-1], (20, 1))])
+    assert not Handshape().grasp_admissible(_reach(wander))[:, 1].any()
+
+
+@pytest.mark.parametrize(("closes_at", "kept"), [(25, True), (80, False)])
+def test_a_grasp_closing_long_after_the_arrival_is_refused(closes_at: int, kept: bool) -> None:
+    """The wrist arrives (grasp admissible) at frame 20; a hand that closes 5 frames later
+    grasps, one that closes 60 frames (2 s) later is decoded without ``grasp``."""
+    from retarget_plugins.hands.prototypes import GRASP_STATE, STATES
+
+    T, S = 100, len(STATES)
+    grasp, one = STATES.index(GRASP_STATE), STATES.index("one")
+    ll = np.full((T, 2, S), -20.0)
+    ll[:, :, STATES.index("open")] = 0.0
+    ll[closes_at:, 1, grasp] = 5.0
+    ll[closes_at:, 1, one] = 3.0  # the next best reading of the closed hand
+    allowed = np.ones((T, 2, S), dtype=bool)
+    allowed[:, :, grasp] = False
+    allowed[20:, 1, grasp] = True
+    out = Handshape().decode_grasp(ll, np.ones((T, 2)), allowed, fps=30.0)
+    states = out.decoded[:, 1]
+    assert (states[closes_at + 2 :] == grasp).all() == kept
+    if not kept:
+        assert (states[closes_at + 2 :] == one).all()
+
+
 @pytest.mark.parametrize(
     ("options", "match"),
     [
         ({"mode": "spell"}, "hands.mode"),
+        ({"grasp_window_s": 0.0}, "hands.grasp_window_s"),
+        ({"unseen_state": "flat"}, "hands.unseen_state"),
+        ({"bridge_frames": -1}, "hands.bridge_frames"),
+        ({"max_path_ratio": 0.5}, "hands.max_path_ratio"),
+        ({"slow_fraction": 0.0}, "hands.slow_fraction"),
         ({"switch_penalty": -1.0}, "switch_penalty"),
         ({"min_dwell_frames": 0}, "min_dwell_frames"),
         ({"approach_fraction": 0.0}, "approach_fraction"),

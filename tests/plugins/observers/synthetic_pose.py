@@ -89,7 +89,8 @@ def write_holistic(
     true 3D points relative to the hip centre (camera-aligned axes, metres).
     ``image_size`` is the header's (a smaller height crops the person at the waist);
     ``rotate`` turns the pixels by 90° and swaps the header's width and height (a
-    portrait recording stored landscape).
+    portrait recording stored landscape), and turns the world landmarks with the image
+    (MediaPipe's are aligned with the image it was given).
     """
     motion, body, K = truth.motion, truth.body_3d, truth.K
     T = body.shape[0]
@@ -117,6 +118,9 @@ def write_holistic(
     if rotate:
         x, y = data[..., :75, 0].copy(), data[..., :75, 1].copy()
         data[..., :75, 0], data[..., :75, 1] = image_size[1] - y, x
+        wx, wy = data[..., 75:, 0].copy(), data[..., 75:, 1].copy()
+        data[..., 75:, 0], data[..., 75:, 1] = -wy, wx
+        data[..., 33:75, 2] *= W / image_size[1]  # the hand depth is on the stored width
         image_size = (image_size[1], image_size[0])
     hand_names = [f"H{i}" for i in range(21)]
     comps = [

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from pose_format import Pose
 from pose_format.utils.generic import reduce_holistic
-from synthetic_pose import demo_truth, write_holistic, write_wholebody
+from synthetic_pose import IMAGE_SIZE, demo_truth, write_holistic, write_wholebody
 
 from retarget_framework.errors import InputError
 from retarget_framework.types import BODY_KEYPOINTS, LEFT, RIGHT
@@ -23,6 +23,7 @@ from retarget_plugins.observers.pose_file import (
     PoseFileObserver,
     perspective_hands,
     read_pose_file,
+    turned_upright,
 )
 
 DATA = Path(__file__).resolve().parents[3] / ".." / "shared" / "data"
@@ -377,15 +378,41 @@ def test_waist_crop_is_not_a_rotated_recording(tmp_path: Path) -> None:
     assert "rotated" not in notes
     assert "outside the header's 640x300 image (below it) (the person is cropped" in notes
     rotated = write_holistic(tmp_path / "rotated.pose", truth, rotate=True)
-    notes = " | ".join(PoseFileObserver(str(rotated)).observe("rotated").notes)
+    notes = " | ".join(PoseFileObserver(str(rotated), upright=False).observe("rotated").notes)
     assert "the body's vertical lies along the image's x axis" in notes and "rotated" in notes
+
+
+def test_rotated_recording_is_turned_upright(tmp_path: Path) -> None:
+    """A recording turned by 90° (pixels and MediaPipe's image-aligned world landmarks)
+    gives the observations of the upright recording, and says so."""
+    truth = demo_truth("person")
+    upright_file = write_holistic(tmp_path / "upright.pose", truth)
+    rotated_file = write_holistic(tmp_path / "rotated.pose", truth, rotate=True)
+    pf = turned_upright(read_pose_file(rotated_file))
+    assert pf.quarter_turns == 1
+    assert (pf.width, pf.height) == IMAGE_SIZE
+    expected = read_pose_file(upright_file)
+    np.testing.assert_allclose(pf.body_px, expected.body_px, atol=1e-3)
+    assert pf.world_m is not None and expected.world_m is not None
+    np.testing.assert_allclose(pf.world_m, expected.world_m, atol=1e-5)
+    a = PoseFileObserver(str(rotated_file)).observe("rotated")
+    b = PoseFileObserver(str(upright_file)).observe("upright")
+    assert any("turned upright before reconstruction" in n for n in a.notes)
+    assert not any("x axis" in n for n in a.notes)
+    np.testing.assert_allclose(a.init_body_3d, b.init_body_3d, atol=1e-4, equal_nan=True)
+    np.testing.assert_allclose(a.hand_local_3d, b.hand_local_3d, atol=1e-4, equal_nan=True)
+    np.testing.assert_allclose(a.body_2d, b.body_2d, atol=1e-3, equal_nan=True)
+    # An upright recording is left as it is.
+    assert turned_upright(expected) is expected
 
 
 @needs_data
 @pytest.mark.parametrize("path", [FILE_A, FILE_B])
 def test_real_rotated_recordings_are_noted(path: Path) -> None:
-    obs = PoseFileObserver(str(path)).observe(path.stem)
+    obs = PoseFileObserver(str(path), upright=False).observe(path.stem)
     assert any("the body's vertical lies along the image's x axis" in n for n in obs.notes)
+    obs = PoseFileObserver(str(path)).observe(path.stem)
+    assert any("turned upright before reconstruction" in n for n in obs.notes)
 
 
 def test_unmasked_low_confidence_hands_are_absent(tmp_path: Path) -> None:

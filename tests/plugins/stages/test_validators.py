@@ -62,6 +62,8 @@ def test_reference_pose_is_clear_and_within_limits(haier) -> None:
         "validation.finite": 1.0,
         "validation.joint_limit_violations": 0,
         "validation.clearance_ok_fraction": 1.0,
+        "validation.clearance_violations": 0,
+        "validation.playback_velocity_violations": 0,
         "validation.min_clearance_m": pytest.approx(_coal_clearance(haier, q[0]), abs=1e-4),
     }
 
@@ -74,7 +76,28 @@ def test_clearance_fraction_counts_frames_below_the_margin(haier) -> None:
     validator = MujocoPlayback(margin_m=gap + 0.01)  # only the `apart` frames clear it
     metrics = validator.validate(_trajectory(haier, q), haier)
     assert metrics["validation.clearance_ok_fraction"] == 0.5
+    assert metrics["validation.clearance_violations"] == 2
     assert metrics["validation.min_clearance_m"] == pytest.approx(gap, abs=CLEARANCE_TOL_M)
+
+
+def test_playback_counts_steps_faster_than_the_velocity_limits(haier) -> None:
+    q = np.repeat(haier.reference_commands[None], 4, axis=0)
+    limit = float(haier.velocity_limit[0])  # [rad/s]
+    q[2:, 0] += 1.5 * limit / 30.0  # one interval at 1.5x the limit on the first joint
+    metrics = MujocoPlayback().validate(_trajectory(haier, q), haier)
+    assert metrics["validation.playback_velocity_violations"] == 1
+
+
+def test_margin_defaults_to_the_clearance_stage_margin() -> None:
+    from omegaconf import OmegaConf
+
+    from retarget_plugins.stages.validators import MujocoPlaybackConfig
+
+    cfg = OmegaConf.create({"clearance": {"margin_m": 0.035}})
+    cfg.validator = OmegaConf.structured(MujocoPlaybackConfig)
+    assert cfg.validator.margin_m == 0.035
+    alone = OmegaConf.create({"validator": OmegaConf.structured(MujocoPlaybackConfig)})
+    assert alone.validator.margin_m == 0.02  # clearance=none: its own default
 
 
 def test_limit_violations_count_frames_and_mimic_joints(haier) -> None:
