@@ -273,6 +273,67 @@ def check_overrides(argv: list[str]) -> None:
         raise ConfigError(f"invalid option: {detail}{hint}") from exc
 
 
+def _accepts(node: Any, option: str) -> bool:
+    """Whether the class a node instantiates takes ``option`` as a constructor argument."""
+    import inspect
+
+    from hydra.utils import get_class
+
+    try:
+        return option in inspect.signature(get_class(str(node.get("_target_")))).parameters
+    except Exception:  # an unresolvable target fails with its own message when built
+        return False
+
+
+def _drop_key(node: Any, key: str) -> None:
+    """Remove ``key`` from a DictConfig and every DictConfig nested in it that does not
+    take it itself."""
+    from omegaconf import DictConfig, ListConfig
+
+    if isinstance(node, DictConfig):
+        if key in node and not _accepts(node, key):
+            del node[key]
+        for value in node.values():
+            _drop_key(value, key)
+    elif isinstance(node, ListConfig):
+        for value in node:
+            _drop_key(value, key)
+
+
+def instantiate_observer(node: Any, seed: int = 0) -> Any:
+    """The observer a composed ``observer`` node describes, wrapped in a
+    :class:`~retarget_framework.observations.NoisyObserver` when ``observer.noise_px`` > 0.
+
+    ``noise_px`` is the framework's option (every observer node has it, see
+    ``plugins.manager.register_configs``): it is removed from the node, and from any
+    observer node nested in it (the multi observer's sources), before Hydra instantiates
+    it, unless the observer class takes it itself. Build observer nodes with this, not
+    with ``hydra.utils.instantiate`` directly.
+    """
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    from retarget_framework.observations import NOISE_OPTION, NoisyObserver
+
+    if node is None:
+        raise ConfigError("no observer selected; add observer=<name>")
+    node = OmegaConf.create(OmegaConf.to_container(node, resolve=True))
+    noise = 0.0 if _accepts(node, NOISE_OPTION) else node.get(NOISE_OPTION, 0.0)
+    _drop_key(node, NOISE_OPTION)
+    try:
+        observer = instantiate(node, _convert_="all")
+    except RetargetError:
+        raise
+    except Exception as exc:  # Hydra wraps constructor errors in InstantiationException
+        cause = exc.__cause__ if isinstance(exc.__cause__, RetargetError) else None
+        if cause is not None:
+            raise cause from exc
+        raise ConfigError(f"cannot build observer: {exc}") from exc
+    if noise in (0, 0.0, None):
+        return observer
+    return NoisyObserver(observer, noise, seed)
+
+
 def _instantiate_all(cfg: Any) -> tuple[Any, dict[str, Any]]:
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
@@ -297,7 +358,7 @@ def _instantiate_all(cfg: Any) -> tuple[Any, dict[str, Any]]:
         validators.append(build(cfg.validator, "validator"))
     sinks = {name: build(node, f"sinks.{name}") for name, node in (cfg.get("sinks") or {}).items()}
     pipe = Pipeline(
-        observer=build(cfg.observer, "observer"),
+        observer=instantiate_observer(cfg.get("observer"), int(cfg.get("seed", 0))),
         reconstructor=build(cfg.reconstruction, "reconstruction"),
         repairer=build(cfg.repair, "repair"),
         targets=build(cfg.targets, "targets"),

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from retarget_framework.errors import ConfigError, InputError, RetargetError
+from retarget_framework.ik import BackgroundWarmUp, start_warm_up
 from retarget_framework.interrupts import signal_of
 from retarget_framework.io import (
     INCOMPLETE_MARKER,
@@ -105,6 +106,8 @@ class Pipeline:
     validators: list[Validator] = field(default_factory=list)
     clearance: ClearanceAdjuster | None = None
     limits: Filter | None = None
+    # The solver's warm-up helper (ik.start_warm_up), waited for before the first solve.
+    warm_up: BackgroundWarmUp | None = field(default=None, repr=False)
 
     def describe(self) -> dict[str, str]:
         stages: dict[str, Any] = {
@@ -254,6 +257,9 @@ def _run_sequence(
     with clock.stage("targets"):
         targets = pipe.targets.extract(motion, robot)
     with clock.stage("ik"):
+        if pipe.warm_up is not None:
+            pipe.warm_up.wait()
+            pipe.warm_up = None
         ik = pipe.solver.solve(targets, robot)
     with clock.stage("hands"):
         hands = pipe.hands.adapt(motion, robot)
@@ -495,6 +501,9 @@ def run(
     marker = out_dir / INCOMPLETE_MARKER
     written = [marker]
     summary: dict[str, Any] = {"sequences": {}, "directories": {}}
+    # The first run after an install compiles the solver's kernels: in a helper, on
+    # another core, while the first sequence is observed and reconstructed.
+    pipe.warm_up = start_warm_up(pipe.solver, lambda: pipe.robot.kinematics)
     try:
         atomic_write_text(marker, _marker_text([]))
         for relative, text in (record or {}).items():

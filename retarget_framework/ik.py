@@ -13,10 +13,13 @@ joints to lower the stage's objective within the joint limits.
 from __future__ import annotations
 
 import itertools
+import logging
 import multiprocessing
 import os
+import time
 import weakref
 from abc import abstractmethod
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -47,7 +50,10 @@ from retarget_framework.types import (
     IKResult,
 )
 
+log = logging.getLogger(__name__)
+
 STAGE_NAMES = ("arm", "bilateral", "palm", "full")
+WARM_UP_WAIT_S = 300.0  # longest wait for the warm-up helper before solving without it [s]
 LIMIT_SLACK_RAD = 1e-9  # a candidate further outside the limits than this is invalid [rad]
 TIE_BREAK_PER_RAD2 = 1e-6  # preference for configurations near the reference [cost / rad²]
 COST_TIE = 1e-9  # candidates within this of the best cost are ties [cost]
@@ -641,6 +647,11 @@ class ChunkedIKSolver(IKSolver):
             return self.solve_range(targets, robot, 0, T)
         edges = np.linspace(0, T, min(T, workers * self.chunks_per_worker) + 1).round().astype(int)
         bounds = [(int(a), int(b)) for a, b in itertools.pairwise(edges) if b > a]
+        if not self._pool_ready(robot, workers):
+            # One frame in this process first: its compiled kernels (numba compiles on
+            # first use) are then inherited by every forked worker, instead of each worker
+            # compiling them again at once (a cold start cost 27 s more with 2 workers).
+            self.solve_range(targets, robot, 0, 1)
         pool = self._pool_for(robot, workers)
         futures = [pool.submit(_solve_chunk_in_worker, targets, a, b) for a, b in bounds]
         try:
@@ -660,6 +671,25 @@ class ChunkedIKSolver(IKSolver):
             raise
         return _concatenate(parts)
 
+    def warm_up(self, robot: RobotKinematics) -> None:
+        """One round-trip frame (the robot's own forward kinematics as targets) through
+        :meth:`solve_range` and the continuity's :meth:`refine`: every kernel either uses."""
+        from retarget_framework.robot_check import round_trip_targets
+
+        q, targets = round_trip_targets(robot, 1, 0)
+        self.check_config()
+        self.setup(robot)
+        self.solve_range(targets, robot, 0, 1)
+        if self.config.continuity == "viterbi":
+            self.refine(targets, robot, np.zeros(1, dtype=np.int64), q)
+
+    def _pool_key_for(self, robot: RobotKinematics, workers: int) -> tuple[int, int, str]:
+        return (id(robot), workers, repr(self.config))
+
+    def _pool_ready(self, robot: RobotKinematics, workers: int) -> bool:
+        """Whether :meth:`_pool_for` would reuse the current pool (no fork)."""
+        return self._pool is not None and self._pool_key == self._pool_key_for(robot, workers)
+
     def _pool_for(self, robot: RobotKinematics, workers: int) -> ProcessPoolExecutor:
         """The worker pool for ``robot`` and the current settings, forked on first use.
 
@@ -667,7 +697,7 @@ class ChunkedIKSolver(IKSolver):
         model, objective and start library already built. A change of robot, settings or
         worker count replaces the pool (the old workers hold the old state).
         """
-        key = (id(robot), workers, repr(self.config))
+        key = self._pool_key_for(robot, workers)
         if self._pool is not None and self._pool_key == key:
             return self._pool
         self.close()
@@ -909,3 +939,66 @@ class FrameIKSolver(ChunkedIKSolver):
                 ),
             ),
         )
+
+
+class BackgroundWarmUp:
+    """:meth:`IKSolver.warm_up` in a forked helper process, started at the beginning of a
+    run (:func:`start_warm_up`). The helper writes the compiled kernels to the cache and
+    exits; it ends with its parent (:mod:`retarget_framework.lifeline`) and any failure in
+    it is ignored (it is an optimisation: the solving compiles what it lacks itself)."""
+
+    def __init__(self, process: Any) -> None:
+        self.process = process
+
+    def wait(self, timeout_s: float = WARM_UP_WAIT_S) -> None:
+        """Before the first solve: let the helper finish (what it compiles, the solve
+        would compile again otherwise); a helper past ``timeout_s`` is stopped."""
+        start = time.perf_counter()
+        self.process.join(min(timeout_s, 1.0))
+        if self.process.is_alive():
+            log.info(
+                "the solver's compiled kernels are being built (the first run after an "
+                "install, or after an upgrade, compiles them once; later runs load them)"
+            )
+            self.process.join(timeout_s)
+        if self.process.is_alive():
+            self.process.terminate()
+            self.process.join()
+        waited = time.perf_counter() - start
+        if waited > 1.0:
+            log.info("waited %.0f s for the solver's kernels to compile", waited)
+
+
+def _warm_up_in_helper(
+    solver: IKSolver, robot: RobotKinematics, lifeline: Lifeline
+) -> None:  # pragma: no cover - runs in the forked helper
+    lifeline.attach()
+    try:
+        with single_threaded():
+            solver.warm_up(robot)
+    except BaseException:
+        os._exit(1)
+    os._exit(0)
+
+
+def start_warm_up(
+    solver: IKSolver, robot: Callable[[], RobotKinematics]
+) -> BackgroundWarmUp | None:
+    """Fork the warm-up helper for ``solver`` on the robot ``robot()`` returns, where the
+    solver has a warm-up and forking is possible (else ``None``: the solving compiles what
+    it needs when it needs it)."""
+    own = getattr(type(solver), "warm_up", None)
+    if own is None or own is IKSolver.warm_up:
+        return None
+    if multiprocessing.current_process().daemon or (
+        "fork" not in multiprocessing.get_all_start_methods()
+    ):
+        return None
+    kinematics = robot()
+    context = multiprocessing.get_context("fork")
+    lifeline = Lifeline.for_pool(context)
+    process = context.Process(
+        target=_warm_up_in_helper, args=(solver, kinematics, lifeline), daemon=True
+    )
+    process.start()
+    return BackgroundWarmUp(process)

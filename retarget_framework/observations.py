@@ -31,12 +31,14 @@ Merge rules (``parts`` are in priority order, first = highest):
 
 from __future__ import annotations
 
+import zlib
 from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
 
 from retarget_framework.errors import ConfigError, InputError, choices
+from retarget_framework.stages.observer import Observer
 from retarget_framework.types import BoolArray, FloatArray, Observations
 
 __all__ = ["ALIGN_MODES", "FPS_RTOL", "merge_observations"]
@@ -245,3 +247,52 @@ def merge_observations(
             [f"{_name(p)}: {n}" for p in parts for n in p.notes] + notes  # provenance first
         ),
     )
+
+
+NOISE_OPTION = "noise_px"  # the option every observer gets (plugins.manager.register_configs)
+
+
+def perturb_keypoints(observations: Observations, noise_px: float, seed: int) -> Observations:
+    """``observations`` with seeded Gaussian noise of ``noise_px`` [px] (per coordinate)
+    on every seen 2D keypoint (body and hands); unseen ones stay unseen. The generator is
+    seeded by ``seed`` and the sequence's name, so each sequence is perturbed the same
+    way in every run and whatever else the run holds."""
+    if noise_px == 0:
+        return observations
+    key = zlib.crc32(observations.sequence.encode("utf-8"))
+    rng = np.random.default_rng([int(seed), key])
+    changes: dict[str, FloatArray] = {}
+    for name in ("body_2d", "hand_2d"):
+        value = getattr(observations, name)
+        if value is None:
+            continue
+        noisy = value + noise_px * rng.standard_normal(value.shape)
+        changes[name] = np.where(np.isfinite(value), noisy, value)
+    note = f"observer.noise_px={noise_px:g}: seeded Gaussian noise on every 2D keypoint"
+    return replace(observations, **changes, notes=(*observations.notes, note))  # type: ignore[arg-type]
+
+
+class NoisyObserver(Observer):
+    """Any observer with :func:`perturb_keypoints` applied to what it observes: the
+    ``observer.noise_px=`` option, so every input can be tested for robustness to
+    keypoint noise (the command line wraps the configured observer when it is > 0)."""
+
+    def __init__(self, inner: Observer, noise_px: float, seed: int) -> None:
+        if isinstance(noise_px, bool) or not isinstance(noise_px, (int, float)):
+            raise ConfigError(
+                f"observer.noise_px must be a number of pixels >= 0, got {noise_px!r}"
+            )
+        if not (np.isfinite(noise_px) and noise_px >= 0):
+            raise ConfigError(f"observer.noise_px must be a number of pixels >= 0, got {noise_px}")
+        self.inner = inner
+        self.noise_px = float(noise_px)
+        self.seed = int(seed)
+
+    def sequences(self) -> list[str]:
+        return self.inner.sequences()
+
+    def observe(self, sequence: str) -> Observations:
+        return perturb_keypoints(self.inner.observe(sequence), self.noise_px, self.seed)
+
+    def __repr__(self) -> str:
+        return f"{self.inner!r} + noise_px={self.noise_px:g} (seed {self.seed})"

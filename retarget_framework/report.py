@@ -117,6 +117,9 @@ METRIC_LABELS = {
     "reconstruction.local_3d_mean": "Local 3-D residual",
     "reconstruction.accel_mm_mean": "2nd-order displacement (mm/frame²)",
     "reconstruction.roundtrip_outliers_after": "Round-trip outliers",
+    "temporal.max_joint_step_deg_before": "Max joint step of the IK (deg)",
+    "temporal.p95_joint_step_deg_before": "P95 joint step of the IK (deg)",
+    "temporal.p95_joint_step_deg": "P95 joint step (deg)",
     **{
         f"{prefix}.{stem}_deg_mean": f"{label} vs truth, {frame} (°)"
         for prefix, frame in (("truth", "torso frame"), ("truth.camera", "camera axes"))
@@ -186,9 +189,18 @@ KNOWN_COMPARISONS: tuple[KnownComparison, ...] = (
         "solver.continuity",
         "none",
         "viterbi",
-        tuple(key for _, key in TEMPORAL_METRICS)
-        + FIDELITY_METRICS
-        + ("truth.upper_arm_deg_mean", "truth.forearm_deg_mean", "truth.palm_deg_mean"),
+        # The IK's own steps (before the filter and the velocity limits, which cap both
+        # variants' final steps at the robot's limit), then the conditioned ones.
+        (
+            "temporal.max_joint_step_deg_before",
+            "temporal.p95_joint_step_deg_before",
+            *tuple(key for _, key in TEMPORAL_METRICS),
+            "temporal.p95_joint_step_deg",
+            *FIDELITY_METRICS,
+            "truth.upper_arm_deg_mean",
+            "truth.forearm_deg_mean",
+            "truth.palm_deg_mean",
+        ),
         "III",
     ),
     KnownComparison(

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -140,3 +143,60 @@ def test_validity_without_body_sources_is_the_union(rng: np.random.Generator) ->
     v2 = np.array([0, 0, 0, 1, 1, 0], dtype=bool)
     merged = merge_observations([_hands(rng, valid=v1), _hands(rng, valid=v2)])
     assert merged.valid.tolist() == (v1 | v2).tolist()
+
+
+def test_keypoint_noise_is_seeded_per_sequence_and_keeps_unseen_points_unseen() -> None:
+    from retarget_framework.observations import NoisyObserver, perturb_keypoints
+    from retarget_plugins.observers.demo import DemoObserver
+
+    demo = DemoObserver(sequence="name")
+    clean = demo.observe("name")
+    assert clean.body_2d is not None and clean.hand_2d is not None
+    hand_2d = clean.hand_2d.copy()
+    hand_2d[5:8, 0] = np.nan  # a hand the tracker missed
+    clean = dataclasses.replace(clean, hand_2d=hand_2d)
+    a = perturb_keypoints(clean, 3.0, seed=1)
+    b = perturb_keypoints(clean, 3.0, seed=1)
+    c = perturb_keypoints(clean, 3.0, seed=2)
+    assert a.body_2d is not None and b.body_2d is not None and c.body_2d is not None
+    np.testing.assert_array_equal(a.body_2d, b.body_2d)  # deterministic
+    assert not np.array_equal(a.body_2d, c.body_2d)  # and seeded
+    d = a.body_2d - clean.body_2d
+    assert np.std(d) == pytest.approx(3.0, rel=0.05)
+    assert a.hand_2d is not None and np.isnan(a.hand_2d[5:8, 0]).all()
+    assert perturb_keypoints(clean, 0.0, seed=1) is clean
+    wrapped = NoisyObserver(demo, 3.0, seed=1)
+    assert wrapped.sequences() == demo.sequences()
+    assert "noise_px=3" in repr(wrapped) and any(
+        "noise_px=3" in n for n in wrapped.observe("name").notes
+    )
+    with pytest.raises(ConfigError, match=r"observer\.noise_px"):
+        NoisyObserver(demo, -1.0, seed=0)
+    with pytest.raises(ConfigError, match=r"observer\.noise_px"):
+        NoisyObserver(demo, "loud", seed=0)  # type: ignore[arg-type]
+
+
+def test_every_observer_takes_noise_px_on_the_command_line() -> None:
+    """The framework gives every observer the option (its schema need not declare it)."""
+    from hydra import compose, initialize_config_module
+
+    from retarget_framework.cli import _instantiate_all
+    from retarget_framework.observations import NoisyObserver
+    from retarget_framework.plugins import register_configs
+
+    register_configs()
+    pose = "../shared/data/pose2d/football_wholebody2d.pose"
+    with initialize_config_module("retarget_conf", version_base="1.3"):
+        cfg = compose(
+            "config",
+            overrides=[
+                "+robot=haier_s01",
+                "+solver=batched",
+                "observer=pose_file",
+                f"observer.path={Path(__file__).parents[1] / pose}",
+                "observer.noise_px=2.5",
+            ],
+        )
+    pipe, _ = _instantiate_all(cfg)
+    assert isinstance(pipe.observer, NoisyObserver) and pipe.observer.noise_px == 2.5
+    assert type(pipe.observer.inner).__name__ == "PoseFileObserver"

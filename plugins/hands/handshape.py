@@ -56,6 +56,12 @@ LOG_POSTERIOR_FLOOR = -40.0
 MIN_SHOULDER_WIDTH_M = 0.05  # below this the shoulders are degenerate; use metres as is
 WRIST_SMOOTHING_FRAMES = 2.0  # σ of the wrist track the reach test reads [frames]
 GRASP_ROUNDS = 4  # decodings that may each refuse late grasps
+# Viterbi cost of a state change [nats]. 20, not 10: under observer.noise_px=3 the 10-nat
+# decoder added a spurious 17-frame 'four' to hand_open_close.mp4 (open and four differ by
+# the thumb alone); at 20 the 2 tracks of that clip and the 56 of the demo's 28 sequences
+# decode alike with and without the noise (boundaries within ±1 frame), and the
+# noise-free decodings are the same as at 10 (demo state accuracy 0.9929 at both).
+SWITCH_PENALTY = 20.0
 
 
 @dataclass
@@ -87,7 +93,7 @@ class HandshapeConfig:
 
     _target_: str = "retarget_plugins.hands.handshape.Handshape"
     mode: str = "auto"
-    switch_penalty: float = 10.0
+    switch_penalty: float = SWITCH_PENALTY
     min_dwell_frames: int = 5
     prototypes: dict[str, Any] = field(default_factory=dict)
     approach_fraction: float = 0.6
@@ -111,7 +117,7 @@ class Handshape(HandAdapter):
     def __init__(
         self,
         mode: str = "auto",
-        switch_penalty: float = 10.0,
+        switch_penalty: float = SWITCH_PENALTY,
         min_dwell_frames: int = 5,
         prototypes: Mapping[str, Any] | None = None,
         approach_fraction: float = 0.6,

@@ -189,9 +189,32 @@ def register_configs() -> None:
     cs = ConfigStore.instance()
     for reg in registered_entries():
         e = reg.entry
-        cs.store(group=e.group, name=f"base_{e.name}", node=e.node, provider=reg.plugin)
+        node = _with_common_options(e.group, e.node)
+        cs.store(group=e.group, name=f"base_{e.name}", node=node, provider=reg.plugin)
         if not _has_yaml_preset(e.group, e.name):
-            cs.store(group=e.group, name=e.name, node=e.node, provider=reg.plugin)
+            cs.store(group=e.group, name=e.name, node=node, provider=reg.plugin)
+
+
+def _with_common_options(group: str, node: type[Any]) -> Any:
+    """The entry's node, with the options the framework gives every option of its group
+    (a plugin need not declare them): ``observer.noise_px`` (a seeded perturbation of the
+    2D keypoints, :class:`~retarget_framework.observations.NoisyObserver`)."""
+    if group != "observer":
+        return node
+    import dataclasses
+
+    from retarget_framework.observations import NOISE_OPTION
+
+    if NOISE_OPTION in {f.name for f in dataclasses.fields(node)}:
+        return node
+    # A subclass with the option added: still a structured config (Hydra composes it at
+    # any package, e.g. the multi observer's sources; OmegaConf checks its type).
+    return dataclasses.make_dataclass(
+        node.__name__,
+        [(NOISE_OPTION, float, dataclasses.field(default=0.0))],
+        bases=(node,),
+        namespace={"__module__": node.__module__, "__doc__": node.__doc__},
+    )
 
 
 def _has_yaml_preset(group: str, name: str) -> bool:

@@ -15,6 +15,13 @@ class IKSolver(ABC):
     def solve(self, targets: GeometricTargets, robot: RobotKinematics) -> IKResult:
         """Arm joint angles (T, A) within limits, with per-frame residuals."""
 
+    def warm_up(self, robot: RobotKinematics) -> None:
+        """Compile or load what solving needs (e.g. numba kernels), by solving a frame of
+        no consequence. The engine calls it in a helper process at the start of a run, so
+        a first run's compilation overlaps the observation and reconstruction on another
+        core and fills the kernel cache the solving then loads from."""
+        return None  # nothing to prepare
+
     def close(self) -> None:
         """Release what the solver keeps between sequences (e.g. worker processes); the
         engine calls it when a run ends. A later :meth:`solve` may start them again."""

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from hydra import compose, initialize_config_module
-from hydra.utils import instantiate
 
+from retarget_framework.cli import instantiate_observer
 from retarget_framework.errors import ConfigError, InputError
 from retarget_framework.plugins import register_configs
 from retarget_framework.types import LEFT, RIGHT
@@ -82,7 +82,7 @@ def test_paper_preset_composes_three_sources_in_priority_order(tmp_path: Path) -
 
 
 def test_paper_sources_merge_by_frame_index(tmp_path: Path) -> None:
-    observer = instantiate(_compose(_paper(_layouts(tmp_path))).observer, _convert_="all")
+    observer = instantiate_observer(_compose(_paper(_layouts(tmp_path))).observer)
     assert isinstance(observer, MultiObserver)
     assert isinstance(observer.sources["sam3d_body"], Sam3dBodyObserver)
     assert isinstance(observer.sources["sam_body4d"], SamBody4dObserver)
@@ -108,15 +108,12 @@ def test_paper_sources_merge_by_frame_index(tmp_path: Path) -> None:
 
 def test_mismatched_frame_counts_fail_at_construction(tmp_path: Path) -> None:
     paths = _layouts(tmp_path, body4d_frames=6)
-    with pytest.raises(Exception) as info:  # Hydra wraps the constructor's error
-        instantiate(_compose(_paper(paths)).observer, _convert_="all")
-    assert isinstance(info.value.__cause__, InputError)
-    message = str(info.value.__cause__)
+    with pytest.raises(InputError) as info:
+        instantiate_observer(_compose(_paper(paths)).observer)
+    message = str(info.value)
     for part in ("sam3d_body: 4 frames", "sam_body4d: 6 frames", "dyn_hamr: 4 frames"):
         assert part in message
-    observer = instantiate(
-        _compose(_paper(paths, "observer.align=truncate")).observer, _convert_="all"
-    )
+    observer = instantiate_observer(_compose(_paper(paths, "observer.align=truncate")).observer)
     obs = observer.observe("clip")
     assert obs.frames == 4
     assert any("observer.align=truncate: kept the first 4 frames" in n for n in obs.notes)
@@ -128,7 +125,7 @@ def test_a_source_can_be_dropped(tmp_path: Path) -> None:
     overrides = [*_paper(paths), "~observer/paper_source@observer.sources.sam_body4d"]
     cfg = _compose(overrides)
     assert list(cfg.observer.sources) == ["sam3d_body", "dyn_hamr"]
-    obs = instantiate(cfg.observer, _convert_="all").observe("clip")
+    obs = instantiate_observer(cfg.observer).observe("clip")
     assert obs.sources == ("sam3d_body", "dyn_hamr")
 
 
