@@ -446,6 +446,14 @@ def quiet_libraries(verbose: bool) -> None:
 
 def _task(cfg: Any) -> None:
     quiet_libraries(bool(cfg.get("verbose", False)))
+    from retarget_framework.jit import kernel_cache_dir, kernel_cache_is_empty
+
+    if kernel_cache_is_empty():
+        log.info(
+            "first run on this machine: the compiled kernels are built once (about a minute "
+            "on 2 cores) and cached in %s; later runs load them",
+            kernel_cache_dir(),
+        )
     try:
         summary = run_config(cfg, hydra_record(cfg))
     except RetargetError as exc:

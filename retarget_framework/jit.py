@@ -139,6 +139,23 @@ class ProductCacheLocator(caching.UserWideCacheLocator):
         self._cache_path = os.path.join(str(root), self.get_suitable_cache_subpath(py_file))
 
 
+def kernel_cache_dir() -> Path:
+    """Where compiled kernels are cached (``NUMBA_CACHE_DIR`` when set, else the
+    product's directory); nothing is created."""
+    from retarget_framework.io import user_cache_dir
+
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return Path(os.environ["NUMBA_CACHE_DIR"]).expanduser()
+    return user_cache_dir(KERNEL_CACHE_NAME, KERNEL_CACHE_ENV, create=False)
+
+
+def kernel_cache_is_empty() -> bool:
+    """True before the first run on a machine (or after the cache was cleared): that run
+    compiles every kernel it uses."""
+    root = kernel_cache_dir()
+    return not (root.is_dir() and any(root.rglob("*.nbi")))
+
+
 def _install_locators() -> None:
     """Put the covering locators first: numba's ``NUMBA_CACHE_DIR`` when the user set it,
     then the product's cache directory (unless the user chose the locators with

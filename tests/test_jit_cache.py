@@ -57,3 +57,18 @@ def test_editing_an_inlined_helper_recompiles_its_callers(tmp_path: Path) -> Non
     stat = helper.stat()
     os.utime(helper, ns=(stat.st_atime_ns, stat.st_mtime_ns + 10**9))
     assert _run(tmp_path) == "21.0"  # kernel.py is unchanged; its cache is not used
+
+
+def test_the_cache_location_and_its_first_run_check(tmp_path: Path, monkeypatch) -> None:
+    from retarget_framework.jit import kernel_cache_dir, kernel_cache_is_empty
+
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setenv(KERNEL_CACHE_ENV, str(tmp_path / "kernels"))
+    assert kernel_cache_dir() == tmp_path / "kernels"
+    assert kernel_cache_is_empty()  # no directory yet
+    (tmp_path / "kernels" / "pkg").mkdir(parents=True)
+    assert kernel_cache_is_empty()  # a directory without kernels
+    (tmp_path / "kernels" / "pkg" / "mod.fn-1.py311.nbi").write_bytes(b"")
+    assert not kernel_cache_is_empty()
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))
+    assert kernel_cache_dir() == tmp_path / "numba"  # numba's own variable wins

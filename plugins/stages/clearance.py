@@ -22,7 +22,9 @@ from __future__ import annotations
 import dataclasses
 import functools
 import warnings
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -62,6 +64,26 @@ class NoClearanceConfig:
     _target_: str = "retarget_plugins.stages.clearance.NoClearance"
 
 
+def _arm_collision_urdf(urdf_path: Path, links: set[str]) -> str | None:
+    """The URDF's text with the collision geometry of every link but ``links`` removed, so
+    only the arms' meshes are loaded (the G1's URDF holds 52 collision meshes; loading all
+    took 2.2 s, the arms' 10 take 0.6 s). ``None`` (load the file as it is) where a kept
+    mesh has a path relative to the URDF's directory, which a URDF read from text cannot
+    resolve."""
+    root = ET.parse(urdf_path).getroot()
+    for link in root.findall("link"):
+        keep = link.get("name") in links
+        for collision in link.findall("collision"):
+            if not keep:
+                link.remove(collision)
+                continue
+            for mesh in collision.iter("mesh"):
+                name = mesh.get("filename", "")
+                if not (name.startswith(("package://", "file://")) or Path(name).is_absolute()):
+                    return None
+    return ET.tostring(root, encoding="unicode")
+
+
 class _ArmGeometry:
     """The robot's cross-arm collision pairs in a Pinocchio geometry model."""
 
@@ -69,15 +91,25 @@ class _ArmGeometry:
         import pinocchio as pin
 
         desc = robot.description
+        arm_links = {link for arm in desc.arms for link in arm.collision_links}
+        reduced = _arm_collision_urdf(Path(desc.urdf_path), arm_links)
         with warnings.catch_warnings():
             # Pinocchio warns when package dirs are passed for a model without meshes.
             warnings.simplefilter("ignore", UserWarning)
-            self.model = pin.buildGeomFromUrdf(
-                robot.model,
-                str(desc.urdf_path),
-                pin.GeometryType.COLLISION,
-                [str(p) for p in desc.package_dirs],
-            )
+            if reduced is not None:
+                self.model = pin.buildGeomFromUrdfString(
+                    robot.model,
+                    reduced,
+                    pin.GeometryType.COLLISION,
+                    package_dirs=[str(p) for p in desc.package_dirs],
+                )
+            else:
+                self.model = pin.buildGeomFromUrdf(
+                    robot.model,
+                    str(desc.urdf_path),
+                    pin.GeometryType.COLLISION,
+                    [str(p) for p in desc.package_dirs],
+                )
         frame_names = [f.name for f in robot.model.frames]
         by_link: dict[str, list[int]] = {}
         for i, geom in enumerate(self.model.geometryObjects):
@@ -208,6 +240,10 @@ class BilateralClearance(ClearanceAdjuster):
             d = np.fromiter(
                 (res.min_distance for res in geo.data.distanceResults), float, len(geo.pairs)
             )
+            # The best iterate (largest closest distance) is kept: where the margin cannot
+            # be reached (arms through each other, a local method's wrong turn), the frame
+            # keeps the pose closest to clear instead of wherever the last step led.
+            best_q, best_d = q[t].copy(), d.copy()
             for _ in range(self.max_iterations):
                 violated = d < self.margin_m
                 if not violated.any():
@@ -224,6 +260,11 @@ class BilateralClearance(ClearanceAdjuster):
                 q[t, :A] = np.clip(q[t, :A] + step, lower, upper)
                 adjusted[t] = True
                 d = self.pair_distances(robot, q[t])
+                if d.min() > best_d.min():
+                    best_q, best_d = q[t].copy(), d.copy()
+            if d.min() < best_d.min():
+                q[t], d = best_q, best_d
+                adjusted[t] = bool(np.any(q[t] != trajectory.q[t]))
             closest[t] = d.min()
             infeasible[t] = bool(d.min() < self.margin_m)
         notes = []
