@@ -718,7 +718,12 @@ def _table_iii(comps: Sequence[Comparison], within: Sequence[dict[str, Any]]) ->
     lines = ["## Table III — Temporal conditioning", ""]
     header = ["Comparison", "Metric", "N", "Before", "Conditioned", "Paired reduction [95% CI]"]
     rows = []
-    source = [(c.name, _row_for(c, m)) for c in gaussian for _, m in TEMPORAL_METRICS]
+    default = [m for _, m in TEMPORAL_METRICS]
+    source = [
+        (c.name, _row_for(c, m))
+        for c in gaussian
+        for m in ([k for k in c.headline if k.startswith("temporal.")] or default)
+    ]
     source += [(r["comparison"], r) for r in within]
     labels = {m: h for h, m in TEMPORAL_METRICS}
     for name, row in source:
@@ -727,7 +732,7 @@ def _table_iii(comps: Sequence[Comparison], within: Sequence[dict[str, Any]]) ->
         rows.append(
             [
                 name,
-                labels[row["metric"]],
+                labels.get(row["metric"]) or _label(row["metric"]),
                 row["n"],
                 _fmt(row["baseline_mean"]),
                 _fmt(row["variant_mean"]),
