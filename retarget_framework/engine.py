@@ -201,7 +201,7 @@ def _condition(
         adjusted = result.adjusted | (
             adjusted if adjusted.shape == result.adjusted.shape else False
         )
-        notes = result.notes
+        notes = result.notes or notes  # the last round that changed frames says how many
         if np.all(np.isfinite(result.min_distance_m)):
             infeasible = result.infeasible
         trajectory = result.trajectory
