@@ -300,6 +300,25 @@ def _drop_key(node: Any, key: str) -> None:
             _drop_key(value, key)
 
 
+def _build(node: Any, what: str) -> Any:
+    """``hydra.utils.instantiate`` of a stage node, with the stage's own error (a
+    :class:`RetargetError` raised by its constructor) unwrapped from Hydra's, and any
+    other failure as a :class:`ConfigError` naming ``what``."""
+    from hydra.utils import instantiate
+
+    if node is None:
+        raise ConfigError(f"no {what} selected; add {what}=<name>")
+    try:
+        return instantiate(node, _convert_="all")
+    except RetargetError:
+        raise
+    except Exception as exc:  # Hydra wraps constructor errors in InstantiationException
+        cause = exc.__cause__ if isinstance(exc.__cause__, RetargetError) else None
+        if cause is not None:
+            raise cause from exc
+        raise ConfigError(f"cannot build {what}: {exc}") from exc
+
+
 def instantiate_observer(node: Any, seed: int = 0) -> Any:
     """The observer a composed ``observer`` node describes, wrapped in a
     :class:`~retarget_framework.observations.NoisyObserver` when ``observer.noise_px`` > 0.
@@ -310,7 +329,6 @@ def instantiate_observer(node: Any, seed: int = 0) -> Any:
     it, unless the observer class takes it itself. Build observer nodes with this, not
     with ``hydra.utils.instantiate`` directly.
     """
-    from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
     from retarget_framework.observations import NOISE_OPTION, NoisyObserver
@@ -320,39 +338,18 @@ def instantiate_observer(node: Any, seed: int = 0) -> Any:
     node = OmegaConf.create(OmegaConf.to_container(node, resolve=True))
     noise = 0.0 if _accepts(node, NOISE_OPTION) else node.get(NOISE_OPTION, 0.0)
     _drop_key(node, NOISE_OPTION)
-    try:
-        observer = instantiate(node, _convert_="all")
-    except RetargetError:
-        raise
-    except Exception as exc:  # Hydra wraps constructor errors in InstantiationException
-        cause = exc.__cause__ if isinstance(exc.__cause__, RetargetError) else None
-        if cause is not None:
-            raise cause from exc
-        raise ConfigError(f"cannot build observer: {exc}") from exc
+    observer = _build(node, "observer")
     if noise in (0, 0.0, None):
         return observer
     return NoisyObserver(observer, noise, seed)
 
 
 def _instantiate_all(cfg: Any) -> tuple[Any, dict[str, Any]]:
-    from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
     from retarget_framework.engine import Pipeline
 
-    def build(node: Any, what: str) -> Any:
-        if node is None:
-            raise ConfigError(f"no {what} selected; add {what}=<name>")
-        try:
-            return instantiate(node, _convert_="all")
-        except RetargetError:
-            raise
-        except Exception as exc:  # Hydra wraps constructor errors in InstantiationException
-            cause = exc.__cause__ if isinstance(exc.__cause__, RetargetError) else None
-            if cause is not None:
-                raise cause from exc
-            raise ConfigError(f"cannot build {what}: {exc}") from exc
-
+    build = _build
     validators = []
     if cfg.get("validator") is not None:
         validators.append(build(cfg.validator, "validator"))
