@@ -12,6 +12,7 @@ joints to lower the stage's objective within the joint limits.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import logging
 import multiprocessing
@@ -49,6 +50,7 @@ from retarget_framework.types import (
     IKCandidates,
     IKResult,
 )
+from retarget_framework.wrist_fade import FADE_FRAMES, check_fade_frames, fade_wrists, wrist_joints
 
 log = logging.getLogger(__name__)
 
@@ -104,6 +106,10 @@ class SolverConfig:
             is not a motion an arm can make. On the demo's overhead sequence
             (hands_above_frame, placo) 4.0 gives truth upper arm 5.27° against 7.04° at
             1.0 and 11.56° without continuity.
+        wrist_fade_frames: unseen-hand frames next to a seen one over which the wrist
+            joints turn toward (or back from) the seen frame's, after the continuity
+            selection (:mod:`retarget_framework.wrist_fade`); 0 = the wrist switches in
+            the first frame the hand is seen.
     """
 
     weights: ObjectiveWeights = field(default_factory=ObjectiveWeights)
@@ -122,6 +128,7 @@ class SolverConfig:
     continuity_weight: float = 0.1
     continuity_candidates: int = 4
     continuity_tolerance: float = 4.0
+    wrist_fade_frames: int = FADE_FRAMES
 
 
 class Stage(NamedTuple):
@@ -583,6 +590,7 @@ class ChunkedIKSolver(IKSolver):
         check_continuity(
             c.continuity, c.continuity_weight, c.continuity_candidates, c.continuity_tolerance
         )
+        check_fade_frames(c.wrist_fade_frames)
 
     @abstractmethod
     def solve_range(
@@ -623,6 +631,12 @@ class ChunkedIKSolver(IKSolver):
 
             c = self.config
             result = apply_continuity(result, c.continuity_weight, c.continuity_tolerance, refine)
+        if self.config.wrist_fade_frames > 0:
+            seen = np.asarray(targets.active, dtype=bool)
+            if targets.palm_weight is not None:
+                seen = seen & (np.nan_to_num(targets.palm_weight) > 0.0)
+            q = fade_wrists(result.q_arms, seen, wrist_joints(robot), self.config.wrist_fade_frames)
+            result = dataclasses.replace(result, q_arms=q)
         return result
 
     @abstractmethod

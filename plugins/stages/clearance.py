@@ -2,19 +2,29 @@
 
 ``bilateral`` measures, per frame, the distance between every left-arm and every
 right-arm collision geometry (``ArmSpec.collision_links``, from the robot's URDF) with
-coal through Pinocchio. Where the closest pair is nearer than ``margin_m`` it moves the
-arm joints by the smallest change that restores the margin to first order: with the
-distance gradients g_k = n_kᵀ (J_p2 − J_p1) of the violating pairs (n the separation
-direction, J the translational Jacobians of the two closest points, arm columns only),
-Δq = Gᵀ (G Gᵀ + λI)⁻¹ (margin + slack − d), clipped to the joint limits and to a step
-bound, repeated until the frame is clear or the iteration budget is spent (then the
-frame is reported infeasible). Only the frames that violate the margin are touched, so
-the retargeted pose is kept everywhere else.
+coal through Pinocchio. Where frames are nearer than ``margin_m``, it repairs the
+*trajectory*, not each frame on its own: the violating frames and ``ramp_s`` of their
+neighbours on each side form a window, and the window's arm commands move by the
+correction x (n, A) that solves
+
+    min  Σ_t |x_t|² + μ Σ_t |x_{t+1} − x_t|²      (μ = (ramp_s · fps)²)
+    s.t. d_kt + g_kt · (x_t − x̄_t) ≥ margin + slack   for the pairs k near the margin,
+         lower ≤ q_t + x_t ≤ upper,
+
+a quadratic programme linearised at the current correction x̄ (the distance gradients
+g_kt = n_ktᵀ (J_p2 − J_p1) of coal's witness points, arm columns only), solved exactly in
+its dual (a non-negative least-squares problem over the active pairs), then
+re-linearised until the window is clear or the iteration budget is spent (sequential
+quadratic programming with a trust region). The smoothness term is the point: a
+frame-by-frame repair pushes neighbouring frames to unrelated poses (on the G1's
+``asl_house`` the P95 joint step went from 5 to 13°/frame), while this correction rises and
+decays over ``ramp_s`` so the velocity limits that follow barely touch it. Frames outside
+the windows keep their pose exactly.
 
 Cost: a frame that clears the margin costs one C++ call (placements and every pair's
 distance: ~20 µs on the Haier S01's primitives, ~110 µs on the G1's 25 pairs of mesh
 hulls); the distance gradients (Jacobians and witness points, ~50× more) are
-computed only for the violating pairs of the frames being adjusted.
+computed only for the active pairs of the frames in a window.
 """
 
 from __future__ import annotations
@@ -32,12 +42,14 @@ from retarget_framework.errors import ConfigError, RobotDescriptionError
 from retarget_framework.plugins import ConfigEntry
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.stages.clearance import ClearanceAdjuster, ClearanceResult
-from retarget_framework.types import SIDES, BoolArray, FloatArray, RobotTrajectory
+from retarget_framework.types import SIDES, BoolArray, FloatArray, IntArray, RobotTrajectory
 
-DAMPING = 1e-6  # λ of the damped least-squares step [m^2/rad^2]
 SLACK_M = 2e-3  # aim this far beyond the margin so one linearised step clears it [m]
-MAX_STEP_RAD = 0.1  # largest joint change per iteration [rad]
+ACTIVE_BAND_M = 0.01  # pairs this close to the margin enter the linearisation [m]
+MAX_STEP_RAD = 0.15  # trust region: largest joint change per SQP iteration [rad]
 GRADIENT_EPS = 1e-9  # below this a distance gradient norm is zero (no arm joint moves it)
+RAMP_REACH = 3.0  # a window extends this many ramp lengths beyond its violating frames
+DUAL_REGULARISATION = 1e-10  # relative ridge on the dual's Hessian (redundant pairs)
 # GJK stops at coal's default tolerance with witness points that are off by millimetres
 # on cylinders, which makes n·(J_p2 - J_p1) disagree with the distance's true gradient
 # by ~0.03 m/rad; at this tolerance they agree with finite differences to ~1e-6.
@@ -51,12 +63,16 @@ class BilateralClearanceConfig:
 
     Attributes:
         margin_m: smallest allowed distance between left- and right-arm geometry [m].
-        max_iterations: linearised steps per frame before a frame is called infeasible.
+        max_iterations: linearised (SQP) steps per window before its remaining frames are
+            called infeasible.
+        ramp_s: how long a correction takes to fade into the neighbouring frames [s]; the
+            smoothness weight is (ramp_s · fps)² frames². 0 repairs each frame alone.
     """
 
     _target_: str = "retarget_plugins.stages.clearance.BilateralClearance"
     margin_m: float = 0.02
     max_iterations: int = 20
+    ramp_s: float = 0.15
 
 
 @dataclass
@@ -147,15 +163,20 @@ class _ArmGeometry:
 class BilateralClearance(ClearanceAdjuster):
     """Keeps the arms ``margin_m`` apart by minimal joint changes (module docstring)."""
 
-    def __init__(self, margin_m: float = 0.02, max_iterations: int = 20) -> None:
+    def __init__(
+        self, margin_m: float = 0.02, max_iterations: int = 20, ramp_s: float = 0.15
+    ) -> None:
         if not (np.isfinite(margin_m) and margin_m >= 0):
             raise ConfigError(f"clearance.margin_m must be a distance >= 0 [m], got {margin_m}")
         if int(max_iterations) != max_iterations or max_iterations < 1:
             raise ConfigError(
                 f"clearance.max_iterations must be an integer >= 1, got {max_iterations}"
             )
+        if not (np.isfinite(ramp_s) and ramp_s >= 0):
+            raise ConfigError(f"clearance.ramp_s must be a duration >= 0 [s], got {ramp_s}")
         self.margin_m = float(margin_m)
         self.max_iterations = int(max_iterations)
+        self.ramp_s = float(ramp_s)
 
     @staticmethod
     @functools.lru_cache(maxsize=4)
@@ -220,53 +241,24 @@ class BilateralClearance(ClearanceAdjuster):
 
         T = trajectory.frames
         q = trajectory.q.copy()
-        adjusted = np.zeros(T, dtype=bool)
-        infeasible = np.zeros(T, dtype=bool)
-        closest = np.empty(T)
-        lower, upper = robot.arm_lower, robot.arm_upper
-        A = robot.arm_dof
         geo = self._geometry(robot)
         configurations = _configurations(robot, q)  # (T, nq), vectorised over frames
+        closest = np.empty(T)
         for t in range(T):
-            # The common case in one C++ call (placements + every pair's distance): the
-            # closest pair clears the margin, so the frame keeps its pose.
+            # The common case in one C++ call (placements + every pair's distance).
             nearest = pin.computeDistances(
                 robot.model, robot.data, geo.model, geo.data, configurations[t]
             )
-            d_min = geo.data.distanceResults[nearest].min_distance
-            if d_min >= self.margin_m:
-                closest[t] = d_min
-                continue
-            d = np.fromiter(
-                (res.min_distance for res in geo.data.distanceResults), float, len(geo.pairs)
+            closest[t] = geo.data.distanceResults[nearest].min_distance
+        ramp_frames = self.ramp_s * trajectory.fps
+        reach = int(np.ceil(RAMP_REACH * ramp_frames))
+        for a, b in _windows(closest < self.margin_m, reach):
+            correction, closest[a:b] = self._repair_window(
+                robot, q[a:b], ramp_frames, free_start=a == 0, free_end=b == T
             )
-            # The best iterate (largest closest distance) is kept: where the margin cannot
-            # be reached (arms through each other, a local method's wrong turn), the frame
-            # keeps the pose closest to clear instead of wherever the last step led.
-            best_q, best_d = q[t].copy(), d.copy()
-            for _ in range(self.max_iterations):
-                violated = d < self.margin_m
-                if not violated.any():
-                    break
-                # Gradients only where a step needs them: the violating pairs.
-                grad = self._gradients(robot, q[t], violated)
-                G, r = grad[violated], self.margin_m + SLACK_M - d[violated]
-                usable = np.linalg.norm(G, axis=1) > GRADIENT_EPS
-                if not usable.any():
-                    break
-                G, r = G[usable], r[usable]
-                step = G.T @ np.linalg.solve(G @ G.T + DAMPING * np.eye(len(r)), r)
-                step *= min(1.0, MAX_STEP_RAD / max(float(np.abs(step).max()), 1e-12))
-                q[t, :A] = np.clip(q[t, :A] + step, lower, upper)
-                adjusted[t] = True
-                d = self.pair_distances(robot, q[t])
-                if d.min() > best_d.min():
-                    best_q, best_d = q[t].copy(), d.copy()
-            if d.min() < best_d.min():
-                q[t], d = best_q, best_d
-                adjusted[t] = bool(np.any(q[t] != trajectory.q[t]))
-            closest[t] = d.min()
-            infeasible[t] = bool(d.min() < self.margin_m)
+            q[a:b, : robot.arm_dof] += correction
+        adjusted = np.any(q != trajectory.q, axis=1)
+        infeasible = closest < self.margin_m
         notes = []
         if adjusted.any():
             notes.append(
@@ -282,8 +274,142 @@ class BilateralClearance(ClearanceAdjuster):
             notes=tuple(notes),
         )
 
+    def _repair_window(
+        self,
+        robot: RobotKinematics,
+        commands: FloatArray,
+        ramp_frames: float,
+        free_start: bool,
+        free_end: bool,
+    ) -> tuple[FloatArray, FloatArray]:
+        """The smooth correction (n, A) [rad] of one window's commands (n, C) and the
+        closest distance (n,) [m] of each corrected frame (module docstring). The best
+        iterate is returned (fewest frames closer than the margin, then the largest
+        closest distance): where the margin cannot be reached, the window keeps the
+        correction closest to clear instead of wherever the last step led."""
+        n, A = commands.shape[0], robot.arm_dof
+        smoothness = _smoothness_bands(n, ramp_frames**2, free_start, free_end)
+        low = np.minimum(robot.arm_lower - commands[:, :A], 0.0)  # (n, A) bounds on x
+        high = np.maximum(robot.arm_upper - commands[:, :A], 0.0)
+        x = np.zeros((n, A))
+        best_x, best_closest, best_score = x, np.full(n, -np.inf), (n + 1, -np.inf)
+        bound_rows: set[tuple[int, int, float]] = set()  # (frame, joint, ±1) held bounds
+        for iteration in range(self.max_iterations + 1):
+            frames, rows, rhs, closest = self._linearise(robot, commands, x)
+            score = (int((closest < self.margin_m).sum()), float(closest.min()))
+            if (score[0], -score[1]) < (best_score[0], -best_score[1]):
+                best_x, best_closest, best_score = x.copy(), closest, score
+            if score[0] == 0 or iteration == self.max_iterations or not frames:
+                break
+            x_new = x
+            # Joint bounds join as rows while the solution leaves the joint range (each
+            # pass adds at least one; A passes cover a frame's every joint).
+            for _ in range(A):
+                F = np.array(frames + [f for f, _, _ in bound_rows], dtype=np.intp)
+                G = np.array(rows + [sign * np.eye(A)[j] for _, j, sign in bound_rows]).reshape(
+                    len(F), A
+                )
+                r = np.array(
+                    rhs + [low[f, j] if sign > 0 else -high[f, j] for f, j, sign in bound_rows]
+                )
+                x_new = _solve_dual(smoothness, F, G, r, n)
+                outside = {(int(f), int(j), 1.0) for f, j in np.argwhere(x_new < low - 1e-12)}
+                outside |= {(int(f), int(j), -1.0) for f, j in np.argwhere(x_new > high + 1e-12)}
+                if outside <= bound_rows:
+                    break
+                bound_rows |= outside
+            step = np.clip(x_new, low, high) - x
+            largest = float(np.abs(step).max())
+            x = x + step * min(1.0, MAX_STEP_RAD / max(largest, 1e-12))
+        return best_x, best_closest
+
+    def _linearise(
+        self, robot: RobotKinematics, commands: FloatArray, x: FloatArray
+    ) -> tuple[list[int], list[FloatArray], list[float], FloatArray]:
+        """The active constraints of the window at correction ``x``: for every pair within
+        ``ACTIVE_BAND_M`` of the margin, its frame, gradient row (A,) and right-hand side
+        ``margin + slack − d + g·x_t``; and every frame's closest distance (n,) [m]."""
+        A = robot.arm_dof
+        frames: list[int] = []
+        rows: list[FloatArray] = []
+        rhs: list[float] = []
+        closest = np.empty(commands.shape[0])
+        for t in range(commands.shape[0]):
+            cmd = commands[t].copy()
+            cmd[:A] += x[t]
+            d = self.pair_distances(robot, cmd)
+            closest[t] = d.min()
+            active = d < self.margin_m + ACTIVE_BAND_M
+            if not active.any():
+                continue
+            grad = self._gradients(robot, cmd, active)
+            for k in np.flatnonzero(active).tolist():
+                if np.linalg.norm(grad[k]) > GRADIENT_EPS:
+                    frames.append(t)
+                    rows.append(grad[k])
+                    rhs.append(self.margin_m + SLACK_M - d[k] + float(grad[k] @ x[t]))
+        return frames, rows, rhs, closest
+
     def __repr__(self) -> str:
-        return f"BilateralClearance(margin_m={self.margin_m}, max_iterations={self.max_iterations})"
+        return (
+            f"BilateralClearance(margin_m={self.margin_m}, "
+            f"max_iterations={self.max_iterations}, ramp_s={self.ramp_s})"
+        )
+
+
+def _windows(violating: BoolArray, reach: int) -> list[tuple[int, int]]:
+    """[a, b) frame ranges: the runs of ``violating`` (T,) frames, each extended by
+    ``reach`` frames on both sides (clipped to the trajectory), overlapping ones merged."""
+    T = violating.shape[0]
+    windows: list[tuple[int, int]] = []
+    for t in np.flatnonzero(violating).tolist():
+        a, b = max(t - reach, 0), min(t + reach + 1, T)
+        if windows and a <= windows[-1][1]:
+            windows[-1] = (windows[-1][0], b)
+        else:
+            windows.append((a, b))
+    return windows
+
+
+def _smoothness_bands(n: int, weight: float, free_start: bool, free_end: bool) -> FloatArray:
+    """(2, n) upper banded form (``scipy.linalg.solveh_banded``) of M = I + weight·L, the
+    Hessian of Σ|x_t|² + weight Σ|x_{t+1} − x_t|² per joint. L is the path graph's
+    Laplacian with the frames beyond the window held at x = 0 (the correction fades to
+    nothing at a window's edge), except at the trajectory's own ends (``free_*``)."""
+    diag = np.full(n, 1.0 + 2.0 * weight)
+    if free_start:
+        diag[0] -= weight
+    if free_end:
+        diag[-1] -= weight
+    bands = np.zeros((2, n))
+    bands[0, 1:] = -weight
+    bands[1] = diag
+    return bands
+
+
+def _solve_dual(
+    bands: FloatArray, frames: IntArray, G: FloatArray, r: FloatArray, n: int
+) -> FloatArray:
+    """The minimiser x (n, A) of ½ Σ_j x[:, j]ᵀ M x[:, j] subject to G_k · x[frames_k] ≥ r_k,
+    from its dual: x = M⁻¹ Σ_k λ_k e_{frames_k} G_kᵀ with λ ≥ 0 minimising
+    ½ λᵀ Q λ − rᵀλ, Q_kl = (M⁻¹)_{frames_k frames_l} G_k·G_l, as the non-negative least
+    squares problem min |Rλ − R⁻ᵀ r| (Q = RᵀR)."""
+    from scipy.linalg import cho_factor, solve_triangular, solveh_banded
+    from scipy.optimize import nnls
+
+    used, inverse = np.unique(frames, return_inverse=True)
+    unit = np.zeros((n, used.shape[0]))
+    unit[used, np.arange(used.shape[0])] = 1.0
+    # (n, U) the columns of M⁻¹ at the used frames (LAPACK's banded solver refuses n = 1).
+    m_inv = solveh_banded(bands, unit) if n > 1 else unit / bands[1, 0]
+    Q = m_inv[used][np.ix_(inverse, inverse)] * (G @ G.T)
+    Q += DUAL_REGULARISATION * max(float(np.trace(Q)) / Q.shape[0], 1e-12) * np.eye(Q.shape[0])
+    R, _ = cho_factor(Q, lower=False)
+    R = np.triu(R)
+    lam, _ = nnls(R, solve_triangular(R, r, trans="T"), maxiter=50 * Q.shape[0])
+    scatter = np.zeros((used.shape[0], G.shape[1]))
+    np.add.at(scatter, inverse, lam[:, None] * G)
+    return m_inv @ scatter
 
 
 def _configurations(robot: RobotKinematics, commands: FloatArray) -> FloatArray:

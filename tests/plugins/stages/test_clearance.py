@@ -51,12 +51,14 @@ def test_distance_gradients_match_finite_differences(haier, rng: np.random.Gener
     np.testing.assert_allclose(grad, fd, atol=GRADIENT_TOL)
 
 
-def test_only_violating_frames_move_and_they_end_clear(haier, rng: np.random.Generator) -> None:
+def test_without_a_ramp_only_violating_frames_move_and_they_end_clear(
+    haier, rng: np.random.Generator
+) -> None:
     near = _near_configuration(haier, rng)
     q = np.stack([haier.reference_commands, near, haier.reference_commands])
     d_near = BilateralClearance().distances(haier, near)[0].min()
     margin = d_near + 0.03  # force an adjustment of the middle frame
-    result = BilateralClearance(margin_m=margin).adjust(_trajectory(haier, q), haier)
+    result = BilateralClearance(margin_m=margin, ramp_s=0.0).adjust(_trajectory(haier, q), haier)
     np.testing.assert_array_equal(result.adjusted, [False, True, False])
     np.testing.assert_array_equal(result.trajectory.q[[0, 2]], q[[0, 2]])
     assert not result.infeasible.any()
@@ -68,6 +70,51 @@ def test_only_violating_frames_move_and_they_end_clear(haier, rng: np.random.Gen
     assert np.all(moved[: haier.arm_dof] <= haier.arm_upper + 1e-12)
     assert np.linalg.norm(moved - near) < 0.5
     assert result.notes and "1 frame(s) adjusted" in result.notes[0]
+
+
+def _approach(haier, near: np.ndarray, frames: int) -> np.ndarray:
+    """(frames, C) a smooth approach from the reference to ``near`` and back."""
+    bump = np.sin(np.linspace(0.0, np.pi, frames)) ** 2
+    return haier.reference_commands + bump[:, None] * (near - haier.reference_commands)
+
+
+def test_a_correction_fades_in_and_out_over_the_ramp(haier, rng: np.random.Generator) -> None:
+    near = _near_configuration(haier, rng)
+    q = _approach(haier, near, 25)
+    margin = BilateralClearance().distances(haier, near)[0].min() + 0.03
+    ramp = BilateralClearance(margin_m=margin, ramp_s=0.15).adjust(_trajectory(haier, q), haier)
+    alone = BilateralClearance(margin_m=margin, ramp_s=0.0).adjust(_trajectory(haier, q), haier)
+    for result in (ramp, alone):
+        assert not result.infeasible.any()
+        assert result.min_distance_m.min() >= margin - MARGIN_TOL_M
+    violating = np.flatnonzero(alone.adjusted)  # the frames closer than the margin
+    reach = int(np.ceil(3.0 * 0.15 * 30.0))
+    far = np.ones(q.shape[0], dtype=bool)
+    far[max(violating[0] - reach, 0) : violating[-1] + reach + 1] = False
+    np.testing.assert_array_equal(ramp.trajectory.q[far], q[far])
+    assert ramp.adjusted.sum() > violating.shape[0]  # neighbours share the correction
+
+    def correction_step(result) -> float:
+        x = result.trajectory.q[:, : haier.arm_dof] - q[:, : haier.arm_dof]
+        return float(np.abs(np.diff(x, axis=0)).max())
+
+    # Frame-by-frame repair jumps into its correction; the ramp spreads it over frames.
+    assert correction_step(ramp) < 0.7 * correction_step(alone)
+
+
+def test_the_correction_is_the_smallest_smooth_one(haier, rng: np.random.Generator) -> None:
+    """A first-order check of optimality: scaling the found correction down by 20% must
+    leave a frame closer than the margin (it aims 2 mm beyond it, not further: it is not
+    larger than it needs to be)."""
+    near = _near_configuration(haier, rng)
+    q = _approach(haier, near, 31)
+    margin = BilateralClearance().distances(haier, near)[0].min() + 0.02
+    clearance = BilateralClearance(margin_m=margin)
+    result = clearance.adjust(_trajectory(haier, q), haier)
+    assert not result.infeasible.any()
+    shrunk = q + 0.8 * (result.trajectory.q - q)
+    closest = [clearance.distances(haier, cmd)[0].min() for cmd in shrunk]
+    assert min(closest) < margin
 
 
 def test_unadjusted_frames_report_the_exact_closest_distance(
@@ -105,7 +152,12 @@ def test_none_changes_nothing_and_measures_nothing(haier) -> None:
 
 @pytest.mark.parametrize(
     ("options", "match"),
-    [({"margin_m": -0.1}, "margin_m"), ({"max_iterations": 0}, "max_iterations")],
+    [
+        ({"margin_m": -0.1}, "margin_m"),
+        ({"max_iterations": 0}, "max_iterations"),
+        ({"ramp_s": -1.0}, "ramp_s"),
+        ({"ramp_s": float("nan")}, "ramp_s"),
+    ],
 )
 def test_bad_options_raise_config_errors(options: dict, match: str) -> None:
     with pytest.raises(ConfigError, match=match):
