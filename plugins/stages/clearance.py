@@ -158,6 +158,53 @@ class _ArmGeometry:
             request.gjk_tolerance = GJK_TOLERANCE
             request.gjk_max_iterations = GJK_MAX_ITERATIONS
         self.pairs = [(p.first, p.second) for p in self.model.collisionPairs]
+        # Broad phase: a bounding sphere per geometry (the sphere about its local AABB, in
+        # its own frame), so a pair's distance has the lower bound |c1 − c2| − r1 − r2 from
+        # two placements. Most frames hold the arms far apart: the bound then settles them
+        # with one exact query (the nearest pair's) instead of all 25 GJK runs of the G1.
+        used = sorted({g for pair in self.pairs for g in pair})
+        self.objects = np.array(used, dtype=np.intp)
+        centre, radius = [], []
+        for g in used:
+            shape = self.model.geometryObjects[g].geometry
+            shape.computeLocalAABB()
+            centre.append(np.asarray(shape.aabb_center, dtype=np.float64))
+            radius.append(float(shape.aabb_radius))
+        self.local_centre = np.array(centre)  # (G, 3) [m] in each geometry's frame
+        self.radius = np.array(radius)  # (G,) [m]
+        slot = {g: i for i, g in enumerate(used)}
+        self.pair_slots = np.array([(slot[a], slot[b]) for a, b in self.pairs], dtype=np.intp)
+
+    def distances(
+        self, robot: RobotKinematics, configuration: FloatArray, below: float
+    ) -> FloatArray:
+        """Per-pair distances (P,) [m] at a full configuration: exact for every pair that
+        may be closer than ``below`` and for the nearest pair (so ``min()`` is the exact
+        closest distance), a lower bound ≥ both for the others, whose GJK is skipped.
+
+        Pairs are queried in order of their bound; once a bound reaches both ``below``
+        and the nearest exact distance found, no later pair can matter.
+        """
+        import pinocchio as pin
+
+        pin.updateGeometryPlacements(robot.model, robot.data, self.model, self.data, configuration)
+        placements = self.data.oMg
+        centre = np.array(
+            [
+                placements[int(g)].act(c)
+                for g, c in zip(self.objects, self.local_centre, strict=True)
+            ]
+        )
+        a, b = self.pair_slots[:, 0], self.pair_slots[:, 1]
+        bound = np.linalg.norm(centre[a] - centre[b], axis=1) - self.radius[a] - self.radius[b]
+        out = bound.copy()
+        nearest = np.inf
+        for k in np.argsort(bound, kind="stable").tolist():
+            if bound[k] >= below and bound[k] >= nearest:
+                break
+            out[k] = pin.computeDistance(self.model, self.data, k).min_distance
+            nearest = min(nearest, out[k])
+        return out
 
 
 class BilateralClearance(ClearanceAdjuster):
@@ -183,19 +230,14 @@ class BilateralClearance(ClearanceAdjuster):
     def _geometry(robot: RobotKinematics) -> _ArmGeometry:
         return _ArmGeometry(robot)
 
-    def pair_distances(self, robot: RobotKinematics, commands: FloatArray) -> FloatArray:
-        """Per-pair distances (P,) [m] of one frame's commands, without gradients: the
-        check every frame needs (~30 µs), where the gradients cost ~50× more."""
-        import pinocchio as pin
-
-        geo = self._geometry(robot)
-        pin.updateGeometryPlacements(
-            robot.model, robot.data, geo.model, geo.data, robot.configuration(commands)
-        )
-        pin.computeDistances(geo.model, geo.data)
-        return np.fromiter(
-            (res.min_distance for res in geo.data.distanceResults), float, len(geo.pairs)
-        )
+    def pair_distances(
+        self, robot: RobotKinematics, commands: FloatArray, below: float = np.inf
+    ) -> FloatArray:
+        """Per-pair distances (P,) [m] of one frame's commands, without gradients (the
+        check every frame needs, where the gradients cost ~50× more): exact below
+        ``below`` and for the nearest pair, a lower bound elsewhere
+        (:meth:`_ArmGeometry.distances`; the default ``inf``: every pair exact)."""
+        return self._geometry(robot).distances(robot, robot.configuration(commands), below)
 
     def distances(
         self, robot: RobotKinematics, commands: FloatArray
@@ -237,19 +279,12 @@ class BilateralClearance(ClearanceAdjuster):
         return grad
 
     def adjust(self, trajectory: RobotTrajectory, robot: RobotKinematics) -> ClearanceResult:
-        import pinocchio as pin
 
         T = trajectory.frames
         q = trajectory.q.copy()
         geo = self._geometry(robot)
         configurations = _configurations(robot, q)  # (T, nq), vectorised over frames
-        closest = np.empty(T)
-        for t in range(T):
-            # The common case in one C++ call (placements + every pair's distance).
-            nearest = pin.computeDistances(
-                robot.model, robot.data, geo.model, geo.data, configurations[t]
-            )
-            closest[t] = geo.data.distanceResults[nearest].min_distance
+        closest = np.array([geo.distances(robot, c, self.margin_m).min() for c in configurations])
         ramp_frames = self.ramp_s * trajectory.fps
         reach = int(np.ceil(RAMP_REACH * ramp_frames))
         for a, b in _windows(closest < self.margin_m, reach):
@@ -294,6 +329,7 @@ class BilateralClearance(ClearanceAdjuster):
         x = np.zeros((n, A))
         best_x, best_closest, best_score = x, np.full(n, -np.inf), (n + 1, -np.inf)
         bound_rows: set[tuple[int, int, float]] = set()  # (frame, joint, ±1) held bounds
+        identity = np.eye(A)
         for iteration in range(self.max_iterations + 1):
             frames, rows, rhs, closest = self._linearise(robot, commands, x)
             score = (int((closest < self.margin_m).sum()), float(closest.min()))
@@ -306,7 +342,7 @@ class BilateralClearance(ClearanceAdjuster):
             # pass adds at least one; A passes cover a frame's every joint).
             for _ in range(A):
                 F = np.array(frames + [f for f, _, _ in bound_rows], dtype=np.intp)
-                G = np.array(rows + [sign * np.eye(A)[j] for _, j, sign in bound_rows]).reshape(
+                G = np.array(rows + [sign * identity[j] for _, j, sign in bound_rows]).reshape(
                     len(F), A
                 )
                 r = np.array(
@@ -337,7 +373,7 @@ class BilateralClearance(ClearanceAdjuster):
         for t in range(commands.shape[0]):
             cmd = commands[t].copy()
             cmd[:A] += x[t]
-            d = self.pair_distances(robot, cmd)
+            d = self.pair_distances(robot, cmd, below=self.margin_m + ACTIVE_BAND_M)
             closest[t] = d.min()
             active = d < self.margin_m + ACTIVE_BAND_M
             if not active.any():

@@ -12,6 +12,7 @@ from retarget_plugins.stages.clearance import BilateralClearance, NoClearance, _
 FD_STEP_RAD = 1e-6
 GRADIENT_TOL = 1e-4  # [m/rad] analytic vs central differences (GJK witness-point accuracy)
 MARGIN_TOL_M = 1e-6
+GJK_TOL_M = 1e-9  # two GJK runs of one pair from different warm starts [m]
 
 
 def _near_configuration(haier, rng: np.random.Generator) -> np.ndarray:
@@ -134,6 +135,31 @@ def test_unadjusted_frames_report_the_exact_closest_distance(
     assert clear[:6].all()
     np.testing.assert_allclose(result.min_distance_m[clear], np.array(expected)[clear], atol=1e-9)
     np.testing.assert_array_equal(result.trajectory.q[clear], q[clear])
+
+
+@pytest.mark.parametrize("below", [0.0, 0.03, 0.2])
+def test_the_broad_phase_keeps_every_distance_that_matters_exact(
+    haier, rng: np.random.Generator, below: float
+) -> None:
+    # Pairs that may be closer than ``below`` and the nearest pair are exact; every other
+    # value is a lower bound of its pair's distance that is at least ``below`` and at
+    # least the nearest distance (so no skipped pair could change an answer).
+    clearance = BilateralClearance()  # exact values agree to GJK's tolerance (its warm
+    # start depends on the order of the queries)
+    for i in range(30):
+        cmd = haier.reference_commands.copy()
+        if i % 2:
+            cmd = _near_configuration(haier, rng)
+        else:
+            cmd[: haier.arm_dof] = rng.uniform(haier.arm_lower, haier.arm_upper)
+        exact = clearance.pair_distances(haier, cmd)
+        pruned = clearance.pair_distances(haier, cmd, below=below)
+        assert pruned.min() == pytest.approx(exact.min(), abs=GJK_TOL_M)
+        needed = exact < below
+        np.testing.assert_allclose(pruned[needed], exact[needed], atol=GJK_TOL_M)
+        assert np.all(pruned <= exact + GJK_TOL_M), "a bound never exceeds the distance"
+        skipped = np.abs(pruned - exact) > GJK_TOL_M
+        assert np.all(pruned[skipped] >= below) and np.all(pruned[skipped] >= exact.min())
 
 
 def test_an_unreachable_margin_is_reported_infeasible(haier) -> None:

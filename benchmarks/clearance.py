@@ -1,0 +1,170 @@
+"""Cost per frame of the cross-arm clearance stage, per robot (a measurement, not a test).
+
+For every registered robot the same two workloads: seeded, smooth arm motions (sums of
+slow sinusoids in each joint's range normalised to [0, 1]), so the robots move alike
+whatever their joint ranges: ``apart`` (±10% of the range about the reference posture,
+arms relaxed at the sides: the common case of a clip) and ``approach`` (±30% about the
+middle of the range: the arms cross often, the repair works). Measured, as medians over
+``--repeats``:
+
+- ``setup_s``: loading the arms' collision geometry (once per process and robot);
+- ``check_ms``: one frame's closest distance with the broad phase (what every frame of
+  every conditioning round costs), and ``exact_ms`` with every pair queried (without it);
+- per workload, ``stage_ms``: the whole stage per frame, ``adjusted``: frames it moved,
+  and ``repair_ms``: the stage's time beyond the check per adjusted frame.
+
+    python benchmarks/clearance.py --out benchmarks/results/clearance.json
+
+Issue 19 bounds the G1's per-frame cost at 2x the Haier S01's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+
+from retarget_framework.threads import no_blas_thread_pool
+
+no_blas_thread_pool()
+
+import numpy as np  # noqa: E402
+
+WORKLOADS = ("apart", "approach")
+
+
+def motion(kin, workload: str, frames: int, seed: int) -> np.ndarray:
+    """(T, C) commands: the reference's hands, arms on smooth seeded sinusoids."""
+    rng = np.random.default_rng(seed)
+    A = kin.arm_dof
+    span = kin.arm_upper - kin.arm_lower
+    t = np.arange(frames)[:, None] / 30.0
+    freq = rng.uniform(0.1, 0.5, (3, A))  # [Hz]
+    phase = rng.uniform(0.0, 2 * np.pi, (3, A))
+    wave = np.sum(np.sin(2 * np.pi * freq[None] * t[:, None] + phase[None]), axis=1) / 3.0
+    if workload == "apart":
+        centre, amplitude = (kin.reference_commands[:A] - kin.arm_lower) / span, 0.1
+    else:
+        centre, amplitude = np.full(A, 0.5), 0.3
+    u = np.clip(centre + amplitude * wave, 0.0, 1.0)
+    q = np.tile(kin.reference_commands, (frames, 1))
+    q[:, :A] = kin.arm_lower + u * span
+    return q
+
+
+def robots() -> dict[str, type]:
+    """Installed robot options -> their config node types."""
+    from retarget_framework.plugins.manager import registered_entries
+
+    return {r.entry.name: r.entry.node for r in registered_entries() if r.entry.group == "robot"}
+
+
+def measure(robot_name: str, frames: int, repeats: int, seed: int) -> dict:
+    from hydra.utils import instantiate
+    from omegaconf import OmegaConf
+
+    from retarget_framework.types import RobotTrajectory
+    from retarget_plugins.stages.clearance import BilateralClearance, _configurations
+
+    kin = instantiate(OmegaConf.structured(robots()[robot_name])).kinematics
+    stage = BilateralClearance()
+    start = time.perf_counter()
+    geo = stage._geometry(kin)
+    setup = time.perf_counter() - start
+
+    def per_frame(fn, frames: int) -> float:
+        times = []
+        for _ in range(repeats):
+            start = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - start)
+        return statistics.median(times) / frames * 1e3
+
+    out: dict = {}
+    for workload in WORKLOADS:
+        q = motion(kin, workload, frames, seed)
+        configurations = _configurations(kin, q)
+        trajectory = RobotTrajectory(
+            sequence="bench",
+            q=q,
+            names=kin.command_names,
+            fps=30.0,
+            t=np.arange(frames) / 30.0,
+            residual=np.zeros(frames),
+        )
+        check = per_frame(
+            lambda c=configurations: [geo.distances(kin, x, stage.margin_m) for x in c], frames
+        )
+        exact = per_frame(
+            lambda c=configurations: [geo.distances(kin, x, np.inf) for x in c], frames
+        )
+        adjusted = int(stage.adjust(trajectory, kin).adjusted.sum())
+        stage_ms = per_frame(lambda tr=trajectory: stage.adjust(tr, kin), frames)
+        out[workload] = {
+            "check_ms": check,
+            "exact_ms": exact,
+            "stage_ms": stage_ms,
+            "adjusted": adjusted,
+            "repair_ms": (stage_ms - check) * frames / adjusted if adjusted else None,
+        }
+    return {"pairs": len(geo.pairs), "setup_s": setup, "frames": frames, **out}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--robots", default="haier_s01,g1")
+    parser.add_argument("--frames", type=int, default=1000)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+    known = set(robots())
+    results = {}
+    for name in args.robots.split(","):
+        if name not in known:
+            print(f"robot {name!r} is not installed (installed: {sorted(known)}); skipped")
+            continue
+        results[name] = measure(name, args.frames, args.repeats, args.seed)
+        r = results[name]
+        print(f"{name}: {r['pairs']} pairs, setup {r['setup_s']:.2f} s", flush=True)
+        for workload in WORKLOADS:
+            w = r[workload]
+            repair = "" if w["repair_ms"] is None else f", repair {w['repair_ms']:.1f} ms"
+            print(
+                f"  {workload}: check {w['check_ms']:.3f} ms/frame (every pair exact: "
+                f"{w['exact_ms']:.3f}), stage {w['stage_ms']:.3f} ms/frame, "
+                f"{w['adjusted']}/{r['frames']} frames adjusted{repair}",
+                flush=True,
+            )
+    if "haier_s01" in results and "g1" in results:
+        for workload in WORKLOADS:
+            g1, s01 = results["g1"][workload], results["haier_s01"][workload]
+            print(
+                f"G1 / S01 per frame, {workload}: check {g1['check_ms'] / s01['check_ms']:.2f}x, "
+                f"stage {g1['stage_ms'] / s01['stage_ms']:.2f}x"
+            )
+    if args.out:
+        args.out.write_text(
+            json.dumps(
+                {
+                    "results": results,
+                    "machine": {
+                        "cpu_count": os.cpu_count(),
+                        "platform": platform.platform(),
+                        "python": sys.version.split()[0],
+                        "load_average": os.getloadavg(),
+                    },
+                },
+                indent=2,
+            )
+            + "\n"
+        )
+
+
+if __name__ == "__main__":
+    main()
