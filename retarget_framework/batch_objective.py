@@ -327,7 +327,12 @@ def term_switches(terms: tuple[str, ...]) -> FloatArray:
     return np.array([1.0 if block in blocks else 0.0 for block in TERM_BLOCKS])
 
 
-@jit_inline
+# Compiled on its own, not inlined (jit_inline) into its two callers: numba inlines by
+# deep-copying the callee's IR per call site, and this one holds the inlined chain and arm
+# rows; inlined, _normal_equations and _residuals took 31 s of the first run's compile
+# (the cold-start bound is +30 s over a warm run), called it costs ~10% of the batched
+# solver's throughput (one call per row, its scratch passed as tuples of arrays).
+@jit
 def _frame_residuals(
     chain: Chain, q: FloatArray, rt: RowTargets, i: int, on: FloatArray, want: np.ndarray,
     jacobians: bool, shoulder_width: float, kin: tuple, arm: tuple,
