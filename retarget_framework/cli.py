@@ -437,8 +437,11 @@ QUIET_LIBRARIES = ("OpenGL", "matplotlib", "absl", "PIL", "numba", "h5py", "urll
 def quiet_libraries(verbose: bool) -> None:
     """Third-party loggers at WARNING unless ``verbose`` (``verbose=true`` on the command
     line brings their INFO lines back)."""
+    from retarget_framework.native_output import set_quiet
+
     for name in QUIET_LIBRARIES:
         logging.getLogger(name).setLevel(logging.NOTSET if verbose else logging.WARNING)
+    set_quiet(not verbose)  # native libraries' fd-2 chatter (MediaPipe), filtered unless verbose
 
 
 def _task(cfg: Any) -> None:

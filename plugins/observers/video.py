@@ -42,6 +42,7 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import re
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -52,6 +53,7 @@ from scipy.optimize import linear_sum_assignment
 
 from retarget_framework.errors import ConfigError, InputError, PluginError
 from retarget_framework.io import atomic_save_npz, user_cache_dir
+from retarget_framework.native_output import filtered_stderr
 from retarget_framework.plugins import ConfigEntry
 from retarget_framework.progress import progress
 from retarget_framework.safe_load import not_a_file
@@ -393,6 +395,20 @@ def run_mediapipe(
     )
 
 
+# MediaPipe's native log lines (absl/glog "I0000 00:00:..."/"W0000 ..." and TensorFlow
+# Lite's delegate notice): informational, printed on every graph start. Errors (E...) stay.
+_NATIVE_LINE = re.compile(r"^[IW]\d{4} \d\d:\d\d:\d\d")
+_NATIVE_NOTICES = (
+    "INFO: Created TensorFlow Lite",
+    "WARNING: All log messages before absl::InitializeLog() is called",
+)
+
+
+def mediapipe_chatter(line: str) -> bool:
+    """Whether a line on stderr is MediaPipe's native chatter (dropped unless verbose)."""
+    return bool(_NATIVE_LINE.match(line)) or line.startswith(_NATIVE_NOTICES)
+
+
 def file_sha256(path: Path) -> str:
     digest = hashlib.sha256()
     with path.open("rb") as f:
@@ -508,12 +524,17 @@ class VideoObserver(Observer):
 
     def perceive(self) -> Perception:
         """MediaPipe's raw output for the video, from the cache when possible."""
+        return self._perceive()[0]
+
+    def _perceive(self) -> tuple[Perception, bool]:
+        """:meth:`perceive`, and whether the result was read from the cache."""
         cached = self._cached()
         if cached is not None:
             log.info("perception of %s read from cache %s", self.path.name, self.cache_file)
-            return cached
+            return cached, True
         width, height, fps, frames = self._probe or probe_video(self.path, self.max_frames)
-        result = run_mediapipe(self.path, frames, self.settings, fps, (width, height))
+        with filtered_stderr(mediapipe_chatter):
+            result = run_mediapipe(self.path, frames, self.settings, fps, (width, height))
         log.info(
             "MediaPipe on %s: %d frames in %.1f s (%.1f frames/s)",
             self.path.name,
@@ -527,14 +548,14 @@ class VideoObserver(Observer):
                 atomic_save_npz(self.cache_file, **result.arrays())
             except Exception as exc:  # an unwritable cache costs time, not correctness
                 log.warning("cannot write perception cache %s: %s", self.cache_file, exc)
-        return result
+        return result, False
 
     def observe(self, sequence: str) -> Observations:
         if sequence != self.path.stem:
             raise ConfigError(
                 f"video observer has no sequence {sequence!r}; valid: {self.path.stem!r}"
             )
-        perception = self.perceive()
+        perception, from_cache = self._perceive()
         K = default_intrinsics(perception.width, perception.height, self.focal_px)
         obs = observations_from_perception(
             perception, K, sequence=sequence, mirrored=self.mirrored, source=str(self.path)
@@ -561,9 +582,14 @@ class VideoObserver(Observer):
                 "(set observer.focal_px=<px> if known)"
             )
         fps = perception.frames / max(perception.seconds, 1e-9)
+        timing = f"{perception.frames} frames in {perception.seconds:.1f} s ({fps:.1f} frames/s)"
+        # A cached result's time is the run that computed it, not this one (whose observe
+        # stage only read the file): say so, or a report would quote it as this run's.
         notes.append(
-            f"video: MediaPipe perception {perception.frames} frames in "
-            f"{perception.seconds:.1f} s ({fps:.1f} frames/s)"
+            f"video: MediaPipe perception read from the cache {self.cache_file} (cached "
+            f"timing, measured when it was computed: {timing})"
+            if from_cache
+            else f"video: MediaPipe perception {timing}"
         )
         return replace(obs, video_path=str(self.path), notes=tuple(notes))
 

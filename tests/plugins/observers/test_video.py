@@ -244,6 +244,12 @@ def test_perception_is_cached_by_content_and_settings(cache_dir: Path, tmp_path:
     assert time.perf_counter() - start < 1.0  # no MediaPipe
     np.testing.assert_array_equal(a.hand_2d, b.hand_2d)
     np.testing.assert_array_equal(a.init_body_3d, b.init_body_3d)
+    # The report quotes a cached perception's time as cached, never as this run's.
+    timing_a = [n for n in a.notes if "MediaPipe perception" in n]
+    timing_b = [n for n in b.notes if "MediaPipe perception" in n]
+    assert len(timing_a) == 1 and "cache" not in timing_a[0]
+    assert len(timing_b) == 1 and "read from the cache" in timing_b[0]
+    assert "cached timing" in timing_b[0] and str(first.cache_file) in timing_b[0]
     # Another focal length reuses the perception; another perception setting does not.
     c = VideoObserver(path=str(clip), max_frames=10, cache_dir=str(cache_dir), focal_px=500.0)
     assert c.cache_file == first.cache_file
@@ -362,3 +368,22 @@ def test_retarget_hand_close_up_fails_clearly(tmp_path: Path) -> None:
     assert proc.returncode != 0
     assert "no body" in proc.stderr and "Traceback" not in proc.stderr
     assert not list((tmp_path / "out").glob("*/trajectory.npz"))
+
+
+def test_mediapipe_chatter_is_recognised_and_errors_are_not() -> None:
+    from retarget_plugins.observers.video import mediapipe_chatter
+
+    chatter = [
+        "W0000 00:00:1797923646.028821    2869 inference_feedback_manager.cc:114] Feedback "
+        "manager requires a model with a single signature inference.",
+        "I0000 00:00:1797923646.1 2867 gl_context.cc:369] GL version: 3.2",
+        "INFO: Created TensorFlow Lite XNNPACK delegate for CPU.",
+        "WARNING: All log messages before absl::InitializeLog() is called are written to STDERR",
+    ]
+    assert all(mediapipe_chatter(line) for line in chatter)
+    kept = [
+        "E0000 00:00:1797923646.1 2867 calculator_graph.cc:887] a real failure",
+        "error: observer.path: no such file",
+        "MediaPipe asl_house.mp4:  10%|#         | 7/73",
+    ]
+    assert not any(mediapipe_chatter(line) for line in kept)
