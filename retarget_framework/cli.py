@@ -135,6 +135,32 @@ def check_bare_words(argv: list[str]) -> None:
         )
 
 
+INPUT_PATH_OPTION = "observer.path"  # every file-reading observer's input (DESIGN.md)
+
+
+def check_input_path(argv: list[str]) -> None:
+    """A missing or empty ``observer.path`` is refused before any plugin is imported
+    (registration imports torch, MuJoCo, Pinocchio: ~4 s); the observer's own reader
+    checks everything else (format, content, devices and FIFOs). Sweeps (``-m`` with a
+    comma list) are left to the observers.
+    """
+    from retarget_framework.errors import InputError
+
+    for arg in argv:
+        key, sep, value = arg.lstrip("+").partition("=")
+        if not sep or key != INPUT_PATH_OPTION or not value:
+            continue
+        if ("-m" in argv or "--multirun" in argv) and "," in value:
+            continue
+        path = Path(value.strip("'\"")).expanduser()
+        if not path.exists() and not path.is_symlink():
+            raise InputError(f"{INPUT_PATH_OPTION}={value!r}: no such file or directory")
+        if path.is_file() and path.stat().st_size == 0:
+            raise InputError(
+                f"{INPUT_PATH_OPTION}={value!r}: the file is empty (0 bytes); nothing to read"
+            )
+
+
 def check_arguments(argv: list[str]) -> None:
     """Fail early, listing what is installed, when robot/solver are missing or unknown
     (and which installed plugins failed to load: the option may be theirs)."""
@@ -350,12 +376,15 @@ def _instantiate_all(cfg: Any) -> tuple[Any, dict[str, Any]]:
     from retarget_framework.engine import Pipeline
 
     build = _build
+    # The observer first: it validates the input (a missing, empty or undecodable file),
+    # so a bad input is refused before the robot, validators and sinks are built.
+    observer = instantiate_observer(cfg.get("observer"), int(cfg.get("seed", 0)))
     validators = []
     if cfg.get("validator") is not None:
         validators.append(build(cfg.validator, "validator"))
     sinks = {name: build(node, f"sinks.{name}") for name, node in (cfg.get("sinks") or {}).items()}
     pipe = Pipeline(
-        observer=instantiate_observer(cfg.get("observer"), int(cfg.get("seed", 0))),
+        observer=observer,
         reconstructor=build(cfg.reconstruction, "reconstruction"),
         repairer=build(cfg.repair, "repair"),
         targets=build(cfg.targets, "targets"),
@@ -510,9 +539,16 @@ def main() -> None:
         register_configs()
         print(product_help())
         return
+    # Before any plugin is imported: a split path (usage, exit 2), then a missing or
+    # empty input (exit 1).
+    for check, status in ((check_bare_words, 2), (check_input_path, 1)):
+        try:
+            check(sys.argv[1:])
+        except RetargetError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            sys.exit(status)
     try:
         register_configs()
-        check_bare_words(sys.argv[1:])
         check_arguments(sys.argv[1:])
         check_appended(sys.argv[1:])
         warn_broken_plugins()  # after the checks: an unknown option's error names them

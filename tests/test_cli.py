@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 from cli_commands import PLUGINS, REPORT, RETARGET
 
+from retarget_framework.errors import InputError
+
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([*args], capture_output=True, text=True, timeout=900)
@@ -267,3 +269,23 @@ def test_valid_appends_pass_the_typo_check() -> None:
             "+hydra.job.env_set.X=1",
         ]
     )
+
+
+def test_a_missing_or_empty_input_is_refused_before_any_plugin_loads(tmp_path: Path) -> None:
+    """Exit 1 naming the path, no results directory, and no plugin imported (the early
+    check runs before registration: `benchmarks/refusal.py` measures the time)."""
+    empty = tmp_path / "empty.mp4"
+    empty.write_bytes(b"")
+    for path, reason in ((empty, "the file is empty (0 bytes)"), (tmp_path / "no.mp4", "no such")):
+        out_dir = tmp_path / f"run-{path.name}"
+        out = _run(*RETARGET, "+robot=haier_s01", "+solver=placo", "observer=video",
+                   f"observer.path={path}", f"output.dir={out_dir}")  # fmt: skip
+        assert out.returncode == 1 and "Traceback" not in out.stderr
+        assert f"observer.path='{path}'" in out.stderr and reason in out.stderr
+        assert not out_dir.exists()
+    from retarget_framework.cli import check_input_path
+
+    check_input_path([f"observer.path={tmp_path}"])  # a folder (pose_file reads folders)
+    check_input_path(["-m", f"observer.path={empty},{empty}"])  # sweeps: the observers check
+    with pytest.raises(InputError, match="empty"):
+        check_input_path([f"++observer.path={empty}"])

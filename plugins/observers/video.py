@@ -248,6 +248,18 @@ _CACHE_SHAPES: dict[str, tuple[int, ...]] = {
 }
 
 
+def _import_cv2() -> Any:
+    """OpenCV alone: probing a file needs no MediaPipe (its import costs ~0.8 s)."""
+    try:
+        import cv2
+    except ImportError as exc:
+        raise PluginError(
+            f"observer=video needs OpenCV ({exc}); install the project's 'video' extra: "
+            "pip install -e '.[video]'"
+        ) from exc
+    return cv2
+
+
 def _import_mediapipe() -> tuple[Any, Any]:
     try:
         import cv2
@@ -270,10 +282,13 @@ def probe_video(path: Path, max_frames: int | None) -> tuple[int, int, float, in
         InputError: not a file, not a video OpenCV can open, no frames, bad frame rate, or
             fewer decodable frames than the container declares.
     """
-    cv2, _ = _import_mediapipe()
     if not path.is_file():
         raise InputError(f"observer.path={str(path)!r}: {not_a_file(path, 'a video file')}")
-    cap = cv2.VideoCapture(str(path))
+    if path.stat().st_size == 0:
+        raise InputError(f"{path}: the file is empty (0 bytes), not a video")
+    cv2 = _import_cv2()
+    with filtered_stderr(ffmpeg_chatter):  # our message below says what FFmpeg's would
+        cap = cv2.VideoCapture(str(path))
     try:
         if not cap.isOpened():
             raise InputError(
@@ -402,6 +417,15 @@ _NATIVE_NOTICES = (
     "INFO: Created TensorFlow Lite",
     "WARNING: All log messages before absl::InitializeLog() is called",
 )
+
+
+_FFMPEG_LINE = re.compile(r"^\[[\w,]+ @ 0x[0-9a-f]+\] ")  # "[mov,mp4,... @ 0x55c1...] "
+
+
+def ffmpeg_chatter(line: str) -> bool:
+    """FFmpeg's diagnostics while OpenCV opens a file ("moov atom not found"): the
+    observer's own error names the file and what is wrong instead."""
+    return bool(_FFMPEG_LINE.match(line))
 
 
 def mediapipe_chatter(line: str) -> bool:

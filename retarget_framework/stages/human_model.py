@@ -4,12 +4,14 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
-import torch
 
 from retarget_framework.types import Observations
+
+if TYPE_CHECKING:  # torch is imported where a model runs, not by every plugin that imports
+    import torch  # the stage ABCs (registration, a refused input: ~1.3 s saved)
 
 # Rows of HumanLandmarks.body.
 BODY_LANDMARKS: tuple[str, ...] = (
@@ -72,6 +74,8 @@ class HumanModel(ABC):
         model. The default goes through torch autograd on :meth:`forward`, in the dtype of
         the arrays given; a model with compiled derivatives overrides it.
         """
+        import torch
+
         tensors = {k: torch.from_numpy(np.ascontiguousarray(v)) for k, v in params.items()}
         for name in wrt:
             tensors[name].requires_grad_(True)

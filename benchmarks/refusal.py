@@ -1,0 +1,93 @@
+"""How fast a bad input is refused, end to end as a user runs it (a measurement, not a test).
+
+Each case is a fresh ``retarget`` process on the main job's robot and solver with one bad
+``observer.path``, cold (a new, empty compiled-kernel cache: what a first run after an
+install lacks) and warm; the wall time to its exit and the exit code are recorded:
+
+    python benchmarks/refusal.py --out benchmarks/results/refusal.json
+
+Issue 20 bounds the empty video at 5 s on a cold start. A missing or empty input is
+refused before any plugin is imported (``cli.check_input_path``); a file that exists but
+is not a video is refused by the video observer, after plugin registration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+JOB = ["+robot=haier_s01", "+solver=placo", "observer=video"]
+
+
+def cases(folder: Path) -> dict[str, Path]:
+    empty = folder / "empty.mp4"
+    empty.write_bytes(b"")
+    garbage = folder / "garbage.mp4"
+    garbage.write_bytes(b"not a video\n" * 100)
+    return {"empty video": empty, "missing file": folder / "missing.mp4", "garbage video": garbage}
+
+
+def run_once(path: Path, kernel_cache: Path, out: Path) -> tuple[float, int]:
+    env = {**os.environ, "RETARGET_KERNEL_CACHE": str(kernel_cache)}
+    env.pop("NUMBA_CACHE_DIR", None)
+    command = [
+        sys.executable,
+        "-c",
+        "from retarget_framework.cli import main; main()",
+        *JOB,
+        f"observer.path={path}",
+        f"output.dir={out}",
+    ]
+    start = time.perf_counter()
+    done = subprocess.run(command, env=env, capture_output=True, text=True)
+    return time.perf_counter() - start, done.returncode
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--out", type=Path, default=None)
+    args = parser.parse_args()
+    results: dict[str, dict] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        for name, path in cases(folder).items():
+            cold, warm, codes = [], [], set()
+            for i in range(args.repeats):
+                with tempfile.TemporaryDirectory() as cache:
+                    for times in (cold, warm):
+                        seconds, code = run_once(path, Path(cache), folder / f"run-{name}-{i}")
+                        times.append(seconds)
+                        codes.add(code)
+            results[name] = {
+                "cold_median_s": statistics.median(cold),
+                "warm_median_s": statistics.median(warm),
+                "cold_s": cold,
+                "warm_s": warm,
+                "exit_codes": sorted(codes),
+            }
+            print(
+                f"{name}: cold {results[name]['cold_median_s']:.2f} s, warm "
+                f"{results[name]['warm_median_s']:.2f} s, exit {sorted(codes)}",
+                flush=True,
+            )
+    if args.out:
+        machine = {
+            "cpu_count": os.cpu_count(),
+            "platform": platform.platform(),
+            "python": sys.version.split()[0],
+            "load_average": os.getloadavg(),
+        }
+        args.out.write_text(json.dumps({"results": results, "machine": machine}, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
