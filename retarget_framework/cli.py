@@ -260,19 +260,31 @@ def check_overrides(argv: list[str]) -> None:
     """Compose the config once before Hydra runs, so a misspelt option or a wrong type
     fails with the option's path and the valid options of its node.
 
-    Sweeps (``-m``) are left to Hydra: their values are lists, not single values.
+    Sweeps (``-m``) are checked value by value (:func:`check_sweep`).
     """
-    if any(a in ("-m", "--multirun") for a in argv) or any(a.startswith("-") for a in argv):
+    if any(a in ("-m", "--multirun") for a in argv):
+        check_sweep(argv)
         return
+    if any(a.startswith("-") for a in argv):
+        return
+    _compose_or_explain([a for a in argv if not _is_hydra_override(a)])
+
+
+def _is_hydra_override(arg: str) -> bool:
+    return arg.lstrip("+~").startswith(("hydra.", "hydra/"))
+
+
+def _compose_or_explain(overrides: list[str]) -> Any:
+    """The composed config, or a :class:`ConfigError` naming the option that fails and the
+    valid options of its node."""
     from hydra import compose, initialize_config_module
     from hydra.errors import HydraException
     from omegaconf import OmegaConf
     from omegaconf.errors import OmegaConfBaseException
 
-    overrides = [a for a in argv if not a.lstrip("+~").startswith(("hydra.", "hydra/"))]
     try:
         with initialize_config_module(config_module="retarget_conf", version_base="1.3"):
-            compose("config", overrides=overrides)
+            return compose("config", overrides=overrides)
     except (HydraException, OmegaConfBaseException) as exc:
         cause = exc.__cause__
         text = str(exc) + ("\n" + str(cause) if cause is not None else "")
@@ -297,6 +309,51 @@ def check_overrides(argv: list[str]) -> None:
             if line and not line.startswith(("full_key:", "object_type=", "To append"))
         )
         raise ConfigError(f"invalid option: {detail}{hint}") from exc
+
+
+# Top-level keys of a swept option whose node is not a stage to build (or is built by
+# the job anyway at no risk): a sweep over them is checked by composition alone.
+_UNBUILT_SWEEP_HEADS = frozenset({"experiment", "output", "seed", "progress", "verbose", "sinks"})
+
+
+def check_sweep(argv: list[str]) -> None:
+    """Every value of every swept option (``key=a,b``, ``range(...)``, ``choice(...)``)
+    composed, and its stage built, before Hydra creates the sweep directory: a typo in
+    the last value fails now, naming it, not after the jobs before it have run (and
+    without a ``multirun.yaml`` left behind). Each value is tried with the other swept
+    options at their first value; the stage's constructor checks the value's range.
+    """
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+
+    overrides = [a for a in argv if not a.startswith("-") and not _is_hydra_override(a)]
+    try:
+        parsed = OverridesParser.create().parse_overrides(overrides)
+    except HydraException as exc:
+        raise ConfigError(f"invalid override: {exc}") from exc
+    fixed: list[str] = []
+    swept: list[tuple[str, list[str]]] = []
+    for text, override in zip(overrides, parsed, strict=True):
+        if override.is_sweep_override():
+            prefix = text[: len(text) - len(text.lstrip("+~"))]
+            key = prefix + override.get_key_element()
+            swept.append((key, [str(v) for v in override.sweep_string_iterator()]))
+        else:
+            fixed.append(text)
+    for i, (key, values) in enumerate(swept):
+        others = [f"{k}={v[0]}" for j, (k, v) in enumerate(swept) if j != i and v]
+        for value in values:
+            cfg = _compose_or_explain([*fixed, *others, f"{key}={value}"])
+            head = key.lstrip("+~").split("@", 1)[0].replace("/", ".").split(".", 1)[0]
+            if head in _UNBUILT_SWEEP_HEADS or cfg.get(head) is None:
+                continue
+            try:
+                if head == "observer":
+                    instantiate_observer(cfg.observer, int(cfg.get("seed", 0)))
+                else:
+                    _build(cfg[head], head)
+            except RetargetError as exc:
+                raise type(exc)(f"sweep value {key}={value}: {exc}") from exc
 
 
 def _accepts(node: Any, option: str) -> bool:

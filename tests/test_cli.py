@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from cli_commands import PLUGINS, REPORT, RETARGET
 
-from retarget_framework.errors import InputError
+from retarget_framework.errors import ConfigError, InputError
 
 
 def _run(*args: str) -> subprocess.CompletedProcess[str]:
@@ -289,3 +289,39 @@ def test_a_missing_or_empty_input_is_refused_before_any_plugin_loads(tmp_path: P
     check_input_path(["-m", f"observer.path={empty},{empty}"])  # sweeps: the observers check
     with pytest.raises(InputError, match="empty"):
         check_input_path([f"++observer.path={empty}"])
+
+
+@pytest.mark.parametrize(
+    ("sweep", "message"),
+    [
+        ("solver.continuity=none,viterbbi", "sweep value solver.continuity=viterbbi"),
+        ("solvr.continuity=none,viterbi", "Key 'solvr' not in"),
+        ("filter=gaussian,gausian", "unknown filter 'gausian'"),
+        ("filter.sigma_frames=1.0,-2", "sweep value filter.sigma_frames=-2"),
+    ],
+)
+def test_a_sweep_with_a_bad_value_fails_before_any_job(
+    tmp_path: Path, sweep: str, message: str
+) -> None:
+    """Every swept value is composed and its stage built first: the typo is named, exit 2,
+    and Hydra never creates the sweep directory (no multirun.yaml, no job 0 results)."""
+    sweep_dir = tmp_path / "sweep"
+    out = _run(*RETARGET, "-m", "+robot=haier_s01", "+solver=placo", sweep,
+               "observer.sequence=person", f"hydra.sweep.dir={sweep_dir}")  # fmt: skip
+    assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
+    assert message in out.stderr
+    assert not sweep_dir.exists()
+
+
+def test_a_valid_sweep_passes_the_check_without_running() -> None:
+    from retarget_framework.cli import check_sweep
+    from retarget_framework.plugins import register_configs
+
+    register_configs()
+    check_sweep(["-m", "+robot=haier_s01", "+solver=placo", "solver.continuity=none,viterbi",
+                 "hands=handshape,none", "filter.sigma_frames=range(1,3)",
+                 "+experiment=ablation_palm", "hydra.sweep.dir=/nonexistent"])  # fmt: skip
+    # filter=none has no sigma: that job of the sweep would fail, so the check does.
+    with pytest.raises(ConfigError, match="sigma_frames"):
+        check_sweep(["-m", "+robot=haier_s01", "+solver=placo", "filter=gaussian,none",
+                     "filter.sigma_frames=1.0"])  # fmt: skip
