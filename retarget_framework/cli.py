@@ -391,6 +391,7 @@ def _build(node: Any, what: str) -> Any:
 
     if node is None:
         raise ConfigError(f"no {what} selected; add {what}=<name>")
+    _require_values(node, what)
     try:
         return instantiate(node, _convert_="all")
     except RetargetError:
@@ -400,6 +401,20 @@ def _build(node: Any, what: str) -> Any:
         if cause is not None:
             raise cause from exc
         raise ConfigError(f"cannot build {what}: {exc}") from exc
+
+
+def _require_values(node: Any, what: str) -> None:
+    """A :class:`ConfigError` naming every option of ``node`` that has no default and was
+    not given (``???`` in the schema), instead of OmegaConf's MissingMandatoryValue."""
+    from omegaconf import OmegaConf
+
+    if not OmegaConf.is_config(node):
+        return
+    # Keys come relative to the root config when the node is part of one.
+    missing = sorted(str(k).removeprefix(f"{what}.") for k in OmegaConf.missing_keys(node))
+    if missing:
+        options = ", ".join(f"{what}.{key}=<value>" for key in missing)
+        raise ConfigError(f"{what} needs {options} (no default)")
 
 
 def instantiate_observer(node: Any, seed: int = 0) -> Any:
@@ -418,6 +433,7 @@ def instantiate_observer(node: Any, seed: int = 0) -> Any:
 
     if node is None:
         raise ConfigError("no observer selected; add observer=<name>")
+    _require_values(node, "observer")
     node = OmegaConf.create(OmegaConf.to_container(node, resolve=True))
     noise = 0.0 if _accepts(node, NOISE_OPTION) else node.get(NOISE_OPTION, 0.0)
     _drop_key(node, NOISE_OPTION)
@@ -545,7 +561,9 @@ def _task(cfg: Any) -> None:
     except RetargetError as exc:
         _log_to_files(logging.ERROR, str(exc))
         print(f"error: {exc}", file=sys.stderr)
-        sys.exit(1)
+        # A usage error (an option's value, a missing option: ConfigError) exits 2 as the
+        # checks before Hydra do; input and environment errors exit 1.
+        sys.exit(2 if isinstance(exc, ConfigError) else 1)
     for name, metrics in summary["sequences"].items():
         log.info(
             "%s: %d frames, upper arm %.2f°, forearm %.2f°, palm %.2f°, %d limit violations",
