@@ -11,6 +11,7 @@ from typing import Any
 from retarget_framework.errors import ConfigError, RetargetError, choices
 from retarget_framework.interrupts import stops_quietly
 from retarget_framework.pipes import quiet_on_closed_stdout
+from retarget_framework.ranges import check_ranges
 from retarget_framework.threads import no_blas_thread_pool
 
 log = logging.getLogger("retarget")
@@ -392,6 +393,7 @@ def _build(node: Any, what: str) -> Any:
     if node is None:
         raise ConfigError(f"no {what} selected; add {what}=<name>")
     _require_values(node, what)
+    check_ranges(node, what)
     try:
         return instantiate(node, _convert_="all")
     except RetargetError:
@@ -434,6 +436,7 @@ def instantiate_observer(node: Any, seed: int = 0) -> Any:
     if node is None:
         raise ConfigError("no observer selected; add observer=<name>")
     _require_values(node, "observer")
+    check_ranges(node, "observer")
     node = OmegaConf.create(OmegaConf.to_container(node, resolve=True))
     noise = 0.0 if _accepts(node, NOISE_OPTION) else node.get(NOISE_OPTION, 0.0)
     _drop_key(node, NOISE_OPTION)

@@ -40,6 +40,7 @@ from retarget_framework.objective import (
     frame_targets,
 )
 from retarget_framework.progress import progress
+from retarget_framework.ranges import anything, at_least, ranges
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.stages.ik_solver import IKSolver
 from retarget_framework.threads import single_threaded
@@ -64,6 +65,22 @@ DISTAL_DISTINCT_RAD = 0.5  # palm-stage starts at least this far apart (max wris
 DISTAL_CANDIDATES = 64  # library entries nearest the palm target searched for alternatives
 
 
+@ranges(
+    candidates=at_least(1, "starts per frame, at most library_size"),
+    library_size=at_least(1, "joint-space samples"),
+    max_iterations=at_least(1, "iterations per stage"),
+    tolerance=at_least(0.0, "[cost]"),
+    screen_tolerance=at_least(0.0, "[cost]"),
+    branches=at_least(1, "branches per side"),
+    branch_tolerance=at_least(0.0, "[cost]"),
+    distal_starts=at_least(1, "palm-stage starts per branch"),
+    seed=anything("any integer seed"),
+    workers=at_least(0, "processes; 0 = automatic"),
+    continuity_weight=at_least(0.0, "[cost / rad²]"),
+    continuity_candidates=at_least(1, "configurations kept per frame"),
+    continuity_tolerance=at_least(0.0, "relative residual"),
+    wrist_fade_frames=at_least(0, "[frames]; 0 = off"),
+)
 @dataclass
 class SolverConfig:
     """Settings every frame-wise solver shares (``solver.*`` on the command line).

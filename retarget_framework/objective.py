@@ -29,6 +29,7 @@ import numpy as np
 
 from retarget_framework.geometry import EPS_LENGTH
 from retarget_framework.jit import jit, jit_inline
+from retarget_framework.ranges import at_least, ranges
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.types import LEFT, N_HANDS, RIGHT, FloatArray, GeometricTargets
 
@@ -41,6 +42,17 @@ ROW_TARGET_CACHE = 4  # FrameTargets objects whose compiled-kernel form ``stage_
 MIN_SIN_FLEXION = 1e-6  # below this dθ/dq is undefined (arm straight); the term is dropped
 
 
+@ranges(
+    upper_arm=at_least(0.0, "a term weight [cost / unit²]; 0 drops the term"),
+    forearm=at_least(0.0, "a term weight [cost / unit²]; 0 drops the term"),
+    bend=at_least(0.0, "a term weight [cost / unit²]; 0 drops the term"),
+    flexion=at_least(0.0, "a term weight [cost / unit²]; 0 drops the term"),
+    palm=at_least(0.0, "a term weight [cost / unit²]; 0 drops the term"),
+    position=at_least(0.0, "a term weight [cost / unit²]; 0 drops the term"),
+    bilateral_x=at_least(0.0, "a term weight [cost / unit²]; 0 drops the term"),
+    bilateral_y=at_least(0.0, "a term weight [cost / unit²]; 0 drops the term"),
+    regularization=at_least(0.0, "a term weight [cost / unit²]; 0 drops the term"),
+)
 @dataclass
 class ObjectiveWeights:
     """Weights λ of eq. (14); shared by every solver's config (unfrozen: Hydra overrides).

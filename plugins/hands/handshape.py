@@ -29,6 +29,7 @@ from scipy.special import logsumexp
 
 from retarget_framework.errors import ConfigError, choices
 from retarget_framework.plugins import ConfigEntry
+from retarget_framework.ranges import at_least, between, greater, ranges
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.stages.hand_adapter import HandAdapter
 from retarget_framework.temporal import frame_ranges
@@ -64,6 +65,17 @@ GRASP_ROUNDS = 4  # decodings that may each refuse late grasps
 SWITCH_PENALTY = 20.0
 
 
+@ranges(
+    switch_penalty=at_least(0.0, "cost of a state change [cost]"),
+    min_dwell_frames=at_least(1, "a state lasts at least one frame"),
+    approach_fraction=between(0.0, 1.0, "fraction of half a shoulder width"),
+    min_reach=at_least(0.0, "[shoulder widths]"),
+    grasp_min_frames=at_least(1, "[frames]"),
+    max_path_ratio=at_least(1.0, "a path is never shorter than its chord"),
+    slow_fraction=between(0.0, 1.0, "fraction of the approach speed"),
+    bridge_frames=at_least(0, "[frames]; 0 = no bridging"),
+    grasp_window_s=greater(0.0, "[s]"),
+)
 @dataclass
 class HandshapeConfig:
     """Schema of ``hands=handshape``.

@@ -29,6 +29,7 @@ import torch
 
 from retarget_framework.errors import ConfigError, InputError
 from retarget_framework.plugins import ConfigEntry
+from retarget_framework.ranges import at_least, ranges
 from retarget_framework.stages.human_model import HumanLandmarks, HumanModel
 from retarget_framework.types import N_HAND_LANDMARKS, Observations
 from retarget_plugins.human import hand_block
@@ -74,6 +75,9 @@ INIT_CAMERA_TRANSLATION = "pred_cam_t"  # (T, 3) [m]
 _DTYPES = {"float64": torch.float64, "float32": torch.float32}
 
 
+@ranges(
+    neck_joint=at_least(0, "a joint index of the model"),
+)
 @dataclass
 class MHRConfig:
     """``human=mhr``: Meta's MHR via ``torch.jit.load(model_path)``.

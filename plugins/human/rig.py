@@ -51,6 +51,7 @@ import torch
 from retarget_framework import lbfgs
 from retarget_framework.errors import ConfigError, InputError
 from retarget_framework.plugins import ConfigEntry
+from retarget_framework.ranges import at_least, ranges
 from retarget_framework.stages.human_model import HumanLandmarks, HumanModel, LandmarksVJP
 from retarget_framework.temporal import gaussian_smooth_valid
 from retarget_framework.types import (
@@ -449,6 +450,10 @@ class ArmChain(NamedTuple):
     hand: torch.Tensor  # (T, 2, 3, 3) hand frame (x distal, y radial, z palmar)
 
 
+@ranges(
+    fit_iterations=at_least(0, "L-BFGS steps; 0 = no fit"),
+    fit_chunk_frames=at_least(1, "[frames]"),
+)
 @dataclass
 class RigConfig:
     """``human=rig``: the project's own MHR-like rig (no assets needed).

@@ -35,6 +35,7 @@ import numpy as np
 
 from retarget_framework.errors import ConfigError, InputError, choices
 from retarget_framework.plugins import ConfigEntry
+from retarget_framework.ranges import at_least, between, greater, ranges
 from retarget_framework.safe_load import as_float_array, load_npz
 from retarget_framework.stages.observer import Observer
 from retarget_framework.types import (
@@ -57,6 +58,13 @@ N_MANO_BETAS = 10
 _RESULTS_NAME = r"^{seq}_(\d+)_world_results\.npz$"
 
 
+@ranges(
+    frames=at_least(1, "[frames]"),
+    first_frame=at_least(0, "a frame index"),
+    min_conf=between(0.0, 1.0, "a confidence"),
+    fps=greater(0.0, "[frames/s]"),
+    focal_px=greater(0.0, "[px]"),
+)
 @dataclass
 class DynHamrConfig:
     """Schema of ``observer=dyn_hamr``.

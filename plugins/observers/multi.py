@@ -25,12 +25,17 @@ from omegaconf import MISSING
 from retarget_framework.errors import ConfigError, InputError
 from retarget_framework.observations import ALIGN_MODES, merge_observations
 from retarget_framework.plugins import ConfigEntry
+from retarget_framework.ranges import greater, ranges
 from retarget_framework.stages.observer import Observer
 from retarget_framework.types import Observations
 
 __all__ = ["MultiObserver", "MultiObserverConfig", "config_entries"]
 
 
+@ranges(
+    fps=greater(0.0, "[frames/s]"),
+    focal_px=greater(0.0, "[px]"),
+)
 @dataclass
 class MultiObserverConfig:
     """Schema of ``observer=multi`` (and the ``paper`` preset built on it).

@@ -42,6 +42,7 @@ import numpy as np
 
 from retarget_framework.errors import ConfigError, InputError, PluginError, choices
 from retarget_framework.plugins import ConfigEntry
+from retarget_framework.ranges import at_least, greater, ranges
 from retarget_framework.safe_load import not_a_file
 from retarget_framework.stages.observer import Observer
 from retarget_framework.types import (
@@ -105,6 +106,10 @@ _WRIST = (BODY_KEYPOINTS.index("left_wrist"), BODY_KEYPOINTS.index("right_wrist"
 _ELBOW = (BODY_KEYPOINTS.index("left_elbow"), BODY_KEYPOINTS.index("right_elbow"))
 
 
+@ranges(
+    focal_px=greater(0.0, "[px]"),
+    person=at_least(0, "a person index in the file"),
+)
 @dataclass
 class PoseFileObserverConfig:
     """Schema of ``observer=pose_file``.

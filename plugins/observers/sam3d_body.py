@@ -37,6 +37,7 @@ import numpy as np
 
 from retarget_framework.errors import ConfigError, InputError
 from retarget_framework.plugins import ConfigEntry
+from retarget_framework.ranges import anything, at_least, greater, ranges
 from retarget_framework.safe_load import load_npz
 from retarget_framework.stages.observer import Observer
 from retarget_framework.types import (
@@ -99,6 +100,12 @@ BODY4D_SUBDIR = "mhr_params"
 _TRAILING_INT = re.compile(r"(\d+)$")
 
 
+@ranges(
+    fps=greater(0.0, "[frames/s]"),
+    focal_px=greater(0.0, "[px]"),
+    person_id=anything("a track id as written by the tool"),
+    person_index=at_least(0, "an index into each frame's people"),
+)
 @dataclass
 class Sam3dBodyConfig:
     """Schema of ``observer=sam3d_body``.

@@ -28,6 +28,7 @@ import numpy as np
 
 from retarget_framework.errors import ConfigError, InputError, choices
 from retarget_framework.plugins import ConfigEntry
+from retarget_framework.ranges import anything, at_least, greater, ranges
 from retarget_framework.safe_load import load_npz
 from retarget_framework.stages.observer import Observer
 from retarget_framework.types import BoolArray, Observations
@@ -46,6 +47,12 @@ VALIDITY_KEY = "valid"
 VALIDITY_SUFFIXES = (".json", ".npz", ".npy")
 
 
+@ranges(
+    fps=greater(0.0, "[frames/s]"),
+    focal_px=greater(0.0, "[px]"),
+    person_id=anything("a track id as written by the tool"),
+    person_index=at_least(0, "an index into each frame's people"),
+)
 @dataclass
 class SamBody4dConfig:
     """Schema of ``observer=sam_body4d``.

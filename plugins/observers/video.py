@@ -56,6 +56,7 @@ from retarget_framework.io import atomic_save_npz, user_cache_dir
 from retarget_framework.native_output import filtered_stderr
 from retarget_framework.plugins import ConfigEntry
 from retarget_framework.progress import progress
+from retarget_framework.ranges import at_least, between, greater, ranges
 from retarget_framework.safe_load import not_a_file
 from retarget_framework.stages.observer import Observer
 from retarget_framework.types import (
@@ -115,6 +116,15 @@ def _default_cache_dir(create: bool = True) -> Path:
     return user_cache_dir(str(Path("retarget_framework") / "perception"), create=create)
 
 
+@ranges(
+    focal_px=greater(0.0, "[px]"),
+    max_frames=at_least(1, "[frames]"),
+    body_model_complexity=between(0, 2, "MediaPipe Pose models 0, 1, 2"),
+    hand_model_complexity=between(0, 1, "MediaPipe Hands models 0, 1"),
+    body_min_confidence=between(0.0, 1.0, "a confidence"),
+    hand_min_detection_confidence=between(0.0, 1.0, "a confidence"),
+    hand_min_tracking_confidence=between(0.0, 1.0, "a confidence"),
+)
 @dataclass
 class VideoObserverConfig:
     """Schema of ``observer=video``.

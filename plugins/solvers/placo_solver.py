@@ -60,6 +60,7 @@ from retarget_framework.objective import (
     FrameTargets,
     ObjectiveWeights,
 )
+from retarget_framework.ranges import at_least, greater, ranges
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.types import LEFT, N_HANDS, RIGHT, SIDES, FloatArray
 
@@ -73,6 +74,11 @@ AXIS_CHECK_SAMPLES = 16  # random configurations the constancy check uses
 AXIS_CHECK_SEED = 12345
 
 
+@ranges(
+    max_iterations=at_least(1, "QP iterations per stage"),
+    damping=greater(0.0, "initial LM damping [cost / rad²]"),
+    dt=greater(0.0, "Placo's integration step [s]"),
+)
 @dataclass
 class PlacoSolverConfig(SolverConfig):
     """``+solver=placo``: :class:`SolverConfig` plus Placo's own settings.

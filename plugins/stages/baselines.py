@@ -21,6 +21,7 @@ from omegaconf import MISSING
 
 from retarget_framework.errors import InputError
 from retarget_framework.plugins import ConfigEntry
+from retarget_framework.ranges import at_least, ranges
 from retarget_framework.stages.human_model import HumanModel
 from retarget_framework.stages.reconstructor import Reconstructor
 from retarget_framework.types import HumanMotion, Observations
@@ -34,6 +35,10 @@ def _body_only_weights() -> UnifiedWeights:
     return UnifiedWeights(hand_2d=0.0, hand_3d=0.0, body_3d=0.0, temporal=1.0)
 
 
+@ranges(
+    arm_iterations=at_least(0, "L-BFGS iterations"),
+    threads=at_least(0, "worker threads; 0 = one per core"),
+)
 @dataclass
 class VideoLevelConfig:
     """``reconstruction=video_level``: the human model on body 2D only (module docstring).

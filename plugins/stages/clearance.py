@@ -40,6 +40,7 @@ import numpy as np
 
 from retarget_framework.errors import ConfigError, RobotDescriptionError
 from retarget_framework.plugins import ConfigEntry
+from retarget_framework.ranges import at_least, between, ranges
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.stages.clearance import ClearanceAdjuster, ClearanceResult
 from retarget_framework.types import SIDES, BoolArray, FloatArray, IntArray, RobotTrajectory
@@ -57,6 +58,11 @@ GJK_TOLERANCE = 1e-10
 GJK_MAX_ITERATIONS = 1000
 
 
+@ranges(
+    margin_m=between(0.0, 0.5, "a gap between the arms [m]"),
+    max_iterations=at_least(0, "SQP iterations per window; 0 = check only"),
+    ramp_s=between(0.0, 5.0, "the correction's fade [s]; 0 = per frame"),
+)
 @dataclass
 class BilateralClearanceConfig:
     """Schema of ``clearance=bilateral``.

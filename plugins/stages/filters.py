@@ -21,6 +21,7 @@ from scipy.ndimage import convolve1d
 
 from retarget_framework.errors import ConfigError, InputError
 from retarget_framework.plugins import ConfigEntry
+from retarget_framework.ranges import Range, between, ranges
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.stages.filter import Filter
 from retarget_framework.types import FloatArray, RobotTrajectory
@@ -248,6 +249,10 @@ class IdentityFilter(Filter):
         return trajectory
 
 
+@ranges(
+    sigma_frames=Range(0.0, MAX_SIGMA_FRAMES, low_open=True, reason="wider flattens any motion"),
+    truncate=Range(0.0, MAX_TRUNCATE, low_open=True, reason="kernel half-width in sigmas"),
+)
 @dataclass
 class GaussianFilterConfig:
     """``filter=gaussian``: eq. (gaussian) of the paper on every command."""
@@ -265,6 +270,10 @@ class NoFilterConfig:
     _target_: str = _target(IdentityFilter)
 
 
+@ranges(
+    fps=Range(0.0, MAX_FPS, low_open=True, reason="above any controller rate"),
+    speed=between(MIN_SPEED, MAX_SPEED, "a playback speed factor"),
+)
 @dataclass
 class ResampleConfig:
     """``resample=resample``: linear time resampling."""

@@ -42,6 +42,7 @@ from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
 from retarget_framework.errors import ConfigError, InputError
 from retarget_framework.plugins import ConfigEntry
+from retarget_framework.ranges import Range, between, ranges
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.stages.filter import Filter
 from retarget_framework.types import FloatArray, RobotTrajectory
@@ -244,6 +245,9 @@ def _target(cls: type) -> str:
     return f"{cls.__module__}.{cls.__qualname__}"
 
 
+@ranges(
+    scale=Range(0.0, 1.0, low_open=True, reason="fraction of the robot's limits"),
+)
 @dataclass
 class ClampLimitsConfig:
     """``limits=clamp``: the commands closest to the given ones within the velocity limits.
@@ -256,6 +260,10 @@ class ClampLimitsConfig:
     scale: float = 1.0
 
 
+@ranges(
+    scale=Range(0.0, 1.0, low_open=True, reason="fraction of the robot's limits"),
+    max_slowdown=between(1.0, 100.0, "largest stretch of time"),
+)
 @dataclass
 class RetimeLimitsConfig:
     """``limits=retime``: slow the timeline where the motion is too fast.

@@ -24,6 +24,7 @@ from omegaconf import MISSING
 
 from retarget_framework.errors import ConfigError, InputError
 from retarget_framework.plugins import ConfigEntry
+from retarget_framework.ranges import Range, at_least, between, greater, ranges
 from retarget_framework.stages.human_model import BODY_LANDMARKS, HumanModel
 from retarget_framework.stages.repairer import Repairer, RepairResult
 from retarget_framework.temporal import (
@@ -54,6 +55,14 @@ def motion_confidence(motion: HumanMotion) -> FloatArray:
     return motion.hand_valid.astype(np.float64)
 
 
+@ranges(
+    jump=greater(0.0, "[shoulder widths per frame]"),
+    agree=Range(0.0, 1.0, low_open=True, reason="a fraction"),
+    reversal_cos=between(-1.0, 1.0, "a cosine"),
+    low_confidence=between(0.0, 1.0, "a confidence"),
+    low_confidence_factor=between(0.0, 1.0, "a factor on the thresholds"),
+    max_span=at_least(1, "[frames]"),
+)
 @dataclass
 class DetectorConfig:
     """Round-trip detector thresholds (:func:`retarget_framework.temporal.roundtrip_outliers`).

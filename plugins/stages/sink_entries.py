@@ -7,6 +7,7 @@ from dataclasses import dataclass
 from omegaconf import II
 
 from retarget_framework.plugins import ConfigEntry
+from retarget_framework.ranges import between, ranges
 
 
 @dataclass
@@ -24,6 +25,9 @@ class ReportSinkConfig:
     _target_: str = "retarget_plugins.stages.sinks.ReportSink"
 
 
+@ranges(
+    dpi=between(10, 1200, "[dots per inch]"),
+)
 @dataclass
 class PlotsSinkConfig:
     _target_: str = "retarget_plugins.stages.plots.PlotsSink"
@@ -36,6 +40,9 @@ class PlotsSinkConfig:
 # overrides one sink alone. OmegaConf accepts an interpolation as a bool field's default
 # and checks the type when it resolves; `oc.select` falls back to false where there is no
 # run config around the node (an entry instantiated on its own).
+@ranges(
+    jpeg_quality=between(1, 100, "JPEG quality"),
+)
 @dataclass
 class RerunSinkConfig:
     _target_: str = "retarget_plugins.stages.rerun_sink.RerunSink"
@@ -44,6 +51,9 @@ class RerunSinkConfig:
     jpeg_quality: int = 80
 
 
+@ranges(
+    height=between(16, 4320, "[px]"),
+)
 @dataclass
 class VideoSinkConfig:
     _target_: str = "retarget_plugins.stages.video_sink.VideoSink"

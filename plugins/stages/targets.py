@@ -33,6 +33,7 @@ from retarget_framework.geometry import (
     raised_arms,
 )
 from retarget_framework.plugins import ConfigEntry
+from retarget_framework.ranges import Range, at_least, between, greater, ranges
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.rotations import bridge_rotation_gaps
 from retarget_framework.stages.target_extractor import TargetExtractor
@@ -43,6 +44,14 @@ TORSO_SMOOTHING_FRAMES = 2.0  # σ [frames] of the torso frame's smoothing (as t
 PALM_BRIDGE_FRAMES = 8  # longest unseen-hand gap a palm target is interpolated across
 
 
+@ranges(
+    torso_smoothing_frames=at_least(0.0, "sigma [frames]; 0 = none"),
+    height_bound=greater(0.0, "[shoulder widths]"),
+    bend_full_weight_deg=Range(0.0, 90.0, low_open=True, reason="[deg]"),
+    bend_zero_weight_deg=between(0.0, 90.0, "[deg], below bend_full_weight_deg"),
+    active_threshold_deg=between(0.0, 180.0, "[deg]"),
+    palm_bridge_frames=at_least(0, "[frames]"),
+)
 @dataclass
 class RelativeGeometryConfig:
     """Attributes:
@@ -77,6 +86,11 @@ class RelativeGeometryConfig:
     palm_bridge_frames: int = PALM_BRIDGE_FRAMES
 
 
+@ranges(
+    torso_smoothing_frames=at_least(0.0, "sigma [frames]; 0 = none"),
+    active_threshold_deg=between(0.0, 180.0, "[deg]"),
+    palm_bridge_frames=at_least(0, "[frames]"),
+)
 @dataclass
 class AbsolutePositionConfig:
     """Attributes: as :class:`RelativeGeometryConfig`; positions are scaled per arm by the

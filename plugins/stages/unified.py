@@ -75,6 +75,7 @@ from omegaconf import MISSING
 from retarget_framework import lbfgs
 from retarget_framework.errors import ConfigError, InputError, choices
 from retarget_framework.plugins import ConfigEntry
+from retarget_framework.ranges import at_least, greater, ranges
 from retarget_framework.rotations import smooth_rotations
 from retarget_framework.stages.human_model import BODY_LANDMARKS, HumanLandmarks, HumanModel
 from retarget_framework.stages.reconstructor import Reconstructor
@@ -151,6 +152,14 @@ ROBUST_NUMPY: dict[str, Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]] =
 }
 
 
+@ranges(
+    body=at_least(0.0, "a term weight; 0 drops the term"),
+    body_3d=at_least(0.0, "a term weight; 0 drops the term"),
+    hand_2d=at_least(0.0, "a term weight; 0 drops the term"),
+    hand_3d=at_least(0.0, "a term weight; 0 drops the term"),
+    prior=at_least(0.0, "a term weight; 0 drops the term"),
+    temporal=at_least(0.0, "a term weight; 0 drops the term"),
+)
 @dataclass
 class UnifiedWeights:
     """The λ of eq. 4 (relative trust of each term; 0 switches a term off)."""
@@ -168,6 +177,19 @@ class UnifiedWeights:
     temporal: float = 0.2
 
 
+@ranges(
+    body_px=greater(0.0, "an expected residual size (a divisor)"),
+    body_3d_m=greater(0.0, "an expected residual size (a divisor)"),
+    hand_px=greater(0.0, "an expected residual size (a divisor)"),
+    local_3d=greater(0.0, "an expected residual size (a divisor)"),
+    arm_rad=greater(0.0, "an expected residual size (a divisor)"),
+    hand_block=greater(0.0, "an expected residual size (a divisor)"),
+    cam_m=greater(0.0, "an expected residual size (a divisor)"),
+    accel_arm_m=greater(0.0, "an expected residual size (a divisor)"),
+    accel_hand_m=greater(0.0, "an expected residual size (a divisor)"),
+    accel_cam_m=greater(0.0, "an expected residual size (a divisor)"),
+    accel_arm_rad=greater(0.0, "an expected residual size (a divisor)"),
+)
 @dataclass
 class UnifiedScales:
     """Expected residual sizes σ (what one "typical error" of each term is).
@@ -206,6 +228,14 @@ class UnifiedScales:
     accel_arm_rad: float = 0.02
 
 
+@ranges(
+    arm_iterations=at_least(0, "L-BFGS iterations"),
+    hand_iterations=at_least(0, "L-BFGS iterations"),
+    threads=at_least(0, "worker threads; 0 = one per core"),
+    window_frames=at_least(2, "[frames]"),
+    window_overlap=at_least(0, "[frames], below window_frames"),
+    root_smoothing_frames=at_least(0.0, "sigma [frames]; 0 = none"),
+)
 @dataclass
 class UnifiedConfig:
     """``reconstruction=unified``: joint body--hand optimisation (module docstring).

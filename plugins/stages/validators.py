@@ -36,6 +36,7 @@ import numpy as np
 from retarget_framework.errors import ConfigError, RobotDescriptionError, choices
 from retarget_framework.metrics_temporal import VELOCITY_SLACK
 from retarget_framework.plugins import ConfigEntry
+from retarget_framework.ranges import between, ranges
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.stages.validator import Validator
 from retarget_framework.types import SIDES, FloatArray, RobotTrajectory
@@ -44,6 +45,9 @@ LIMIT_SLACK_RAD = 1e-6  # [rad] float slack of MuJoCo's float64 ranges vs. the U
 DISTANCE_CUTOFF_M = 10.0  # [m] mj_geomDistance search radius; far beyond any arm span
 
 
+@ranges(
+    margin_m=between(0.0, 0.5, "a gap between the arms [m]"),
+)
 @dataclass
 class MujocoPlaybackConfig:
     """Schema of ``validator=mujoco_playback``.

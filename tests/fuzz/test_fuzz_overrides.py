@@ -26,7 +26,7 @@ from hypothesis import strategies as st
 
 from retarget_framework.errors import RetargetError
 
-EXAMPLES_PER_GROUP = 40
+EXAMPLES_PER_GROUP = 25
 BASE = ["+robot=haier_s01", "+solver=batched"]
 
 

@@ -20,6 +20,7 @@ import numpy as np
 
 from retarget_framework.errors import ConfigError, choices
 from retarget_framework.plugins import ConfigEntry
+from retarget_framework.ranges import anything, between, ranges
 from retarget_framework.stages.observer import Observer
 from retarget_framework.types import (
     BODY_KEYPOINTS,
@@ -83,6 +84,13 @@ FOCAL_PX = 600.0  # [px]
 BODY_ORIGIN_CAMERA: FloatArray = np.array([0.0, -0.2, 2.5])
 
 
+@ranges(
+    seed=anything("any integer seed"),
+    fps=between(1.0, 1000.0, "[frames/s]"),
+    noise_m=between(0.0, 1.0, "std of the 3D noise [m]"),
+    noise_px=between(0.0, 1000.0, "std of the 2D noise [px]"),
+    frames_scale=between(0.01, 100.0, "time stretch"),
+)
 @dataclass
 class DemoObserverConfig:
     """Schema of ``observer=demo``.
