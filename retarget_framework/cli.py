@@ -551,7 +551,7 @@ def quiet_libraries(verbose: bool) -> None:
 
 def _task(cfg: Any) -> None:
     quiet_libraries(bool(cfg.get("verbose", False)))
-    from retarget_framework.jit import kernel_cache_dir, kernel_cache_is_empty
+    from retarget_framework.jit import announce_compilation, kernel_cache_dir, kernel_cache_is_empty
 
     if kernel_cache_is_empty():
         log.info(
@@ -559,6 +559,7 @@ def _task(cfg: Any) -> None:
             "on 2 cores) and cached in %s; later runs load them",
             kernel_cache_dir(),
         )
+        announce_compilation(log.info)
     try:
         summary = run_config(cfg, hydra_record(cfg))
     except RetargetError as exc:

@@ -31,6 +31,7 @@ from typing import Any, TypeVar, cast
 
 import numba
 import numba.core.caching as caching
+import numba.core.event
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -154,6 +155,65 @@ def kernel_cache_is_empty() -> bool:
     compiles every kernel it uses."""
     root = kernel_cache_dir()
     return not (root.is_dir() and any(root.rglob("*.nbi")))
+
+
+COMPILE_REPORT_S = 5.0  # seconds between the first-run compilation's progress lines
+
+
+class CompileProgress(numba.core.event.Listener):
+    """Progress of kernel compilation in this process: a log line when the first kernel
+    starts compiling and then at most every :data:`COMPILE_REPORT_S` seconds as kernels
+    finish ("compiling kernels, first run only: 12 built in 10 s"). numba sends its
+    ``numba:compile`` event only for a real compilation (a kernel loaded from the cache
+    sends none), so a warm run says nothing. Nested compilations (a kernel's callees)
+    count once, with their caller."""
+
+    def __init__(self, log_line: Callable[[str], None]) -> None:
+        self.log_line = log_line
+        self.depth = 0
+        self.built = 0
+        self.started: float | None = None
+        self.reported = 0.0
+        self.pid = os.getpid()  # a forked helper inherits the listener: its lines say so
+
+    def _say(self, text: str) -> None:
+        helper = os.getpid() != self.pid
+        self.log_line(
+            text.replace("compiling kernels", "compiling the solver's kernels in the background")
+            if helper
+            else text
+        )
+
+    def on_start(self, event: Any) -> None:
+        import time
+
+        if self.started is None:
+            self.started = self.reported = time.perf_counter()
+            self._say("compiling kernels, first run only (later runs load them)")
+        self.depth += 1
+
+    def on_end(self, event: Any) -> None:
+        import time
+
+        self.depth = max(self.depth - 1, 0)
+        if self.depth:
+            return
+        self.built += 1
+        now = time.perf_counter()
+        if self.started is not None and now - self.reported >= COMPILE_REPORT_S:
+            self.reported = now
+            self._say(
+                f"compiling kernels, first run only: {self.built} built in "
+                f"{now - self.started:.0f} s"
+            )
+
+
+def announce_compilation(log_line: Callable[[str], None]) -> CompileProgress:
+    """Register a :class:`CompileProgress` for this process (the CLI does, when the
+    kernel cache is empty) and return it."""
+    progress = CompileProgress(log_line)
+    numba.core.event.register("numba:compile", progress)
+    return progress
 
 
 def _install_locators() -> None:

@@ -72,3 +72,31 @@ def test_the_cache_location_and_its_first_run_check(tmp_path: Path, monkeypatch)
     assert not kernel_cache_is_empty()
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))
     assert kernel_cache_dir() == tmp_path / "numba"  # numba's own variable wins
+
+
+def test_compilation_progress_reports_compiles_and_nothing_for_cached_kernels() -> None:
+    """numba sends numba:compile only for a real compilation: the listener counts
+    top-level compilations (nested callees with their caller) and logs a first line."""
+    import numba
+
+    from retarget_framework.jit import CompileProgress
+
+    lines: list[str] = []
+    progress = CompileProgress(lines.append)
+    numba.core.event.register("numba:compile", progress)
+    try:
+
+        @numba.njit
+        def inner(x):
+            return x + 1
+
+        @numba.njit
+        def outer(x):
+            return inner(x) * 2
+
+        assert outer(1) == 4
+        assert outer(2) == 6  # already compiled for int: no event
+    finally:
+        numba.core.event.unregister("numba:compile", progress)
+    assert progress.built == 1 and progress.depth == 0
+    assert lines == ["compiling kernels, first run only (later runs load them)"]
