@@ -341,6 +341,9 @@ def check_sweep(argv: list[str]) -> None:
             swept.append((key, [str(v) for v in override.sweep_string_iterator()]))
         else:
             fixed.append(text)
+    # The fixed options once (a sweep's misspelt fixed option fails here too), then each
+    # swept value.
+    _compose_or_explain([*fixed, *(f"{k}={v[0]}" for k, v in swept if v)])
     for i, (key, values) in enumerate(swept):
         others = [f"{k}={v[0]}" for j, (k, v) in enumerate(swept) if j != i and v]
         for value in values:

@@ -321,6 +321,8 @@ def test_a_valid_sweep_passes_the_check_without_running() -> None:
     check_sweep(["-m", "+robot=haier_s01", "+solver=placo", "solver.continuity=none,viterbi",
                  "hands=handshape,none", "filter.sigma_frames=range(1,3)",
                  "+experiment=ablation_palm", "hydra.sweep.dir=/nonexistent"])  # fmt: skip
+    with pytest.raises(ConfigError, match="max_iteration"):  # a fixed option's typo
+        check_sweep(["-m", "+robot=haier_s01", "+solver=placo", "solver.max_iteration=3"])
     # filter=none has no sigma: that job of the sweep would fail, so the check does.
     with pytest.raises(ConfigError, match="sigma_frames"):
         check_sweep(["-m", "+robot=haier_s01", "+solver=placo", "filter=gaussian,none",
