@@ -239,8 +239,12 @@ class Perception:
         for name, shape in _CACHE_SHAPES.items():
             value = arrays[name]
             want = (T, *shape)
-            if value.shape != want or value.dtype.kind not in "biuf":
-                raise ValueError(f"{name} is {value.dtype} {value.shape}, expected {want}")
+            kinds, dtype = _CACHE_KINDS.get(name, ("biuf", np.float64))
+            if value.shape != want or value.dtype.kind not in kinds:
+                raise ValueError(
+                    f"{name} is {value.dtype} {value.shape}, expected {np.dtype(dtype)} {want}"
+                )
+            arrays[name] = value.astype(dtype, copy=False)
         return cls(width=width, height=height, fps=fps, seconds=seconds, **arrays)
 
 
@@ -255,6 +259,14 @@ _CACHE_SHAPES: dict[str, tuple[int, ...]] = {
     "hand_world": (MAX_HANDS, 21, 3),
     "hand_label": (MAX_HANDS,),
     "hand_score": (MAX_HANDS,),
+}
+# Array kinds a cache entry may hold and the dtype each is read as (the rest: numbers as
+# float64). Masks must be boolean: a float "mask" from a damaged file would fail deep in
+# the conversion (numpy's bitwise_and), not here where it is recomputed.
+_CACHE_KINDS: dict[str, tuple[str, type]] = {
+    "pose_found": ("b", np.bool_),
+    "hand_found": ("b", np.bool_),
+    "hand_label": ("iu", np.int64),
 }
 
 

@@ -610,3 +610,23 @@ def test_no_loader_in_the_code_base_unpickles_by_default() -> None:
         if path.name != "safe_load.py" and re.search(r"pickle\.loads?\(", text):
             offenders.append(f"{path}: pickle.load")
     assert not offenders, offenders
+
+
+def test_a_cache_whose_mask_is_not_boolean_is_recomputed(cached_observer: Any) -> None:
+    """Found by the fuzz above: a damaged cache whose `pose_found` mask had become a float
+    array passed the reader and failed in the conversion with numpy's bitwise_and."""
+    observer = cached_observer
+    with np.load(observer.cache_file, allow_pickle=False) as f:
+        arrays = {k: f[k] for k in f.files}
+    original = observer.cache_file.read_bytes()
+    try:
+        for name in ("pose_found", "hand_found"):
+            damaged = {**arrays, name: arrays[name].astype(np.float64)}
+            buffer = io.BytesIO()
+            np.savez(buffer, **damaged)
+            observer.cache_file.write_bytes(buffer.getvalue())
+            assert observer._cached() is None
+        observer.cache_file.write_bytes(original)
+        assert observer._cached() is not None
+    finally:
+        observer.cache_file.write_bytes(original)

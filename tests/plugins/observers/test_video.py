@@ -154,7 +154,7 @@ def test_default_intrinsics_and_override() -> None:
     ("content", "match"),
     [
         (b"this is not a video\n", "cannot open this file as a video"),
-        (b"", "cannot open this file as a video"),
+        (b"", r"the file is empty \(0 bytes\), not a video"),
     ],
 )
 def test_non_videos_fail_clearly(tmp_path: Path, content: bytes, match: str) -> None:
