@@ -22,10 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import statistics
-import sys
 import time
 from pathlib import Path
 
@@ -34,6 +31,7 @@ from retarget_framework.threads import no_blas_thread_pool
 no_blas_thread_pool()
 
 import numpy as np  # noqa: E402
+from machine import machine_info  # noqa: E402  (benchmarks/, the script's folder)
 
 WORKLOADS = ("apart", "approach")
 
@@ -153,12 +151,7 @@ def main() -> None:
             json.dumps(
                 {
                     "results": results,
-                    "machine": {
-                        "cpu_count": os.cpu_count(),
-                        "platform": platform.platform(),
-                        "python": sys.version.split()[0],
-                        "load_average": os.getloadavg(),
-                    },
+                    "machine": machine_info(),
                 },
                 indent=2,
             )

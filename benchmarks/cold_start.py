@@ -18,13 +18,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from machine import machine_info
 
 MAIN_JOB = ["+robot=haier_s01", "+solver=placo"]
 
@@ -69,12 +70,7 @@ def main() -> None:
         "cold_median_s": statistics.median(cold),
         "warm_median_s": statistics.median(warm),
         "cold_minus_warm_s": statistics.median(c - w for c, w in zip(cold, warm, strict=True)),
-        "machine": {
-            "cpu_count": os.cpu_count(),
-            "platform": platform.platform(),
-            "python": sys.version.split()[0],
-            "load_average": os.getloadavg(),
-        },
+        "machine": machine_info(),
     }
     print(
         f"cold {result['cold_median_s']:.1f} s, warm {result['warm_median_s']:.1f} s, "

@@ -16,13 +16,14 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+
+from machine import machine_info
 
 JOB = ["+robot=haier_s01", "+solver=placo", "observer=video"]
 
@@ -80,12 +81,7 @@ def main() -> None:
                 flush=True,
             )
     if args.out:
-        machine = {
-            "cpu_count": os.cpu_count(),
-            "platform": platform.platform(),
-            "python": sys.version.split()[0],
-            "load_average": os.getloadavg(),
-        }
+        machine = machine_info()
         args.out.write_text(json.dumps({"results": results, "machine": machine}, indent=2) + "\n")
 
 

@@ -283,13 +283,13 @@ def _import_cv2() -> Any:
 
 
 def _import_mediapipe() -> tuple[Any, Any]:
+    cv2 = _import_cv2()
     try:
-        import cv2
         import mediapipe as mp
     except ImportError as exc:
         raise PluginError(
-            f"observer=video needs MediaPipe and OpenCV ({exc}); install the project's "
-            "'video' extra: pip install -e '.[video]'"
+            f"observer=video needs MediaPipe ({exc}); install the project's 'video' extra: "
+            "pip install -e '.[video]'"
         ) from exc
     return cv2, mp
 
