@@ -68,6 +68,24 @@ def test_builtins_register_through_entry_points() -> None:
         assert name in options(group), (group, name)
 
 
+def test_registration_imports_no_heavy_library() -> None:
+    """Every command registers the plugins before it reads its input; a bad input is
+    refused within seconds only if registering imports no torch, MuJoCo, placo or
+    OpenCV (the configurations live apart from the implementations)."""
+    code = (
+        "import sys\n"
+        "from retarget_framework.plugins import register_configs\n"
+        "register_configs()\n"
+        "heavy = [m for m in ('torch', 'mujoco', 'placo', 'pinocchio', 'cv2', 'mediapipe')"
+        " if m in sys.modules]\n"
+        "print(','.join(heavy))\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
+    )
+    assert done.stdout.strip() == "", f"registering the plugins imported {done.stdout.strip()}"
+
+
 def test_every_entry_instantiates() -> None:
     from hydra.utils import get_class, instantiate
     from omegaconf import OmegaConf

@@ -7,6 +7,6 @@ from retarget_framework.plugins import ConfigEntry, hookimpl
 
 @hookimpl
 def retarget_framework_register() -> list[ConfigEntry]:
-    from retarget_plugins.human import mhr, rig
+    from retarget_plugins.human import configs
 
-    return [*rig.config_entries(), *mhr.config_entries()]
+    return configs.config_entries()

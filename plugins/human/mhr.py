@@ -21,18 +21,21 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from retarget_framework.errors import ConfigError, InputError
-from retarget_framework.plugins import ConfigEntry
-from retarget_framework.ranges import at_least, ranges
 from retarget_framework.stages.human_model import HumanLandmarks, HumanModel
 from retarget_framework.types import N_HAND_LANDMARKS, Observations
 from retarget_plugins.human import hand_block
+from retarget_plugins.human.configs import (
+    DEFAULT_ELBOW_JOINTS,
+    DEFAULT_NECK_JOINT,
+    DEFAULT_SHOULDER_JOINTS,
+    DEFAULT_WRIST_JOINTS,
+)
 from retarget_plugins.human.rig import ARM_MODEL_INDEX, N_ARM
 
 N_IDENTITY = 45
@@ -44,14 +47,9 @@ CM_PER_M = 100.0
 # MHR world (Y up, Z forward) -> OpenCV camera axes: a 180° turn about X.
 MHR_TO_CAMERA_SIGNS = (1.0, -1.0, -1.0)
 
-# Skeleton joint indices (formats.md §1.5, verified against SAM 3D Body's joint coords);
-# pairs are (left, right).
-DEFAULT_NECK_JOINT = 110  # c_neck
-DEFAULT_SHOULDER_JOINTS = (75, 39)  # l_uparm, r_uparm (= MHR70 shoulders, 0 cm)
-DEFAULT_ELBOW_JOINTS = (76, 40)  # l_lowarm, r_lowarm (MHR70 elbows are 1-2 cm off)
-DEFAULT_WRIST_JOINTS = (78, 42)  # l_wrist, r_wrist
 
-
+# Skeleton joint indices (formats.md §1.5, verified against SAM 3D Body's joint coords;
+# the body's in configs.py); pairs are (left, right).
 def _hand_joints(wrist: int, pinky0: int) -> list[int]:
     """OpenPose-21 skeleton joints of one hand (formats.md §1.5-1.6).
 
@@ -73,32 +71,6 @@ INIT_EXPRESSION = "expr_params"  # (T, 72)
 INIT_CAMERA_TRANSLATION = "pred_cam_t"  # (T, 3) [m]
 
 _DTYPES = {"float64": torch.float64, "float32": torch.float32}
-
-
-@ranges(
-    neck_joint=at_least(0, "a joint index of the model"),
-)
-@dataclass
-class MHRConfig:
-    """``human=mhr``: Meta's MHR via ``torch.jit.load(model_path)``.
-
-    Attributes:
-        model_path: the TorchScript asset ``mhr_model.pt`` (required to run).
-        dtype: dtype MHR is evaluated in (its buffers are float32).
-        neck_joint, shoulder_joints, elbow_joints, wrist_joints: skeleton joint indices
-            of the body landmarks, pairs as (left, right).
-        hand_joints: (2, 21) skeleton joints of the OpenPose hand landmarks (left,
-            right); ``None`` = formats.md's layout.
-    """
-
-    _target_: str = "retarget_plugins.human.mhr.MHRHumanModel"
-    model_path: str | None = None
-    dtype: str = "float32"
-    neck_joint: int = DEFAULT_NECK_JOINT
-    shoulder_joints: list[int] = field(default_factory=lambda: list(DEFAULT_SHOULDER_JOINTS))
-    elbow_joints: list[int] = field(default_factory=lambda: list(DEFAULT_ELBOW_JOINTS))
-    wrist_joints: list[int] = field(default_factory=lambda: list(DEFAULT_WRIST_JOINTS))
-    hand_joints: list[list[int]] | None = None
 
 
 class MHRHumanModel(HumanModel):
@@ -322,14 +294,3 @@ def load_mhr(model_path: str | Path) -> torch.jit.ScriptModule:
             f"skel_state (B, {N_JOINTS}, {SKEL_STATE_WIDTH}))"
         )
     return module
-
-
-def config_entries() -> list[ConfigEntry]:
-    return [
-        ConfigEntry(
-            "human",
-            "mhr",
-            MHRConfig,
-            "Meta's MHR body model from its TorchScript asset (human.model_path=mhr_model.pt)",
-        )
-    ]

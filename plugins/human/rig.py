@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -50,8 +49,6 @@ import torch
 
 from retarget_framework import lbfgs
 from retarget_framework.errors import ConfigError, InputError
-from retarget_framework.plugins import ConfigEntry
-from retarget_framework.ranges import at_least, ranges
 from retarget_framework.stages.human_model import HumanLandmarks, HumanModel, LandmarksVJP
 from retarget_framework.temporal import gaussian_smooth_valid
 from retarget_framework.types import (
@@ -67,6 +64,10 @@ from retarget_framework.types import (
     Observations,
 )
 from retarget_plugins.human import hand_block
+from retarget_plugins.human.configs import (
+    FIT_POLISH_CHUNK_FRAMES,
+    FIT_POLISH_ITERATIONS,
+)
 from retarget_plugins.human.rig_kinematics import (
     FINGER_DOF0,
     THUMB_DOFS,
@@ -75,6 +76,15 @@ from retarget_plugins.human.rig_kinematics import (
     RigKinematics,
     RigLandmarksFunction,
     soft_limits,
+)
+from retarget_plugins.human.rig_shape import (
+    SIDE_MIRROR,
+    THUMB1_FLEXION_DIRECTION,
+    THUMB1_REST_DIRECTION,
+    RigShape,
+    nearest_true,
+    torso_frames,
+    unit_or_nan,
 )
 from retarget_plugins.human.rotations import (
     axis_angle_to_matrix,
@@ -130,16 +140,10 @@ ARM_LIMITS: FloatArray = np.array(
 
 R_FACING_CAMERA: FloatArray = np.diag([1.0, -1.0, -1.0])  # torso axes of an upright person
 # facing the camera, in camera coordinates
-SIDE_MIRROR: FloatArray = np.array([[1.0, 1.0, 1.0], [-1.0, 1.0, 1.0]])  # (2, 3) canonical
-# left chain -> each side, as a per-axis sign in torso coordinates
 # Upper-arm rest frame in the (canonical) clavicle frame: columns x down, y forward, z medial.
 R_UPARM_REST: FloatArray = np.array([[0.0, 0.0, -1.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 # Long-finger rest frame in the hand frame: columns x distal, y palmar, z ulnar.
 R_FINGER_REST: FloatArray = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
-# Thumb metacarpal (thumb1) rest direction and flexion direction in the hand frame:
-# distal-radial-palmar, flexing across the palm toward the little finger.
-THUMB1_REST_DIRECTION: FloatArray = np.array([0.70, 0.60, 0.40])
-THUMB1_FLEXION_DIRECTION: FloatArray = np.array([0.0, -0.5, 1.0])
 
 # Long fingers in OpenPose order (index, middle, ring, little) -> first DoF of their MCP
 # in the 27-DoF vector (MHR order pinky, ring, middle, index; 5 DoFs per finger).
@@ -148,14 +152,7 @@ _FINGER_LANDMARKS = (HAND_INDEX, HAND_MIDDLE, HAND_RING, HAND_LITTLE)
 _THUMB0, _THUMB1, _THUMB2, _THUMB3 = THUMB_DOFS  # DoF offsets of the thumb joints
 _KP = {name: i for i, name in enumerate(BODY_KEYPOINTS)}
 
-MIN_SEGMENT = 1e-3  # [m] shorter measured segments are rejected as degenerate
 PLANE_EPS = 1e-9  # below this the flexion plane of a straight finger is undefined
-# LBFGS iterations of the batched polish in fit_to_landmarks. 30, not 100: the unified
-# reconstruction (the fit's consumer in a run) re-optimises every frame from it, and its
-# Table I figures on the 16 demo sequences are the same either way (hand 2D 3.08/6.18 vs
-# 3.08/6.23 px, fingertip 40.1 vs 40.2 mm), while the polish was over half its time.
-FIT_POLISH_ITERATIONS = 30
-FIT_POLISH_CHUNK_FRAMES = 256
 # Clavicle rolls about the neck->shoulder line tried by the closed-form fit [rad].
 POLISH_TOLERANCE = 2e-4  # [m] frames whose worst closed-form landmark error is below this
 # (squared, summed over the frame) skip the polish
@@ -165,202 +162,6 @@ CLAVICLE_ROLL_CANDIDATES = 11
 
 def _finite_rows(x: FloatArray) -> np.ndarray:
     return np.all(np.isfinite(x), axis=-1)
-
-
-@dataclass(frozen=True)
-class RigShape:
-    """Per-sequence body and hand dimensions [m] (fixed during optimisation).
-
-    Attributes:
-        clavicle: (2, 3) neck -> shoulder at rest, torso frame (X left, Y up, Z forward).
-        upper_arm: (2,) shoulder -> elbow length.
-        forearm: (2,) elbow -> wrist length.
-        finger_mcp: (2, 4, 3) MCPs of index, middle, ring, little in the canonical hand
-            frame (x distal, y radial, z palmar; the right hand mirrored).
-        finger_phalanges: (2, 4, 3) proximal, middle, distal phalanx lengths.
-        thumb_cmc: (2, 3) thumb landmark 1 at rest in the canonical hand frame.
-        thumb_segments: (2, 3) landmark 1->2, 2->3, 3->4 (tip) lengths.
-        scale: uniform factor on every length (1 = the lengths as stored).
-    """
-
-    clavicle: FloatArray
-    upper_arm: FloatArray
-    forearm: FloatArray
-    finger_mcp: FloatArray
-    finger_phalanges: FloatArray
-    thumb_cmc: FloatArray
-    thumb_segments: FloatArray
-    scale: float = 1.0
-
-    def __post_init__(self) -> None:
-        shapes = {
-            "clavicle": (2, 3),
-            "upper_arm": (2,),
-            "forearm": (2,),
-            "finger_mcp": (2, 4, 3),
-            "finger_phalanges": (2, 4, 3),
-            "thumb_cmc": (2, 3),
-            "thumb_segments": (2, 3),
-        }
-        for name, shape in shapes.items():
-            value = np.asarray(getattr(self, name), dtype=np.float64)
-            if value.shape != shape or not np.all(np.isfinite(value)):
-                raise InputError(
-                    f"RigShape.{name} must be a finite array of shape {shape}, got {value.shape}"
-                )
-            object.__setattr__(self, name, value)
-        lengths = [self.upper_arm, self.forearm, self.finger_phalanges, self.thumb_segments]
-        if min(float(v.min()) for v in lengths) <= 0 or not self.scale > 0:
-            raise InputError("RigShape lengths and scale must be positive")
-
-    @classmethod
-    def default(cls) -> RigShape:
-        """An adult of average proportions (the demo observer's skeleton, with the index
-        and little MCPs at one palmar depth so the hand frame is the one their landmarks
-        define: x toward the middle MCP, y along index − little)."""
-        mcp = np.array(
-            [
-                [0.084, 0.023, 0.004],
-                [0.088, 0.0, 0.0],
-                [0.083, -0.019, 0.002],
-                [0.074, -0.036, 0.004],
-            ]
-        )
-        phalanges = np.array(
-            [
-                [0.040, 0.023, 0.019],
-                [0.045, 0.027, 0.020],
-                [0.042, 0.026, 0.020],
-                [0.033, 0.019, 0.018],
-            ]
-        )
-        return cls(
-            clavicle=np.array([[0.19, -0.04, 0.01], [-0.19, -0.04, 0.01]]),
-            upper_arm=np.array([0.30, 0.30]),
-            forearm=np.array([0.25, 0.25]),
-            finger_mcp=np.stack([mcp, mcp]),
-            finger_phalanges=np.stack([phalanges, phalanges]),
-            thumb_cmc=np.array([[0.022, 0.019, 0.010]] * 2),
-            thumb_segments=np.array([[0.045, 0.032, 0.026]] * 2),
-        )
-
-    @classmethod
-    def from_observations(
-        cls, init_body_3d: FloatArray, init_hand_3d: FloatArray | None, valid: np.ndarray
-    ) -> RigShape:
-        """Median dimensions over valid frames of a frame-wise 3D estimate (camera [m]).
-
-        ``init_body_3d`` (T, K, 3) uses :data:`~retarget_framework.types.BODY_KEYPOINTS`,
-        ``init_hand_3d`` (T, 2, 21, 3) OpenPose order or ``None``, ``valid`` (T,). NaN
-        landmarks are skipped per quantity. A quantity never measured keeps the
-        :meth:`default` value; a hand never seen copies the other hand, else the default.
-        """
-        body = np.asarray(init_body_3d, dtype=np.float64)
-        valid = np.asarray(valid, dtype=bool)
-        if body.ndim != 3 or body.shape[1:] != (len(BODY_KEYPOINTS), 3):
-            raise InputError(
-                f"init_body_3d has shape {body.shape}, expected (T, {len(BODY_KEYPOINTS)}, 3)"
-            )
-        if valid.shape != body.shape[:1]:
-            raise InputError(f"valid has shape {valid.shape}, expected ({body.shape[0]},)")
-        d = cls.default()
-        R, origin = torso_frames(body)
-        clavicle, upper, fore = d.clavicle.copy(), d.upper_arm.copy(), d.forearm.copy()
-        for s, side in enumerate(("left", "right")):
-            sh, el, wr = (body[:, _KP[f"{side}_{j}"]] for j in ("shoulder", "elbow", "wrist"))
-            local = np.einsum("tji,tj->ti", R, sh - origin)
-            ok = valid & _finite_rows(local)
-            if ok.any():
-                clavicle[s] = np.median(local[ok], axis=0)
-            upper[s] = _median_length(el - sh, valid, upper[s])
-            fore[s] = _median_length(wr - el, valid, fore[s])
-        measured = [_hand_dimensions(init_hand_3d, valid, s) for s in (0, 1)]
-        hands = []
-        for s in (0, 1):
-            h = measured[s] if measured[s] is not None else measured[1 - s]
-            if h is None:
-                h = (d.finger_mcp[s], d.finger_phalanges[s], d.thumb_cmc[s], d.thumb_segments[s])
-            hands.append(h)
-        mcp, phal, cmc, thumb = (np.stack([h[i] for h in hands]) for i in range(4))
-        return cls(clavicle, upper, fore, mcp, phal, cmc, thumb)
-
-
-def nearest_true(mask: np.ndarray) -> np.ndarray:
-    """(T,) index of the nearest true entry of a (T,) mask with at least one true entry
-    (the earlier one on a tie), in O(T log T) time and O(T) memory: a dense |i - j| table
-    is T² (800 MB at 10,000 frames)."""
-    good = np.flatnonzero(mask)
-    idx = np.arange(mask.shape[0])
-    after = np.searchsorted(good, idx).clip(max=good.size - 1)
-    before = (after - 1).clip(min=0)
-    take_before = np.abs(idx - good[before]) <= np.abs(good[after] - idx)
-    return np.where(take_before, good[before], good[after])
-
-
-def _median_length(v: FloatArray, valid: np.ndarray, fallback: float) -> float:
-    n = np.linalg.norm(v, axis=-1)
-    ok = valid & np.isfinite(n) & (n > MIN_SEGMENT)
-    return float(np.median(n[ok])) if ok.any() else float(fallback)
-
-
-def _hand_dimensions(
-    hands: FloatArray | None, valid: np.ndarray, side: int
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None:
-    """Median (mcp (4,3), phalanges (4,3), thumb_cmc (3,), thumb_segments (3,)) or None."""
-    if hands is None:
-        return None
-    pts = np.asarray(hands, dtype=np.float64)[:, side] * SIDE_MIRROR[side]  # left-handed
-    ok = valid & np.all(np.isfinite(pts), axis=(1, 2))
-    if not ok.any():
-        return None
-    pts = pts[ok]
-    frame = _palm_frame_np(pts)  # (n, 3, 3)
-    local = np.einsum("nji,nkj->nki", frame, pts - pts[:, HAND_WRIST, None])
-    mcp = np.median(local[:, [f[0] for f in _FINGER_LANDMARKS]], axis=0)
-    seg = np.linalg.norm(np.diff(pts[:, np.array(_FINGER_LANDMARKS)], axis=2), axis=-1)
-    thumb = np.linalg.norm(np.diff(pts[:, np.array(HAND_THUMB)], axis=1), axis=-1)
-    return (
-        mcp,
-        np.median(seg, axis=0),
-        np.median(local[:, HAND_THUMB[0]], axis=0),
-        np.median(thumb, axis=0),
-    )
-
-
-def _palm_frame_np(pts: FloatArray) -> FloatArray:
-    """(n, 3, 3) canonical hand frames (x distal, y radial, z palmar) of left-handed points."""
-    x = pts[:, HAND_MIDDLE[0]] - pts[:, HAND_WRIST]
-    x /= np.linalg.norm(x, axis=-1, keepdims=True)
-    y = pts[:, HAND_INDEX[0]] - pts[:, HAND_LITTLE[0]]
-    y -= np.sum(y * x, axis=-1, keepdims=True) * x
-    y /= np.linalg.norm(y, axis=-1, keepdims=True)
-    return np.stack([x, y, np.cross(x, y)], axis=-1)
-
-
-def torso_frames(body_3d: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Torso rotation (T, 3, 3) and origin (T, 3) in camera coordinates from body keypoints.
-
-    X = right -> left shoulder; up = hip centre -> shoulder centre (camera −y where hips
-    are missing); Z = X × up; Y = Z × X. The shoulders, not the hips, set the lateral axis
-    because signing and grasping videos often crop the hips. The origin is the neck, or
-    the shoulder midpoint where the neck is missing. Frames lacking shoulders give NaN.
-    """
-    body = np.asarray(body_3d, dtype=np.float64)
-    ls, rs = body[:, _KP["left_shoulder"]], body[:, _KP["right_shoulder"]]
-    mid = 0.5 * (ls + rs)
-    neck = body[:, _KP["neck"]]
-    origin = np.where(_finite_rows(neck)[:, None], neck, mid)
-    hips = 0.5 * (body[:, _KP["left_hip"]] + body[:, _KP["right_hip"]])
-    up = np.where(_finite_rows(hips)[:, None], mid - hips, np.array([0.0, -1.0, 0.0]))
-    X = _unit(ls - rs)
-    Z = _unit(np.cross(X, up))
-    Y = np.cross(Z, X)
-    return np.stack([X, Y, Z], axis=-1), origin
-
-
-def _unit(v: FloatArray) -> FloatArray:
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
 class _Constants(NamedTuple):
@@ -448,30 +249,6 @@ class ArmChain(NamedTuple):
     upper: torch.Tensor  # (T, 2, 3, 3) upper-arm frame (x distal)
     forearm: torch.Tensor  # (T, 2, 3, 3) forearm frame before the twist
     hand: torch.Tensor  # (T, 2, 3, 3) hand frame (x distal, y radial, z palmar)
-
-
-@ranges(
-    fit_iterations=at_least(0, "L-BFGS steps; 0 = no fit"),
-    fit_chunk_frames=at_least(1, "[frames]"),
-)
-@dataclass
-class RigConfig:
-    """``human=rig``: the project's own MHR-like rig (no assets needed).
-
-    Attributes:
-        dtype: torch dtype of forward and fit, ``float64`` or ``float32``.
-        fit_iterations: LBFGS iterations polishing the closed-form fit.
-        fit_chunk_frames: the polish solves the frames it refines in consecutive groups of
-            at most this many, one LBFGS each: a frame's result depends on its group only,
-            not on the sequence's length (a fixed iteration budget spread over one problem
-            of every frame refines each frame less the longer the sequence), and time and
-            memory (LBFGS keeps 100 steps of every variable) grow linearly with it.
-    """
-
-    _target_: str = "retarget_plugins.human.rig.RigHumanModel"
-    dtype: str = "float64"
-    fit_iterations: int = FIT_POLISH_ITERATIONS
-    fit_chunk_frames: int = FIT_POLISH_CHUNK_FRAMES
 
 
 _DTYPES = {"float64": torch.float64, "float32": torch.float32}
@@ -811,10 +588,11 @@ def hand_only_landmarks(obs: Observations) -> tuple[FloatArray, FloatArray]:
         if not seen[:, s].any():
             continue
         rows = nearest_true(seen[:, s])
-        distal = np.nan_to_num(_unit(local[:, s, HAND_MIDDLE[0]] - local[:, s, HAND_WRIST]))
-        distal = _unit(gaussian_smooth_valid(distal, HAND_ONLY_SMOOTHING_FRAMES, seen[:, s]))[rows]
+        distal = np.nan_to_num(unit_or_nan(local[:, s, HAND_MIDDLE[0]] - local[:, s, HAND_WRIST]))
+        smooth = gaussian_smooth_valid(distal, HAND_ONLY_SMOOTHING_FRAMES, seen[:, s])
+        distal = unit_or_nan(smooth)[rows]
         g = HAND_ONLY_UPPER_ARM_CAMERA
-        u = _unit(g - np.sum(distal * g, axis=-1, keepdims=True) * distal)
+        u = unit_or_nan(g - np.sum(distal * g, axis=-1, keepdims=True) * distal)
         w = wrist[rows, s]
         elbow = w - fore[s] * distal
         shoulder = elbow - upper[s] * u
@@ -1179,14 +957,3 @@ def _swing(rest: torch.Tensor, v: torch.Tensor) -> tuple[torch.Tensor, torch.Ten
     u = (rest.transpose(-1, -2) @ v[..., None])[..., 0]
     u = u / torch.linalg.vector_norm(u, dim=-1, keepdim=True).clamp_min(1e-12)
     return torch.asin((-u[..., 2]).clamp(-1.0, 1.0)), torch.atan2(u[..., 1], u[..., 0])
-
-
-def config_entries() -> list[ConfigEntry]:
-    return [
-        ConfigEntry(
-            "human",
-            "rig",
-            RigConfig,
-            "the project's differentiable MHR-named upper-body and hand rig (no assets)",
-        )
-    ]

@@ -102,7 +102,7 @@ from retarget_framework.types import (
     BoolArray,
     FloatArray,
 )
-from retarget_plugins.human.rig import (
+from retarget_plugins.human.rig_shape import (
     THUMB1_FLEXION_DIRECTION,
     THUMB1_REST_DIRECTION,
     RigShape,

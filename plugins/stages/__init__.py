@@ -8,23 +8,21 @@ from retarget_framework.plugins import ConfigEntry, hookimpl
 @hookimpl
 def retarget_framework_register() -> list[ConfigEntry]:
     from retarget_plugins.stages import (
-        baselines,
         clearance,
         filters,
         frame_series,
         limits,
         reconstruction,
+        reconstruction_configs,
         repair,
         sink_entries,
         targets,
-        unified,
         validators,
     )
 
     return [
         *reconstruction.config_entries(),
-        *unified.config_entries(),
-        *baselines.config_entries(),
+        *reconstruction_configs.config_entries(),
         *repair.config_entries(),
         *targets.config_entries(),
         *filters.config_entries(),

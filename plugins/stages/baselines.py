@@ -13,53 +13,16 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping
-from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
-from omegaconf import MISSING
 
 from retarget_framework.errors import InputError
-from retarget_framework.plugins import ConfigEntry
-from retarget_framework.ranges import at_least, ranges
 from retarget_framework.stages.human_model import HumanModel
 from retarget_framework.stages.reconstructor import Reconstructor
 from retarget_framework.types import HumanMotion, Observations
 from retarget_plugins.stages.reconstruction import Framewise
+from retarget_plugins.stages.reconstruction_configs import body_only_weights
 from retarget_plugins.stages.unified import Unified, UnifiedScales, UnifiedWeights
-
-
-def _body_only_weights() -> UnifiedWeights:
-    # The paper's baseline as measured before unified gained its 3D body term: body 2D
-    # and the original temporal weight (unified's lighter one relies on that term).
-    return UnifiedWeights(hand_2d=0.0, hand_3d=0.0, body_3d=0.0, temporal=1.0)
-
-
-@ranges(
-    arm_iterations=at_least(0, "L-BFGS iterations"),
-    threads=at_least(0, "worker threads; 0 = one per core"),
-)
-@dataclass
-class VideoLevelConfig:
-    """``reconstruction=video_level``: the human model on body 2D only (module docstring).
-
-    Attributes:
-        human: the human model (``${human}``).
-        weights: λ of the terms (the hand terms are always off; the frame-wise 3D body
-            term off by default: the video-level role sees body 2D only).
-        scales: σ of the terms (see ``reconstruction=unified``).
-        robust: robust loss on the body reprojection.
-        arm_iterations: L-BFGS iterations on arms and camera.
-        threads: torch intra-op threads.
-    """
-
-    _target_: str = "retarget_plugins.stages.baselines.VideoLevel"
-    human: Any = MISSING  # conf/<group>/<name>.yaml sets ${human}
-    weights: UnifiedWeights = field(default_factory=_body_only_weights)
-    scales: UnifiedScales = field(default_factory=UnifiedScales)
-    robust: str = "cauchy"
-    arm_iterations: int = 30
-    threads: int = 1
 
 
 class VideoLevel(Unified):
@@ -79,9 +42,9 @@ class VideoLevel(Unified):
     ) -> None:
         # Unset weights are the baseline's, not unified's.
         if weights is None:
-            weights = _body_only_weights()
+            weights = body_only_weights()
         elif isinstance(weights, Mapping):
-            weights = {**dataclasses.asdict(_body_only_weights()), **weights}
+            weights = {**dataclasses.asdict(body_only_weights()), **weights}
         super().__init__(
             human,
             weights=weights,
@@ -107,11 +70,6 @@ class VideoLevel(Unified):
         return f"VideoLevel(arm_iterations={self.arm_iterations}, robust={self.robust!r})"
 
 
-@dataclass
-class LateFusionConfig:
-    _target_: str = "retarget_plugins.stages.baselines.LateFusion"
-
-
 class LateFusion(Reconstructor):
     """Frame-wise body plus the tracker's local hands grafted at the body's wrists."""
 
@@ -133,20 +91,3 @@ class LateFusion(Reconstructor):
             hand_valid=body.hand_valid | seen,
             notes=(*body.notes, f"late_fusion: tracker hands grafted on {int(seen.sum())} hands"),
         )
-
-
-def config_entries() -> list[ConfigEntry]:
-    return [
-        ConfigEntry(
-            "reconstruction",
-            "video_level",
-            VideoLevelConfig,
-            "human model fitted to video-level body 2D only, frame-wise hands (baseline)",
-        ),
-        ConfigEntry(
-            "reconstruction",
-            "late_fusion",
-            LateFusionConfig,
-            "frame-wise body with the hand tracker's local hands grafted at the wrists (baseline)",
-        ),
-    ]

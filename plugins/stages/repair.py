@@ -37,7 +37,7 @@ from retarget_framework.temporal import (
     roundtrip_outliers,
 )
 from retarget_framework.types import BoolArray, FloatArray, HumanMotion
-from retarget_plugins.stages.unified import HAND_CONFIDENCE, regenerate
+from retarget_plugins.stages.reconstruction_configs import HAND_CONFIDENCE
 
 # Arm parameters (indices into a side's 10 MHR-named arm DoFs) interpolated with the hand
 # block: the rotations that orient the hand on the arm without moving the elbow —
@@ -294,6 +294,10 @@ class RoundTrip(Repairer):
         # Every stored entry is per frame: only the repaired frames are regenerated, so
         # the cost grows with what was repaired, not with the sequence.
         frames = np.flatnonzero(flagged.any(axis=1))
+        # Imported here, not at the top: it runs the (torch) human model, and this module
+        # is imported whenever plugins register, before any input is read.
+        from retarget_plugins.stages.unified import regenerate
+
         landmarks = regenerate(self.human, {k: v[frames] for k, v in params.items()})
         new_hands = landmarks.hands.detach().cpu().numpy().astype(np.float64)
         body = landmarks.body.detach().cpu().numpy().astype(np.float64)
