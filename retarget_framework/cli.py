@@ -300,7 +300,12 @@ def _compose_or_explain(overrides: list[str]) -> Any:
                 node = OmegaConf.select(cfg, parent) if parent else cfg
                 if node is not None and OmegaConf.is_dict(node):
                     keys = [k for k in node if not str(k).startswith("_")]
-                    hint = f"; valid options of {parent or 'the run'}: {choices(map(str, keys))}"
+                    hint = (
+                        f"; valid options of {parent or 'the run'}: {choices(map(str, keys))}"
+                        if keys
+                        else f"; the selected {parent} takes no options"
+                    )
+                    hint += _options_with_key(parent, m.group("key").rpartition(".")[2])
             except (HydraException, OmegaConfBaseException):
                 hint = ""
         lines = [line.strip() for line in text.strip().splitlines()]
@@ -310,6 +315,26 @@ def _compose_or_explain(overrides: list[str]) -> Any:
             if line and not line.startswith(("full_key:", "object_type=", "To append"))
         )
         raise ConfigError(f"invalid option: {detail}{hint}") from exc
+
+
+def _options_with_key(group: str, key: str) -> str:
+    """For an option the selected ``group`` choice lacks: the group's other choices that
+    take it (``resample.fps`` under the default ``resample=none`` belongs to
+    ``resample=resample``), as a hint, or ""."""
+    import dataclasses
+
+    from retarget_framework.plugins import registered_entries
+
+    having = [
+        r.entry.name
+        for r in registered_entries()
+        if r.entry.group == group and key in {f.name for f in dataclasses.fields(r.entry.node)}
+    ]
+    if not having:
+        return ""
+    picks = " or ".join(f"{group}={name}" for name in having)
+    example = f"{group}={having[0]} {group}.{key}=..."
+    return f"; {group}.{key} is an option of {picks}: select it, e.g. {example}"
 
 
 # Top-level keys of a swept option whose node is not a stage to build (or is built by

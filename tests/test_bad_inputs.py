@@ -112,6 +112,16 @@ OPTION_CASES: list[tuple[str, type[RetargetError], Callable[..., object], list[s
         ["output.video", "'maybe'", "bool", "valid options of output:", "'rerun'"],
     ),
     (
+        "an option of another choice of the group",
+        ConfigError,
+        lambda _: _overrides("resample.fps=1e6"),
+        [
+            "resample.fps",
+            "the selected resample takes no options",
+            "resample.fps is an option of resample=resample",
+        ],
+    ),
+    (
         "misspelt top-level group",
         ConfigError,
         lambda _: _overrides("outptu.dir=/tmp/x"),

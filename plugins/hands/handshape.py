@@ -19,6 +19,7 @@ measures wrist displacement there.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
@@ -49,6 +50,8 @@ from retarget_plugins.hands.prototypes import (
     calibrated_prototypes,
 )
 from retarget_plugins.hands.viterbi import check_decoder_options, run_lengths, viterbi_batch
+
+log = logging.getLogger(__name__)
 
 MODES = ("auto", "sign", "grasp")
 # Per-frame log-posterior floor [nats]: one implausible frame (a tracking glitch) costs at
@@ -325,10 +328,12 @@ class Handshape(HandAdapter):
                 allowed[unseen[:, h], h, hold] = True
         notes: list[str] = []
         if self.min_dwell_frames > T:
-            notes.append(
+            degenerate = (
                 f"hands: min_dwell_frames={self.min_dwell_frames} is longer than the sequence "
                 f"({T} frames): each hand holds one state throughout"
             )
+            notes.append(degenerate)
+            log.warning("%s", degenerate)  # a setting that defeats the decoder: say it now
         if self.mode == "sign":
             result, kind = self.decode(ll, confidence, sign_only), "sign"
         else:

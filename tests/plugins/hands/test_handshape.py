@@ -93,6 +93,19 @@ def test_sign_mode_never_decodes_grasp_and_grasp_mode_finds_it(haier) -> None:
     assert Handshape(mode="grasp").adapt(motion, haier).grasp_onset_frame is not None
 
 
+def test_a_dwell_longer_than_the_sequence_is_warned_on_the_console_and_in_the_notes(
+    haier, caplog: pytest.LogCaptureFixture
+) -> None:
+    _, motion = _demo("can")
+    with caplog.at_level("WARNING"):
+        out = Handshape(min_dwell_frames=motion.frames + 1).adapt(motion, haier)
+    assert out.states is not None and all(len(set(s)) == 1 for s in out.states)
+    said = [n for n in out.notes if "longer than the sequence" in n]
+    assert len(said) == 1 and said[0] in caplog.text
+    quiet = Handshape(min_dwell_frames=motion.frames).adapt(motion, haier)
+    assert not any("longer than the sequence" in n for n in quiet.notes)
+
+
 def test_unseen_hands_hold_their_state(haier) -> None:
     _, motion = _demo("can")
     hand_valid = motion.hand_valid.copy()
