@@ -406,14 +406,37 @@ def user_cache_dir(name: str, env: str | None = None, *, create: bool = True) ->
                 f"and {fallback} ({exc2.strerror or exc2}); set "
                 f"{env or 'XDG_CACHE_HOME'} to a writable directory"
             ) from exc2
-        log.warning(
-            "cache directory %s is not writable (%s); using %s (set %s to choose one)",
-            preferred,
-            exc.strerror or exc,
-            path,
-            env or "XDG_CACHE_HOME",
-        )
+        if preferred not in _FALLBACKS_WARNED:  # once per process (and its forked workers)
+            _FALLBACKS_WARNED.add(preferred)
+            log.warning(
+                "cache directory %s is not writable (%s); using %s (set %s to choose one)",
+                preferred,
+                exc.strerror or exc,
+                path,
+                env or "XDG_CACHE_HOME",
+            )
         return path
+
+
+_FALLBACKS_WARNED: set[Path] = set()
+
+
+@functools.cache
+def prepare_matplotlib() -> None:
+    """Call before matplotlib's first import. Where its configuration directory
+    (``$MPLCONFIGDIR``, else ``$XDG_CONFIG_HOME/matplotlib``, else
+    ``~/.config/matplotlib``) cannot be created or written -- a read-only home --
+    matplotlib warns twice on every run and rebuilds its font cache in a new temporary
+    directory each time; point it at :func:`user_cache_dir` instead, quietly (its cache,
+    like ours, is an optimisation). A writable location is left alone: the user's own
+    matplotlib settings stay in force."""
+    if os.environ.get("MPLCONFIGDIR"):
+        return
+    base = os.environ.get("XDG_CONFIG_HOME") or str(Path.home() / ".config")
+    try:
+        _writable_dir(Path(base).expanduser() / "matplotlib")
+    except OSError:
+        os.environ["MPLCONFIGDIR"] = str(user_cache_dir("retarget-framework/matplotlib"))
 
 
 def _writable_dir(path: Path) -> Path:

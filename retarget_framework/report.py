@@ -42,6 +42,7 @@ from retarget_framework.io import (
     atomic_write_json,
     atomic_write_text,
     loads_json,
+    prepare_matplotlib,
     sequence_folder,
 )
 from retarget_framework.pipes import quiet_on_closed_stdout
@@ -928,6 +929,7 @@ def _save_png(figure: Any, path: Path) -> Path:
 
 def plot_paired(comparison: Comparison, settings: BootstrapSettings, path: Path) -> Path | None:
     """Per-sequence paired improvements of the headline metrics, with mean and CI band."""
+    prepare_matplotlib()
     from matplotlib.figure import Figure
 
     panels = []
@@ -966,6 +968,7 @@ def plot_trace(
     comparison: Comparison, sequence: str, path: Path, keys: Sequence[str] = ()
 ) -> Path | None:
     """Per-frame retargeting errors of one sequence, baseline vs variant (mean over arms)."""
+    prepare_matplotlib()
     from matplotlib.figure import Figure
 
     dirs = [v.sequence_dirs.get(sequence) for v in (comparison.baseline, comparison.variant)]

@@ -363,6 +363,31 @@ def test_an_unwritable_cache_home_degrades_to_a_temporary_directory(
         path = user_cache_dir("thing")
     assert path == tmp_path / "tmp" / f"retarget-{os.getuid()}" / "thing" and path.is_dir()
     assert "is not writable" in caplog.text and "XDG_CACHE_HOME" in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING"):
+        assert user_cache_dir("thing") == path  # asked again (a sink, a worker): said once
+    assert "is not writable" not in caplog.text
     monkeypatch.setattr(tempfile, "tempdir", str(blocker / "tmp"))
     with pytest.raises(OutputError, match="no writable cache directory for thing"):
         user_cache_dir("thing")
+
+
+def test_matplotlib_gets_a_cache_only_where_its_own_config_dir_is_unwritable(
+    tmp_path: Path, monkeypatch
+) -> None:
+    from retarget_framework.io import prepare_matplotlib
+
+    monkeypatch.setenv("MPLCONFIGDIR", "")  # recorded, so the value set below is undone
+    monkeypatch.delenv("MPLCONFIGDIR")
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "config"))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    prepare_matplotlib.cache_clear()
+    prepare_matplotlib()
+    assert "MPLCONFIGDIR" not in os.environ  # writable: the user's matplotlib settings stay
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(blocker / "config"))
+    prepare_matplotlib.cache_clear()
+    prepare_matplotlib()
+    assert os.environ["MPLCONFIGDIR"] == str(tmp_path / "cache" / "retarget-framework/matplotlib")
+    prepare_matplotlib.cache_clear()

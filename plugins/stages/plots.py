@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from retarget_framework.errors import ConfigError
-from retarget_framework.io import atomic_path
+from retarget_framework.io import atomic_path, prepare_matplotlib
 from retarget_framework.stages.sink import RunContext, SequenceResult, Sink
 from retarget_framework.types import SIDES, FloatArray
 
@@ -50,6 +50,7 @@ class StateRow:
 
 
 def _figure(height_in: float, rows: int, cols: int = 1, sharex: bool = True) -> tuple[Any, Any]:
+    prepare_matplotlib()
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -199,12 +200,14 @@ class PlotsSink(Sink):
 
 
 def _colormap(name: str) -> Any:
+    prepare_matplotlib()
     import matplotlib
 
     return matplotlib.colormaps[name]
 
 
 def _patch(color: Any, label: str) -> Any:
+    prepare_matplotlib()
     from matplotlib.patches import Patch
 
     return Patch(facecolor=color, label=label)
