@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from retarget_framework.errors import InputError, RetargetError, choices
+from retarget_framework.errors import ConfigError, InputError, RetargetError, choices
 from retarget_framework.interrupts import stops_quietly
 from retarget_framework.io import (
     INCOMPLETE_MARKER,
@@ -1185,6 +1185,7 @@ def main(argv: list[str] | None = None) -> None:
         )
     except RetargetError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        sys.exit(2)
+        # As `retarget`: 2 for usage (a wrong option), 1 for what was read or written.
+        sys.exit(2 if isinstance(exc, ConfigError) else 1)
     for path in written:
         print(path)

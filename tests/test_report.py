@@ -238,7 +238,7 @@ def test_cli_writes_markdown_json_and_plots(tmp_path: Path, capsys) -> None:
 def test_a_directory_without_jobs_is_a_clear_error(tmp_path: Path, capsys) -> None:
     with pytest.raises(SystemExit) as exc:
         main([str(tmp_path)])
-    assert exc.value.code == 2
+    assert exc.value.code == 1  # an input error: 2 is for usage (options)
     assert "summary.json" in capsys.readouterr().err
 
 
@@ -303,5 +303,5 @@ def test_a_file_is_not_taken_for_a_missing_sweep(tmp_path: Path, capsys) -> None
     path.write_text("not a sweep")
     with pytest.raises(SystemExit) as exc:
         main([str(path)])
-    assert exc.value.code == 2
+    assert exc.value.code == 1
     assert "is a file, not a sweep directory" in capsys.readouterr().err
