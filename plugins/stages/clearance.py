@@ -47,6 +47,13 @@ from retarget_framework.types import SIDES, BoolArray, FloatArray, IntArray, Rob
 
 SLACK_M = 2e-3  # aim this far beyond the margin so one linearised step clears it [m]
 ACTIVE_BAND_M = 0.01  # pairs this close to the margin enter the linearisation [m]
+# ... but at most this many of a frame, the nearest: neighbouring links' hulls near one
+# contact give nearly parallel rows, which make the dual ill-conditioned and its NNLS
+# slow (the G1's crossing benchmark: 8 rows a frame, 12.4 s; 3 rows: 2.4 s, and 62
+# instead of 74 frames left closer than the margin). A pair left out and still too
+# close enters at the next re-linearisation, where it is among the nearest; a window
+# this does not clear is solved again with every pair.
+MAX_PAIRS_PER_FRAME = 3
 MAX_STEP_RAD = 0.15  # trust region: largest joint change per SQP iteration [rad]
 GRADIENT_EPS = 1e-9  # below this a distance gradient norm is zero (no arm joint moves it)
 RAMP_REACH = 3.0  # a window extends this many ramp lengths beyond its violating frames
@@ -294,9 +301,14 @@ class BilateralClearance(ClearanceAdjuster):
         ramp_frames = self.ramp_s * trajectory.fps
         reach = int(np.ceil(RAMP_REACH * ramp_frames))
         for a, b in _windows(closest < self.margin_m, reach):
-            correction, closest[a:b] = self._repair_window(
-                robot, q[a:b], ramp_frames, free_start=a == 0, free_end=b == T
-            )
+            window = (robot, q[a:b], ramp_frames, a == 0, b == T)
+            correction, closest[a:b] = self._repair_window(*window, MAX_PAIRS_PER_FRAME)
+            if (closest[a:b] < self.margin_m).any():
+                # Not cleared with the nearest pairs alone: once more with every pair
+                # near the margin, keeping whichever leaves fewer frames too close.
+                full, full_closest = self._repair_window(*window, None)
+                if _score(full_closest, self.margin_m) < _score(closest[a:b], self.margin_m):
+                    correction, closest[a:b] = full, full_closest
             q[a:b, : robot.arm_dof] += correction
         adjusted = np.any(q != trajectory.q, axis=1)
         infeasible = closest < self.margin_m
@@ -322,6 +334,7 @@ class BilateralClearance(ClearanceAdjuster):
         ramp_frames: float,
         free_start: bool,
         free_end: bool,
+        max_pairs: int | None,
     ) -> tuple[FloatArray, FloatArray]:
         """The smooth correction (n, A) [rad] of one window's commands (n, C) and the
         closest distance (n,) [m] of each corrected frame (module docstring). The best
@@ -333,13 +346,13 @@ class BilateralClearance(ClearanceAdjuster):
         low = np.minimum(robot.arm_lower - commands[:, :A], 0.0)  # (n, A) bounds on x
         high = np.maximum(robot.arm_upper - commands[:, :A], 0.0)
         x = np.zeros((n, A))
-        best_x, best_closest, best_score = x, np.full(n, -np.inf), (n + 1, -np.inf)
+        best_x, best_closest, best_score = x, np.full(n, -np.inf), (n + 1, np.inf)
         bound_rows: set[tuple[int, int, float]] = set()  # (frame, joint, ±1) held bounds
         identity = np.eye(A)
         for iteration in range(self.max_iterations + 1):
-            frames, rows, rhs, closest = self._linearise(robot, commands, x)
-            score = (int((closest < self.margin_m).sum()), float(closest.min()))
-            if (score[0], -score[1]) < (best_score[0], -best_score[1]):
+            frames, rows, rhs, closest = self._linearise(robot, commands, x, max_pairs)
+            score = _score(closest, self.margin_m)
+            if score < best_score:
                 best_x, best_closest, best_score = x.copy(), closest, score
             if score[0] == 0 or iteration == self.max_iterations or not frames:
                 break
@@ -366,11 +379,12 @@ class BilateralClearance(ClearanceAdjuster):
         return best_x, best_closest
 
     def _linearise(
-        self, robot: RobotKinematics, commands: FloatArray, x: FloatArray
+        self, robot: RobotKinematics, commands: FloatArray, x: FloatArray, max_pairs: int | None
     ) -> tuple[list[int], list[FloatArray], list[float], FloatArray]:
         """The active constraints of the window at correction ``x``: for every pair within
-        ``ACTIVE_BAND_M`` of the margin, its frame, gradient row (A,) and right-hand side
-        ``margin + slack − d + g·x_t``; and every frame's closest distance (n,) [m]."""
+        ``ACTIVE_BAND_M`` of the margin (at most the ``max_pairs`` nearest of a frame; None:
+        all), its frame, gradient row (A,) and right-hand side ``margin + slack − d +
+        g·x_t``; and every frame's closest distance (n,) [m]."""
         A = robot.arm_dof
         frames: list[int] = []
         rows: list[FloatArray] = []
@@ -384,6 +398,9 @@ class BilateralClearance(ClearanceAdjuster):
             active = d < self.margin_m + ACTIVE_BAND_M
             if not active.any():
                 continue
+            if max_pairs is not None and active.sum() > max_pairs:
+                active = np.zeros_like(active)
+                active[np.argsort(d, kind="stable")[:max_pairs]] = True
             grad = self._gradients(robot, cmd, active)
             for k in np.flatnonzero(active).tolist():
                 if np.linalg.norm(grad[k]) > GRADIENT_EPS:
@@ -397,6 +414,12 @@ class BilateralClearance(ClearanceAdjuster):
             f"BilateralClearance(margin_m={self.margin_m}, "
             f"max_iterations={self.max_iterations}, ramp_s={self.ramp_s})"
         )
+
+
+def _score(closest: FloatArray, margin_m: float) -> tuple[int, float]:
+    """Order of a window's outcomes, lower is better: frames closer than the margin, then
+    minus the closest distance."""
+    return int((closest < margin_m).sum()), -float(closest.min())
 
 
 def _windows(violating: BoolArray, reach: int) -> list[tuple[int, int]]:

@@ -219,3 +219,21 @@ def test_bilateral_demo_sign_keeps_the_margin_after_filtering(tmp_path) -> None:
     assert m["hands.clearance_adjusted_frames"] > 0
     assert m["hands.clearance_infeasible_frames"] == 0
     assert m["validation.min_clearance_m"] >= margin - 1e-3
+
+
+def test_a_window_the_nearest_pairs_do_not_clear_is_solved_with_every_pair(
+    haier, rng: np.random.Generator, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The linearisation takes a frame's nearest pairs only; where that leaves the window
+    too close (here, forced: no pair at all) the window is solved again with all of them."""
+    import retarget_plugins.stages.clearance as module
+
+    near = _near_configuration(haier, rng)
+    q = _approach(haier, near, 25)
+    margin = BilateralClearance().distances(haier, near)[0].min() + 0.03
+    reference = BilateralClearance(margin_m=margin).adjust(_trajectory(haier, q), haier)
+    monkeypatch.setattr(module, "MAX_PAIRS_PER_FRAME", 0)
+    result = BilateralClearance(margin_m=margin).adjust(_trajectory(haier, q), haier)
+    assert not result.infeasible.any()
+    assert result.min_distance_m.min() >= margin - MARGIN_TOL_M
+    np.testing.assert_allclose(result.trajectory.q, reference.trajectory.q, atol=1e-9)
