@@ -427,9 +427,9 @@ def prepare_matplotlib() -> None:
     (``$MPLCONFIGDIR``, else ``$XDG_CONFIG_HOME/matplotlib``, else
     ``~/.config/matplotlib``) cannot be created or written -- a read-only home --
     matplotlib warns twice on every run and rebuilds its font cache in a new temporary
-    directory each time; point it at :func:`user_cache_dir` instead, quietly (its cache,
-    like ours, is an optimisation). A writable location is left alone: the user's own
-    matplotlib settings stay in force."""
+    directory each time; point it at :func:`user_cache_dir` instead (one warning at most,
+    that function's, when the cache falls back too). A writable location is left alone:
+    the user's own matplotlib settings stay in force."""
     if os.environ.get("MPLCONFIGDIR"):
         return
     base = os.environ.get("XDG_CONFIG_HOME") or str(Path.home() / ".config")

@@ -49,10 +49,11 @@ SLACK_M = 2e-3  # aim this far beyond the margin so one linearised step clears i
 ACTIVE_BAND_M = 0.01  # pairs this close to the margin enter the linearisation [m]
 # ... but at most this many of a frame, the nearest: neighbouring links' hulls near one
 # contact give nearly parallel rows, which make the dual ill-conditioned and its NNLS
-# slow (the G1's crossing benchmark: 8 rows a frame, 12.4 s; 3 rows: 2.4 s, and 62
-# instead of 74 frames left closer than the margin). A pair left out and still too
+# slow (on the G1's crossing benchmark, solved this way alone: 2.4 s instead of 12.4 s,
+# 62 instead of 74 frames left closer than the margin). A pair left out and still too
 # close enters at the next re-linearisation, where it is among the nearest; a window
-# this does not clear is solved again with every pair.
+# this does not clear is solved again with every pair (as the demo's high_camera_work
+# needs on the G1), so the saving is where the nearest pairs suffice.
 MAX_PAIRS_PER_FRAME = 3
 MAX_STEP_RAD = 0.15  # trust region: largest joint change per SQP iteration [rad]
 GRADIENT_EPS = 1e-9  # below this a distance gradient norm is zero (no arm joint moves it)
