@@ -131,6 +131,10 @@ class Observations:
     init_params: Mapping[str, FloatArray] = field(default_factory=dict)  # name -> (T, ...)
     truth: GroundTruth | None = None
     video_path: str | None = None  # the source video, for sinks that show its frames
+    # The observations' image is the source video's turned counter-clockwise by this many
+    # quarter turns (a rotated recording turned upright); a sink showing the video's
+    # frames turns them alike.
+    video_quarter_turns: int = 0
     notes: tuple[str, ...] = ()  # warnings for the report
 
     @property

@@ -62,6 +62,15 @@ from retarget_plugins.observers.lift2d import (
     lift_hands,
 )
 from retarget_plugins.observers.mediapipe_layout import body_index_map, map_body
+from retarget_plugins.observers.upright import (
+    ROTATED_AXIS_DEG,
+    ROTATED_FRAME_FRACTION,
+    body_up_px,
+    turn_camera_xy,
+    turn_px,
+    turned_size,
+    upright_quarter_turns,
+)
 from retarget_plugins.observers.video import (
     HAND_GATE_FOREARMS,
     MIN_GATE_PX,
@@ -93,11 +102,6 @@ WORLD_QUIRK_THRESHOLD_M = 5.0
 # hand as points of confidence ~0.01 rather than masking them).
 MIN_HAND_POINTS = 0.8
 MIN_HAND_CONFIDENCE = 0.2
-# Rotation evidence: the body's image "up" (hip centre -> shoulder centre, or neck ->
-# nose) more than 45° from the image's up in most frames, i.e. the person's vertical lies
-# along the image's x axis (a portrait recording stored landscape).
-ROTATED_AXIS_DEG = 45.0
-ROTATED_FRAME_FRACTION = 0.5
 OUTSIDE_IMAGE_NOTE_FRACTION = 0.2  # note keypoints outside the image above this fraction
 # The keypoints of a whole clip spanning less than this fraction of the declared image in
 # both directions suggest a wrong header (the default camera comes from it).
@@ -511,7 +515,7 @@ def image_notes(
     the image (which side), a clip that covers only a corner of the declared image."""
     notes = []
     seen = body_conf > 0
-    up = _body_up_px(body_2d, seen)  # (T, 2)
+    up = body_up_px(body_2d, seen)  # (T, 2)
     has_up = np.isfinite(up).all(axis=1)
     angle = np.degrees(np.arctan2(np.abs(up[:, 0]), -up[:, 1]))  # 0 = image up
     tilted = has_up & (angle > ROTATED_AXIS_DEG)
@@ -553,73 +557,28 @@ def image_notes(
 
 def turned_upright(pf: PoseFile) -> PoseFile:
     """The file's keypoints turned by quarter turns so the body's vertical points up the
-    image, when a rotated recording (a phone held sideways, a video whose rotation flag
-    was lost) has it along the image's x axis or upside down in most frames.
-
-    A quarter turn about the image centre is a roll of the camera about its optical axis:
-    the pixels turn about the principal point (the image's centre, which the default
-    camera uses; width and height swap), the camera-aligned world landmarks turn about
-    the depth axis, MediaPipe's relative hand depth is unchanged. Every later stage (the
-    lift, the reconstruction, the torso frame, which take the image's up when the hips are
-    unseen) then sees an upright person. Only quarter turns: a recording's rotation is
-    one, and a person's lean or tilted head is not corrected for.
-    """
+    image, when a rotated recording has it along the image's x axis or upside down in
+    most frames (:mod:`.upright`): pixels about the image's centre (the default camera's
+    principal point; width and height swap), the camera-aligned world landmarks about the
+    depth axis; MediaPipe's relative hand depth keeps its pixel scale."""
     index = body_index_map(pf.body_names)
     body_2d, body_conf = map_body(pf.body_px, pf.body_conf, index)
     seen = body_conf > 0
     body_2d[~seen] = np.nan
-    up = _body_up_px(body_2d, seen)  # (T, 2)
-    has_up = np.isfinite(up).all(axis=1)
-    if not has_up.any():
+    k = upright_quarter_turns(body_2d, seen)
+    if k == 0:
         return pf
-    # 0 = image up, positive toward the image's +x; the circular mean of the frames.
-    angles = np.arctan2(up[has_up, 0], -up[has_up, 1])
-    mean = float(np.arctan2(np.sin(angles).mean(), np.cos(angles).mean()))
-    k = int(np.round(mean / (np.pi / 2))) % 4
-    tilted = np.abs(np.angle(np.exp(1j * (angles - k * np.pi / 2)))) < np.deg2rad(ROTATED_AXIS_DEG)
-    if k == 0 or tilted.mean() <= ROTATED_FRAME_FRACTION:
-        return pf
-    theta = -k * np.pi / 2  # the turn that brings the body's up to the image's up
-    c, s_ = round(np.cos(theta)), round(np.sin(theta))
-    R = np.array([[c, -s_], [s_, c]], dtype=np.float64)  # image axes (x right, y down)
-    W, H = (pf.height, pf.width) if k % 2 else (pf.width, pf.height)
-    centre_in, centre_out = np.array([pf.width, pf.height]) / 2.0, np.array([W, H]) / 2.0
-
-    def turn_px(px: FloatArray) -> FloatArray:
-        return (px - centre_in) @ R.T + centre_out
-
-    world = pf.world_m
-    if world is not None:
-        world = world.copy()
-        world[..., :2] = world[..., :2] @ R.T
+    W, H = turned_size(k, pf.width, pf.height)
     return replace(
         pf,
         width=W,
         height=H,
-        body_px=turn_px(pf.body_px),
-        hands_px=turn_px(pf.hands_px),
-        world_m=world,
+        body_px=turn_px(pf.body_px, k, pf.width, pf.height),
+        hands_px=turn_px(pf.hands_px, k, pf.width, pf.height),
+        world_m=None if pf.world_m is None else turn_camera_xy(pf.world_m, k),
         depth_width=pf.z_width,
         quarter_turns=k,
     )
-
-
-def _body_up_px(body_2d: FloatArray, seen: np.ndarray) -> FloatArray:
-    """(T, 2) the body's upward direction in the image [px] (hip centre -> shoulder centre,
-    else shoulder centre -> nose; NaN where neither is seen)."""
-    k = {name: i for i, name in enumerate(BODY_KEYPOINTS)}
-
-    def both(*names: str) -> np.ndarray:
-        return np.all([seen[:, k[n]] for n in names], axis=0)
-
-    shoulders = 0.5 * (body_2d[:, k["left_shoulder"]] + body_2d[:, k["right_shoulder"]])
-    hips = 0.5 * (body_2d[:, k["left_hip"]] + body_2d[:, k["right_hip"]])
-    torso = both("left_shoulder", "right_shoulder", "left_hip", "right_hip")
-    head = both("left_shoulder", "right_shoulder", "nose")
-    up = np.full((body_2d.shape[0], 2), np.nan)
-    up[head] = (body_2d[:, k["nose"]] - shoulders)[head]
-    up[torso] = (shoulders - hips)[torso]
-    return up
 
 
 class PoseFileObserver(Observer):

@@ -78,6 +78,12 @@ from retarget_plugins.observers.mediapipe_layout import (
     POSE33_WRIST,
     map_body,
 )
+from retarget_plugins.observers.upright import (
+    turn_camera_xy,
+    turn_px,
+    turned_size,
+    upright_quarter_turns,
+)
 
 __all__ = [
     "VideoObserver",
@@ -146,6 +152,9 @@ class VideoObserverConfig:
         require_body: fail, naming what is missing, when no frame shows a body (a hand
             close-up: the arms cannot be retargeted); ``false`` passes the hand-only
             observations on.
+        upright: turn a rotated recording upright (the person's vertical along the
+            image's x axis or upside down in most frames: a phone held sideways, a lost
+            rotation flag; :mod:`.upright`) before anything uses its keypoints.
         cache_dir: where; ``None`` means ``$XDG_CACHE_HOME/retarget_framework/perception``
             (``~/.cache/...``), shared by every run whatever its output directory.
     """
@@ -161,6 +170,7 @@ class VideoObserverConfig:
     hand_min_detection_confidence: float = 0.1
     hand_min_tracking_confidence: float = 0.1
     require_body: bool = True
+    upright: bool = True
     cache: bool = True
     cache_dir: str | None = None
 
@@ -490,6 +500,7 @@ class VideoObserver(Observer):
         hand_min_detection_confidence: float = 0.1,
         hand_min_tracking_confidence: float = 0.1,
         require_body: bool = True,
+        upright: bool = True,
         cache: bool = True,
         cache_dir: str | None = None,
     ) -> None:
@@ -527,6 +538,7 @@ class VideoObserver(Observer):
             "max_frames": self.max_frames,
         }
         self.require_body = bool(require_body)
+        self.upright = bool(upright)
         self.cache = bool(cache)
         # The default location is created (or replaced by a fallback) only if it is used.
         self.cache_dir = (
@@ -602,6 +614,9 @@ class VideoObserver(Observer):
                 f"video observer has no sequence {sequence!r}; valid: {self.path.stem!r}"
             )
         perception, from_cache = self._perceive()
+        turns = upright_turns(perception) if self.upright else 0
+        if turns:
+            perception = turned_perception(perception, turns)
         K = default_intrinsics(perception.width, perception.height, self.focal_px)
         obs = observations_from_perception(
             perception, K, sequence=sequence, mirrored=self.mirrored, source=str(self.path)
@@ -622,6 +637,12 @@ class VideoObserver(Observer):
                 "reconstruction that can use them"
             )
         notes = list(obs.notes)
+        if turns:
+            notes.append(
+                f"video: a rotated recording (the person's vertical {90 * turns}° clockwise "
+                "from the image's up in most frames): the keypoints were turned upright "
+                "before reconstruction (observer.upright=false keeps them as recorded)"
+            )
         if self.focal_px is None:
             notes.append(
                 f"video: focal length estimated as sqrt(W²+H²) = {K[0, 0]:.0f} px "
@@ -637,14 +658,54 @@ class VideoObserver(Observer):
             if from_cache
             else f"video: MediaPipe perception {timing}"
         )
-        return replace(obs, video_path=str(self.path), notes=tuple(notes))
+        return replace(
+            obs, video_path=str(self.path), video_quarter_turns=turns, notes=tuple(notes)
+        )
 
     def __repr__(self) -> str:
         settings = ", ".join(f"{k}={v}" for k, v in self.settings.items())
         return (
             f"VideoObserver(path={str(self.path)!r}, focal_px={self.focal_px}, "
-            f"mirrored={self.mirrored}, require_body={self.require_body}, {settings})"
+            f"mirrored={self.mirrored}, require_body={self.require_body}, "
+            f"upright={self.upright}, {settings})"
         )
+
+
+def upright_turns(perception: Perception) -> int:
+    """Quarter turns of a rotated recording (:func:`.upright.upright_quarter_turns` on the
+    body keypoints MediaPipe Pose saw with visibility of at least
+    :data:`MIN_PLACE_VISIBILITY`; 0: upright)."""
+    p = perception
+    pose_px = p.pose_norm[..., :2] * np.array([p.width, p.height], dtype=np.float64)
+    body_2d, conf = map_body(pose_px, p.pose_visibility, POSE33_TO_BODY)
+    seen = (conf >= MIN_PLACE_VISIBILITY) & p.pose_found[:, None]
+    return upright_quarter_turns(np.where(seen[..., None], body_2d, np.nan), seen)
+
+
+def turned_perception(perception: Perception, k: int) -> Perception:
+    """The perception of the recording turned counter-clockwise by k quarter turns: image
+    coordinates about the image's centre (width and height swap for odd k), the relative
+    depths kept in pixels, the camera-aligned world landmarks about the depth axis."""
+    p = perception
+    W, H = turned_size(k, p.width, p.height)
+    size_in = np.array([p.width, p.height], dtype=np.float64)
+    size_out = np.array([W, H], dtype=np.float64)
+
+    def norm(points: FloatArray) -> FloatArray:
+        out = np.array(points, dtype=np.float64, copy=True)
+        out[..., :2] = turn_px(points[..., :2] * size_in, k, p.width, p.height) / size_out
+        out[..., 2] = points[..., 2] * p.width / W  # relative depth in x scale: same pixels
+        return out
+
+    return replace(
+        p,
+        width=W,
+        height=H,
+        pose_norm=norm(p.pose_norm),
+        pose_world=turn_camera_xy(p.pose_world, k),
+        hand_norm=norm(p.hand_norm),
+        hand_world=turn_camera_xy(p.hand_world, k),
+    )
 
 
 def observations_from_perception(

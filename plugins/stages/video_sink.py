@@ -229,6 +229,9 @@ def source_frame_iter(
     with SourceFrames(obs.video_path) as frames:
         for i in indices:
             frame = frames.get(int(i))
+            if obs.video_quarter_turns % 4:
+                # np.rot90 turns counter-clockwise, as the observer turned the keypoints.
+                frame = np.ascontiguousarray(np.rot90(frame, obs.video_quarter_turns))
             if frame.shape[1] != w or frame.shape[0] != h:
                 raise InputError(
                     f"source video {obs.video_path} has {frame.shape[1]}x{frame.shape[0]} "

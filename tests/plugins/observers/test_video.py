@@ -20,10 +20,13 @@ from retarget_plugins.observers.video import (
     VideoObserver,
     assign_hands,
     default_intrinsics,
+    observations_from_perception,
     palm_size,
     place_in_camera,
     project,
     similarity_align,
+    turned_perception,
+    upright_turns,
 )
 
 DATA = Path(__file__).resolve().parents[3] / ".." / "shared" / "data"
@@ -227,6 +230,58 @@ def test_short_signing_clip(cache_dir: Path) -> None:
         obs.init_hand_3d[seen][:, 0, 2], body[:, [k["left_wrist"], k["right_wrist"]]][seen][:, 2]
     )
     assert np.all(np.isnan(obs.hand_2d[~seen])) and np.all(obs.hand_2d_conf[~seen] == 0)
+
+
+def test_a_rotated_recording_is_turned_upright(cache_dir: Path, tmp_path: Path) -> None:
+    """asl_house's first 30 frames as a camera held sideways records them (turned 90°
+    clockwise): the observer finds the turn and sees an upright person; turning the
+    upright clip's perception and back is exact."""
+    import cv2
+
+    observer = VideoObserver(
+        path=str(VIDEOS / "asl_house.mp4"), max_frames=SHORT_CLIP_FRAMES, cache_dir=str(cache_dir)
+    )
+    perception, _ = observer._perceive()
+    assert upright_turns(perception) == 0
+    clockwise = turned_perception(perception, 3)
+    assert (clockwise.width, clockwise.height) == (perception.height, perception.width)
+    assert upright_turns(clockwise) == 1
+    back = turned_perception(clockwise, 1)
+    for name, value in perception.arrays().items():
+        np.testing.assert_allclose(back.arrays()[name], value, atol=1e-9, err_msg=name)
+    K = default_intrinsics(perception.width, perception.height, None)
+    a = observations_from_perception(perception, K, sequence="a", mirrored=False, source="a")
+    b = observations_from_perception(back, K, sequence="a", mirrored=False, source="a")
+    np.testing.assert_allclose(b.body_2d, a.body_2d, atol=1e-6)
+
+    capture = cv2.VideoCapture(str(VIDEOS / "asl_house.mp4"))
+    path = tmp_path / "sideways.mp4"
+    writer = None
+    for _ in range(SHORT_CLIP_FRAMES):
+        ok, frame = capture.read()
+        assert ok
+        frame = cv2.rotate(frame, cv2.ROTATE_90_CLOCKWISE)
+        if writer is None:
+            size = (frame.shape[1], frame.shape[0])
+            writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 25.0, size)
+        writer.write(frame)
+    assert writer is not None
+    writer.release()
+    obs = VideoObserver(path=str(path), cache_dir=str(cache_dir)).observe("sideways")
+    kept = VideoObserver(path=str(path), cache_dir=str(cache_dir), upright=False)
+    assert obs.video_quarter_turns == 1 and obs.image_size == (320, 240)
+    assert any("a rotated recording" in note for note in obs.notes)
+    assert kept.observe("sideways").video_quarter_turns == 0
+    k = {name: i for i, name in enumerate(BODY_KEYPOINTS)}
+    body = obs.body_2d
+    seen = np.isfinite(body[:, [k["nose"], k["left_shoulder"], k["right_shoulder"]]]).all(
+        axis=(1, 2)
+    )
+    assert seen.sum() >= SHORT_CLIP_FRAMES // 2
+    # Upright and facing the camera: the nose above the shoulders, the left on the right.
+    shoulders_y = 0.5 * (body[:, k["left_shoulder"], 1] + body[:, k["right_shoulder"], 1])
+    assert np.all(body[seen, k["nose"], 1] < shoulders_y[seen])
+    assert np.all(body[seen, k["left_shoulder"], 0] > body[seen, k["right_shoulder"], 0])
 
 
 def test_perception_is_cached_by_content_and_settings(cache_dir: Path, tmp_path: Path) -> None:
