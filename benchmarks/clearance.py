@@ -7,7 +7,9 @@ arms relaxed at the sides: the common case of a clip) and ``approach`` (±30% ab
 middle of the range: the arms cross often, the repair works). Measured, as medians over
 ``--repeats``:
 
-- ``setup_s``: loading the arms' collision geometry (once per process and robot);
+- ``setup_s``: building the arms' collision geometry (meshes, hulls, pairs) with an empty
+  model cache (a robot's first run on a machine), ``cached_setup_s``: reading it from the
+  cache (every later run; once per process and robot);
 - ``check_ms``: one frame's closest distance with the broad phase (what every frame of
   every conditioning round costs), and ``exact_ms`` with every pair queried (without it);
 - per workload, ``stage_ms``: the whole stage per frame, ``adjusted``: frames it moved,
@@ -22,7 +24,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
+import tempfile
 import time
 from pathlib import Path
 
@@ -67,13 +71,29 @@ def measure(robot_name: str, frames: int, repeats: int, seed: int) -> dict:
     from omegaconf import OmegaConf
 
     from retarget_framework.types import RobotTrajectory
-    from retarget_plugins.stages.clearance import BilateralClearance, _configurations
+    from retarget_plugins.stages.clearance import (
+        BilateralClearance,
+        _ArmGeometry,
+        _configurations,
+    )
 
     kin = instantiate(OmegaConf.structured(robots()[robot_name])).kinematics
     stage = BilateralClearance()
-    start = time.perf_counter()
-    geo = stage._geometry(kin)
-    setup = time.perf_counter() - start
+    with tempfile.TemporaryDirectory() as empty:
+        previous = os.environ.get("XDG_CACHE_HOME")
+        os.environ["XDG_CACHE_HOME"] = empty
+        try:
+            start = time.perf_counter()
+            _ArmGeometry(kin)
+            setup = time.perf_counter() - start
+            start = time.perf_counter()
+            geo = _ArmGeometry(kin)
+            cached_setup = time.perf_counter() - start
+        finally:
+            if previous is None:
+                os.environ.pop("XDG_CACHE_HOME")
+            else:
+                os.environ["XDG_CACHE_HOME"] = previous
 
     def per_frame(fn, frames: int) -> float:
         times = []
@@ -110,7 +130,13 @@ def measure(robot_name: str, frames: int, repeats: int, seed: int) -> dict:
             "adjusted": adjusted,
             "repair_ms": (stage_ms - check) * frames / adjusted if adjusted else None,
         }
-    return {"pairs": len(geo.pairs), "setup_s": setup, "frames": frames, **out}
+    return {
+        "pairs": len(geo.pairs),
+        "setup_s": setup,
+        "cached_setup_s": cached_setup,
+        "frames": frames,
+        **out,
+    }
 
 
 def main() -> None:
@@ -129,7 +155,11 @@ def main() -> None:
             continue
         results[name] = measure(name, args.frames, args.repeats, args.seed)
         r = results[name]
-        print(f"{name}: {r['pairs']} pairs, setup {r['setup_s']:.2f} s", flush=True)
+        print(
+            f"{name}: {r['pairs']} pairs, setup {r['setup_s']:.2f} s "
+            f"({r['cached_setup_s']:.3f} s from the cache)",
+            flush=True,
+        )
         for workload in WORKLOADS:
             w = r[workload]
             repair = "" if w["repair_ms"] is None else f", repair {w['repair_ms']:.1f} ms"

@@ -31,14 +31,18 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
+import logging
 import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from retarget_framework.errors import ConfigError, RobotDescriptionError
+from retarget_framework.errors import ConfigError, RetargetError, RobotDescriptionError
+from retarget_framework.io import atomic_path, user_cache_dir
 from retarget_framework.plugins import ConfigEntry
 from retarget_framework.ranges import at_least, between, ranges
 from retarget_framework.robot import RobotKinematics
@@ -64,6 +68,10 @@ DUAL_REGULARISATION = 1e-10  # relative ridge on the dual's Hessian (redundant p
 # by ~0.03 m/rad; at this tolerance they agree with finite differences to ~1e-6.
 GJK_TOLERANCE = 1e-10
 GJK_MAX_ITERATIONS = 1000
+# Bump when what _ArmGeometry._build stores changes: older cache files are then ignored.
+MODEL_CACHE_VERSION = 1
+
+log = logging.getLogger(__name__)
 
 
 @ranges(
@@ -114,6 +122,94 @@ def _arm_collision_urdf(urdf_path: Path, links: set[str]) -> str | None:
     return ET.tostring(root, encoding="unicode")
 
 
+def _mesh_files(
+    urdf_text: str, urdf_dir: Path, links: set[str], package_dirs: list[Path]
+) -> list[Path] | None:
+    """The mesh files the collision geometry of ``links`` loads, resolved as Pinocchio
+    resolves them (``package://<pkg>/<path>`` under a package directory, ``file://``,
+    absolute, or relative to the URDF), or ``None`` when one cannot be found."""
+    files = []
+    for link in ET.fromstring(urdf_text).findall("link"):
+        if link.get("name") not in links:
+            continue
+        for mesh in link.iter("mesh"):
+            name = mesh.get("filename", "")
+            if name.startswith("package://"):
+                rest = name.removeprefix("package://")
+                candidates = [d / rest for d in package_dirs]
+                candidates += [d / rest.partition("/")[2] for d in package_dirs]
+            elif name.startswith("file://"):
+                candidates = [Path(name.removeprefix("file://"))]
+            else:
+                candidates = [Path(name) if Path(name).is_absolute() else urdf_dir / name]
+            found = next((c for c in candidates if c.is_file()), None)
+            if found is None:
+                return None
+            files.append(found)
+    return files
+
+
+def _model_cache_path(desc: Any, links: set[str], reduced: str | None) -> Path | None:
+    """Where the arms' finished geometry model (hulls and pairs) is cached: a file named
+    by the hash of everything it is built from -- the URDF, the arm links, the mesh
+    files' contents, the package directories, Pinocchio's version. ``None`` (no cache)
+    where a mesh cannot be located to hash it."""
+    import pinocchio as pin
+
+    urdf_path = Path(desc.urdf_path)
+    text = reduced if reduced is not None else urdf_path.read_text()
+    package_dirs = [Path(p) for p in desc.package_dirs]
+    meshes = _mesh_files(text, urdf_path.parent, links, package_dirs)
+    if meshes is None:
+        return None
+    digest = hashlib.sha256()
+    for part in (
+        f"v{MODEL_CACHE_VERSION}",
+        pin.__version__,
+        text,
+        *sorted(links),
+        *map(str, package_dirs),
+    ):
+        digest.update(part.encode() + b"\0")
+    for mesh in meshes:
+        digest.update(mesh.read_bytes())
+    try:
+        folder = user_cache_dir("retarget-framework/collision")
+    except RetargetError:
+        return None
+    return folder / f"{digest.hexdigest()[:32]}.bin"
+
+
+def _load_cached_model(path: Path) -> Any | None:
+    """The cached model, or ``None`` when absent, incomplete or damaged: its sidecar holds
+    the file's SHA-256 and is written last, so a model is read only when it is whole."""
+    import pinocchio as pin
+
+    sidecar = path.with_suffix(".sha256")
+    try:
+        expected = sidecar.read_text().strip()
+        if hashlib.sha256(path.read_bytes()).hexdigest() != expected:
+            return None
+        model = pin.GeometryModel()
+        model.loadFromBinary(str(path))
+    except (OSError, RuntimeError, ValueError):
+        return None
+    return model if model.collisionPairs else None
+
+
+def _store_cached_model(model: Any, path: Path) -> None:
+    """Write the model and then its sidecar (atomically each); a cache that cannot be
+    written is skipped (it only saves the next run the mesh loading)."""
+    try:
+        with atomic_path(path) as tmp:
+            model.saveToBinary(str(tmp))
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()
+        with atomic_path(path.with_suffix(".sha256")) as tmp:
+            tmp.write_text(digest + "\n")
+    except (OSError, RuntimeError, RetargetError) as exc:
+        log.debug("collision model not cached at %s: %s", path, exc)
+
+
 class _ArmGeometry:
     """The robot's cross-arm collision pairs in a Pinocchio geometry model."""
 
@@ -123,50 +219,12 @@ class _ArmGeometry:
         desc = robot.description
         arm_links = {link for arm in desc.arms for link in arm.collision_links}
         reduced = _arm_collision_urdf(Path(desc.urdf_path), arm_links)
-        with warnings.catch_warnings():
-            # Pinocchio warns when package dirs are passed for a model without meshes.
-            warnings.simplefilter("ignore", UserWarning)
-            if reduced is not None:
-                self.model = pin.buildGeomFromUrdfString(
-                    robot.model,
-                    reduced,
-                    pin.GeometryType.COLLISION,
-                    package_dirs=[str(p) for p in desc.package_dirs],
-                )
-            else:
-                self.model = pin.buildGeomFromUrdf(
-                    robot.model,
-                    str(desc.urdf_path),
-                    pin.GeometryType.COLLISION,
-                    [str(p) for p in desc.package_dirs],
-                )
-        frame_names = [f.name for f in robot.model.frames]
-        by_link: dict[str, list[int]] = {}
-        for i, geom in enumerate(self.model.geometryObjects):
-            by_link.setdefault(frame_names[geom.parentFrame], []).append(i)
-        sides = []
-        for side, arm in zip(SIDES, desc.arms, strict=True):
-            missing = [link for link in arm.collision_links if link not in by_link]
-            if missing or not arm.collision_links:
-                raise RobotDescriptionError(
-                    f"robot {desc.name!r}: clearance needs collision geometry on the {side} "
-                    f"arm's collision_links {list(arm.collision_links)}; links without "
-                    f"geometry: {missing or 'none listed'}; links with geometry: "
-                    f"{sorted(by_link)}"
-                )
-            sides.append([g for link in arm.collision_links for g in by_link[link]])
-        for a in sides[0]:
-            for b in sides[1]:
-                self.model.addCollisionPair(pin.CollisionPair(a, b))
-        # Meshes as their convex hulls: GJK on a hull is ~15x faster than on the triangle
-        # mesh (the G1's 25 arm pairs: 0.11 instead of 38 ms a frame), the hull contains
-        # the mesh (its distance is the conservative one), and it is what MuJoCo, the
-        # validator, measures a mesh by.
-        for i in sorted({g for side in sides for g in side}):
-            shape = self.model.geometryObjects[i].geometry
-            if hasattr(shape, "buildConvexHull"):
-                shape.buildConvexHull(True, "Qt")
-                self.model.geometryObjects[i].geometry = shape.convex
+        cache = _model_cache_path(desc, arm_links, reduced)
+        self.model = _load_cached_model(cache) if cache is not None else None
+        if self.model is None:
+            self.model = self._build(robot, arm_links, reduced)
+            if cache is not None:
+                _store_cached_model(self.model, cache)
         self.data = pin.GeometryData(self.model)
         for request in self.data.distanceRequests:
             request.gjk_tolerance = GJK_TOLERANCE
@@ -188,6 +246,59 @@ class _ArmGeometry:
         self.radius = np.array(radius)  # (G,) [m]
         slot = {g: i for i, g in enumerate(used)}
         self.pair_slots = np.array([(slot[a], slot[b]) for a, b in self.pairs], dtype=np.intp)
+
+    @staticmethod
+    def _build(robot: RobotKinematics, arm_links: set[str], reduced: str | None) -> Any:
+        """The arms' geometry model from the URDF: their collision meshes loaded, the
+        cross-arm pairs added, meshes replaced by their convex hulls."""
+        import pinocchio as pin
+
+        desc = robot.description
+        with warnings.catch_warnings():
+            # Pinocchio warns when package dirs are passed for a model without meshes.
+            warnings.simplefilter("ignore", UserWarning)
+            if reduced is not None:
+                model = pin.buildGeomFromUrdfString(
+                    robot.model,
+                    reduced,
+                    pin.GeometryType.COLLISION,
+                    package_dirs=[str(p) for p in desc.package_dirs],
+                )
+            else:
+                model = pin.buildGeomFromUrdf(
+                    robot.model,
+                    str(desc.urdf_path),
+                    pin.GeometryType.COLLISION,
+                    [str(p) for p in desc.package_dirs],
+                )
+        frame_names = [f.name for f in robot.model.frames]
+        by_link: dict[str, list[int]] = {}
+        for i, geom in enumerate(model.geometryObjects):
+            by_link.setdefault(frame_names[geom.parentFrame], []).append(i)
+        sides = []
+        for side, arm in zip(SIDES, desc.arms, strict=True):
+            missing = [link for link in arm.collision_links if link not in by_link]
+            if missing or not arm.collision_links:
+                raise RobotDescriptionError(
+                    f"robot {desc.name!r}: clearance needs collision geometry on the {side} "
+                    f"arm's collision_links {list(arm.collision_links)}; links without "
+                    f"geometry: {missing or 'none listed'}; links with geometry: "
+                    f"{sorted(by_link)}"
+                )
+            sides.append([g for link in arm.collision_links for g in by_link[link]])
+        for a in sides[0]:
+            for b in sides[1]:
+                model.addCollisionPair(pin.CollisionPair(a, b))
+        # Meshes as their convex hulls: GJK on a hull is ~15x faster than on the triangle
+        # mesh (the G1's 25 arm pairs: 0.11 instead of 38 ms a frame), the hull contains
+        # the mesh (its distance is the conservative one), and it is what MuJoCo, the
+        # validator, measures a mesh by.
+        for i in sorted({g for side in sides for g in side}):
+            shape = model.geometryObjects[i].geometry
+            if hasattr(shape, "buildConvexHull"):
+                shape.buildConvexHull(True, "Qt")
+                model.geometryObjects[i].geometry = shape.convex
+        return model
 
     def distances(
         self, robot: RobotKinematics, configuration: FloatArray, below: float
