@@ -152,8 +152,8 @@ def _mesh_files(
 def _model_cache_path(desc: Any, links: set[str], reduced: str | None) -> Path | None:
     """Where the arms' finished geometry model (hulls and pairs) is cached: a file named
     by the hash of everything it is built from -- the URDF, the arm links, the mesh
-    files' contents, the package directories, Pinocchio's version. ``None`` (no cache)
-    where a mesh cannot be located to hash it."""
+    files (path, size, modification time), the package directories, Pinocchio's version.
+    ``None`` (no cache) where a mesh cannot be located."""
     import pinocchio as pin
 
     urdf_path = Path(desc.urdf_path)
@@ -172,7 +172,10 @@ def _model_cache_path(desc: Any, links: set[str], reduced: str | None) -> Path |
     ):
         digest.update(part.encode() + b"\0")
     for mesh in meshes:
-        digest.update(mesh.read_bytes())
+        # The file's identity (path, size, modification time), as build tools key their
+        # outputs: hashing the G1's 7.9 MB of meshes on every run cost a third of a read.
+        stat = mesh.stat()
+        digest.update(f"{mesh.resolve()}|{stat.st_size}|{stat.st_mtime_ns}".encode() + b"\0")
     try:
         folder = user_cache_dir("retarget-framework/collision")
     except RetargetError:
