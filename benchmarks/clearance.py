@@ -4,8 +4,12 @@ For every registered robot the same two workloads: seeded, smooth arm motions (s
 slow sinusoids in each joint's range normalised to [0, 1]), so the robots move alike
 whatever their joint ranges: ``apart`` (±10% of the range about the reference posture,
 arms relaxed at the sides: the common case of a clip) and ``approach`` (±30% about the
-middle of the range: the arms cross often, the repair works). Measured, as medians over
-``--repeats``:
+middle of the range: the arms cross often on the G1, never on the S01's wider shoulders),
+and ``crossed``, which both robots must repair alike: from the reference into a
+configuration whose arms are 5–20 mm through each other and back, one second each, for
+five seeded configurations (rejection-sampled in the arm ranges; the same depth band on
+every robot, so a repaired frame costs what the robot's geometry makes it cost, not how
+deep its random crossings happen to be). Measured, as medians over ``--repeats``:
 
 - ``setup_s``: building the arms' collision geometry (meshes, hulls, pairs) with an empty
   model cache (a robot's first run on a machine), ``cached_setup_s``: reading it from the
@@ -37,7 +41,39 @@ no_blas_thread_pool()
 import numpy as np  # noqa: E402
 from machine import machine_info  # noqa: E402  (benchmarks/, the script's folder)
 
-WORKLOADS = ("apart", "approach")
+WORKLOADS = ("apart", "approach", "crossed")
+CROSSED_DEPTH_M = (0.005, 0.020)  # how far through each other the crossed targets are [m]
+CROSSED_TARGETS = 5
+CROSSED_SAMPLES = 200_000  # rejection-sampling budget per target
+
+
+def crossed_motion(kin, geo, frames: int, seed: int) -> np.ndarray:
+    """(T, C) commands: reference → crossed configuration → reference, repeated for
+    :data:`CROSSED_TARGETS` seeded targets and tiled to ``frames``."""
+    from retarget_plugins.stages.clearance import _configurations
+
+    rng = np.random.default_rng(seed)
+    A = kin.arm_dof
+    shallow, deep = CROSSED_DEPTH_M
+    targets: list[np.ndarray] = []
+    for _ in range(CROSSED_SAMPLES):
+        q = kin.reference_commands.copy()
+        q[:A] = rng.uniform(kin.arm_lower, kin.arm_upper)
+        d = geo.distances(kin, _configurations(kin, q[None])[0], np.inf).min()
+        if -deep < d < -shallow:
+            targets.append(q)
+            if len(targets) == CROSSED_TARGETS:
+                break
+    if not targets:
+        raise RuntimeError(f"no crossed configuration found in {CROSSED_SAMPLES} samples")
+    s = (1.0 - np.cos(np.linspace(0.0, np.pi, 30)))[:, None] / 2.0
+    ref = kin.reference_commands[None]
+    parts = []
+    for q in targets:
+        there = ref + s * (q - ref)
+        parts += [there, there[::-1]]
+    cycle = np.concatenate(parts)
+    return np.tile(cycle, (-(-frames // cycle.shape[0]), 1))[:frames]
 
 
 def motion(kin, workload: str, frames: int, seed: int) -> np.ndarray:
@@ -105,7 +141,11 @@ def measure(robot_name: str, frames: int, repeats: int, seed: int) -> dict:
 
     out: dict = {}
     for workload in WORKLOADS:
-        q = motion(kin, workload, frames, seed)
+        q = (
+            crossed_motion(kin, geo, frames, seed)
+            if workload == "crossed"
+            else motion(kin, workload, frames, seed)
+        )
         configurations = _configurations(kin, q)
         trajectory = RobotTrajectory(
             sequence="bench",

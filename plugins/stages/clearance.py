@@ -390,11 +390,18 @@ class BilateralClearance(ClearanceAdjuster):
             g1, g2 = geo.pairs[k]
             res = geo.data.distanceResults[k]
             p1, p2 = np.asarray(res.getNearestPoint1()), np.asarray(res.getNearestPoint2())
-            n = p2 - p1
+            # coal's witness points satisfy p2 − p1 = d · normal, with the normal (o1 -> o2)
+            # the direction that separates the shapes: apart (d > 0) it is p2 − p1, while
+            # penetrating (d < 0) p2 − p1 points the other way, into the overlap (using it
+            # there turned the gradient's sign and pushed crossed arms deeper); touching,
+            # the points coincide and only the normal is defined.
+            n = np.asarray(res.normal, dtype=np.float64)
             norm = np.linalg.norm(n)
-            # Touching or penetrating: the points coincide; coal's normal (o1 -> o2) says
-            # which way separates them.
-            n = n / norm if norm > 1e-9 else np.asarray(res.normal, dtype=np.float64)
+            if norm > 1e-9:
+                n = n / norm
+            else:
+                d = float(res.min_distance)
+                n = (p2 - p1) / d if abs(d) > 1e-12 else n
             row = np.zeros(robot.model.nv)
             for sign, g, p in ((-1.0, g1, p1), (1.0, g2, p2)):
                 joint = geo.model.geometryObjects[g].parentJoint

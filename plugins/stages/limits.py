@@ -3,7 +3,12 @@
 A 7-DoF arm cannot follow a command that moves a joint faster than its motor, and the
 Gaussian filter only smears a jump over a few frames. This stage guarantees the robot's
 limits (``RobotKinematics.velocity_limit``, from the URDF's ``velocity`` attribute, and
-``acceleration_limit`` where the robot plugin states one) on the commands it is given.
+``acceleration_limit`` where the robot plugin states one) on the commands it is given,
+with every arm joint also held to ``max_arm_speed_deg_s`` (default
+:data:`MAX_ARM_SPEED_DEG_S`; 0 = the robot's limits alone). A URDF's ``velocity`` is often
+the motor's no-load speed (the G1 states 22–37 rad/s, 1,300–2,100°/s: 70°/frame at 30
+fps), not a speed anyone commands an arm at next to a person; the cap is the product's
+command policy, the robot's own limits stay what the validator checks.
 The engine runs it after the filter, again after ``resample`` (a faster playback cannot
 re-create a violation), and alternates it with the clearance stage until both hold.
 
@@ -53,6 +58,11 @@ ADMM_MAX_ITERATIONS = 5000
 ADMM_TOLERANCE_RAD = 1e-10  # stop when ‖Dx − z‖∞ and the change of z are below this
 EASE_FRAMES = 2.0  # σ of the slowdown's easing in and out [frames]
 MAX_SLOWDOWN_BOUND = 100.0  # largest accepted limits.max_slowdown
+# Arm joint speed cap [deg/s] (4.4 rad/s): a fast signer's arm joints, 10°/frame at 25 fps
+# and 8.3°/frame at 30; the Haier S01's rated 4 rad/s is below it, so it changes nothing
+# there. An arm that must follow faster (a throw) raises it; 0 switches it off.
+MAX_ARM_SPEED_DEG_S = 250.0
+MAX_ARM_SPEED_BOUND = 100_000.0  # largest accepted limits.max_arm_speed_deg_s [deg/s]
 
 
 def _check_scale(option: str, value: float, upper: float) -> float:
@@ -80,10 +90,32 @@ def _intervals(trajectory: RobotTrajectory, who: str) -> FloatArray:
     return dt
 
 
-def step_bounds(trajectory: RobotTrajectory, robot: RobotKinematics, scale: float) -> FloatArray:
-    """(T-1, C) largest allowed |Δq| per interval and command [rad] (``inf``: no limit)."""
+def _check_cap(value: float) -> float:
+    option = "limits.max_arm_speed_deg_s"
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ConfigError(f"{option} must be a number of deg/s (0 = no cap), got {value!r}")
+    if not (math.isfinite(value) and 0 <= value <= MAX_ARM_SPEED_BOUND):
+        raise ConfigError(
+            f"{option} must be in [0, {MAX_ARM_SPEED_BOUND:g}] deg/s (0 = no cap), got {value}"
+        )
+    return float(value)
+
+
+def velocity_bounds(robot: RobotKinematics, scale: float, max_arm_speed_deg_s: float) -> FloatArray:
+    """(C,) |q̇| bound per command [rad/s]: ``scale`` × the robot's limits, the arm joints
+    (the first ``robot.arm_dof`` commands) at most ``max_arm_speed_deg_s`` (0: no cap)."""
+    v = scale * np.asarray(robot.velocity_limit, dtype=np.float64)
+    if max_arm_speed_deg_s > 0:
+        v = v.copy()
+        v[: robot.arm_dof] = np.minimum(v[: robot.arm_dof], np.deg2rad(max_arm_speed_deg_s))
+    return v
+
+
+def step_bounds(trajectory: RobotTrajectory, velocity: FloatArray) -> FloatArray:
+    """(T-1, C) largest allowed |Δq| per interval and command [rad] (``inf``: no limit)
+    for (C,) speed bounds ``velocity`` [rad/s]."""
     dt = np.diff(np.asarray(trajectory.t, dtype=np.float64))
-    return scale * robot.velocity_limit[None, :] * dt[:, None]
+    return velocity[None, :] * dt[:, None]
 
 
 def project_steps(q: FloatArray, bound: FloatArray) -> FloatArray:
@@ -140,28 +172,38 @@ class ClampLimits(Filter):
     """``limits=clamp``: least-squares projection onto the velocity limits at the
     original timing (module docstring)."""
 
-    def __init__(self, scale: float = 1.0) -> None:
+    def __init__(
+        self, scale: float = 1.0, max_arm_speed_deg_s: float = MAX_ARM_SPEED_DEG_S
+    ) -> None:
         self.scale = _check_scale("limits.scale", scale, 1.0)
+        self.max_arm_speed_deg_s = _check_cap(max_arm_speed_deg_s)
 
     def apply(self, trajectory: RobotTrajectory, robot: RobotKinematics) -> RobotTrajectory:
         if trajectory.frames < 2:
             return trajectory
         _intervals(trajectory, repr(self))
-        q = project_steps(trajectory.q, step_bounds(trajectory, robot, self.scale))
+        velocity = velocity_bounds(robot, self.scale, self.max_arm_speed_deg_s)
+        q = project_steps(trajectory.q, step_bounds(trajectory, velocity))
         return dataclasses.replace(trajectory, q=np.clip(q, robot.lower, robot.upper))
 
     def __repr__(self) -> str:
-        return f"ClampLimits(scale={self.scale})"
+        return f"ClampLimits(scale={self.scale}, max_arm_speed_deg_s={self.max_arm_speed_deg_s:g})"
 
 
-def slowdown(trajectory: RobotTrajectory, robot: RobotKinematics, scale: float) -> FloatArray:
+def slowdown(
+    trajectory: RobotTrajectory,
+    robot: RobotKinematics,
+    scale: float,
+    max_arm_speed_deg_s: float = 0.0,
+) -> FloatArray:
     """(T-1,) factor ≥ 1 by which each interval must be stretched to respect the
-    velocity and acceleration limits (before easing)."""
+    velocity (:func:`velocity_bounds`) and acceleration limits (before easing)."""
     dt = _intervals(trajectory, "limits")
     q = trajectory.q
     step = np.abs(np.diff(q, axis=0))  # (T-1, C)
+    velocity = velocity_bounds(robot, scale, max_arm_speed_deg_s)
     with np.errstate(divide="ignore", invalid="ignore"):
-        r_v = np.nan_to_num(step / (scale * robot.velocity_limit * dt[:, None]), nan=0.0)
+        r_v = np.nan_to_num(step / (velocity * dt[:, None]), nan=0.0)
     r = np.maximum(1.0, r_v.max(axis=1))
     acc = robot.acceleration_limit
     if q.shape[0] >= 3 and np.isfinite(acc).any():
@@ -178,8 +220,14 @@ class RetimeLimits(Filter):
     """``limits=retime``: slows the timeline where the motion is too fast (module
     docstring); the path is kept, the trajectory gets longer."""
 
-    def __init__(self, scale: float = 1.0, max_slowdown: float = 10.0) -> None:
+    def __init__(
+        self,
+        scale: float = 1.0,
+        max_slowdown: float = 10.0,
+        max_arm_speed_deg_s: float = MAX_ARM_SPEED_DEG_S,
+    ) -> None:
         self.scale = _check_scale("limits.scale", scale, 1.0)
+        self.max_arm_speed_deg_s = _check_cap(max_arm_speed_deg_s)
         if isinstance(max_slowdown, bool) or not isinstance(max_slowdown, numbers.Real):
             raise ConfigError(f"limits.max_slowdown must be a number, got {max_slowdown!r}")
         if not (1.0 <= max_slowdown <= MAX_SLOWDOWN_BOUND):
@@ -187,7 +235,7 @@ class RetimeLimits(Filter):
                 f"limits.max_slowdown must be in [1, {MAX_SLOWDOWN_BOUND:g}], got {max_slowdown}"
             )
         self.max_slowdown = float(max_slowdown)
-        self._clamp = ClampLimits(scale)
+        self._clamp = ClampLimits(scale, max_arm_speed_deg_s)
 
     def planned_frames(self, frames: int, fps: float) -> int:
         # Data-dependent; at most every interval stretched by max_slowdown.
@@ -197,7 +245,7 @@ class RetimeLimits(Filter):
         T = trajectory.frames
         if T < 2:
             return trajectory
-        r = slowdown(trajectory, robot, self.scale)
+        r = slowdown(trajectory, robot, self.scale, self.max_arm_speed_deg_s)
         if not np.any(r > 1.0):
             return trajectory
         # Ease in and out: the slowdown spreads over neighbouring intervals, never below
@@ -231,7 +279,10 @@ class RetimeLimits(Filter):
         return self._clamp.apply(retimed, robot)
 
     def __repr__(self) -> str:
-        return f"RetimeLimits(scale={self.scale}, max_slowdown={self.max_slowdown})"
+        return (
+            f"RetimeLimits(scale={self.scale}, max_slowdown={self.max_slowdown}, "
+            f"max_arm_speed_deg_s={self.max_arm_speed_deg_s:g})"
+        )
 
 
 class NoLimits(Filter):
@@ -245,8 +296,12 @@ def _target(cls: type) -> str:
     return f"{cls.__module__}.{cls.__qualname__}"
 
 
+_CAP_RANGE = between(0.0, MAX_ARM_SPEED_BOUND, "[deg/s]; 0 = the robot's limits alone")
+
+
 @ranges(
     scale=Range(0.0, 1.0, low_open=True, reason="fraction of the robot's limits"),
+    max_arm_speed_deg_s=_CAP_RANGE,
 )
 @dataclass
 class ClampLimitsConfig:
@@ -254,15 +309,19 @@ class ClampLimitsConfig:
 
     Attributes:
         scale: fraction of the robot's velocity limits to respect, in (0, 1].
+        max_arm_speed_deg_s: cap on every arm joint's speed [deg/s] on top of the robot's
+            limits (the smaller wins); 0 = the robot's limits alone.
     """
 
     _target_: str = _target(ClampLimits)
     scale: float = 1.0
+    max_arm_speed_deg_s: float = MAX_ARM_SPEED_DEG_S
 
 
 @ranges(
     scale=Range(0.0, 1.0, low_open=True, reason="fraction of the robot's limits"),
     max_slowdown=between(1.0, 100.0, "largest stretch of time"),
+    max_arm_speed_deg_s=_CAP_RANGE,
 )
 @dataclass
 class RetimeLimitsConfig:
@@ -271,11 +330,13 @@ class RetimeLimitsConfig:
     Attributes:
         scale: fraction of the robot's velocity (and acceleration) limits, in (0, 1].
         max_slowdown: largest stretch of one interval, in [1, 100]; beyond it, clamp.
+        max_arm_speed_deg_s: cap on every arm joint's speed [deg/s], as for ``clamp``.
     """
 
     _target_: str = _target(RetimeLimits)
     scale: float = 1.0
     max_slowdown: float = 10.0
+    max_arm_speed_deg_s: float = MAX_ARM_SPEED_DEG_S
 
 
 @dataclass

@@ -66,7 +66,14 @@ class PerceptionModel:
                 raise ConfigError(f"observer.{name} must be <= 0.5, got {getattr(self, name)}")
 
 
-# Levels in the range the paper's Table I implies for SAM 3D Body / Dyn-HaMR outputs.
+# Error sizes of SAM 3D Body / Dyn-HaMR outputs. Static sizes match Table I (the frame-wise
+# hand 2D error is 8.7 px on this 640 px demo, the paper's 22.4 px at its resolution); the
+# temporal structure does not: these errors are independent per frame, and the frame-wise
+# source's hand landmarks move 83 mm/frame² (mean second difference, the 16 sequences)
+# where Table I measures 4.9 for SAM 3D Body, whose errors are mostly slow. The demo is
+# therefore a harder test of the temporal terms than the paper's data; the 12 mm per-frame
+# 3D jitter is what bounds the reconstruction's direction error (README, "Self-report and
+# truth").
 REALISTIC = PerceptionModel(
     body_jitter_m=0.012,
     depth_drift_m=0.04,

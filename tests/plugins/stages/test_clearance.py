@@ -11,6 +11,8 @@ from retarget_plugins.stages.clearance import BilateralClearance, NoClearance, _
 
 FD_STEP_RAD = 1e-6
 GRADIENT_TOL = 1e-4  # [m/rad] analytic vs central differences (GJK witness-point accuracy)
+PENETRATION_FD_STEP_RAD = 1e-4
+PENETRATION_GRADIENT_TOL = 2e-3  # [m/rad]; a turned sign is off by twice the gradient
 MARGIN_TOL_M = 1e-6
 GJK_TOL_M = 1e-9  # two GJK runs of one pair from different warm starts [m]
 
@@ -24,6 +26,30 @@ def _near_configuration(haier, rng: np.random.Generator) -> np.ndarray:
         d, _ = clearance.distances(haier, cmd)
         if 0.005 < d.min() < 0.05:
             return cmd
+
+
+def _crossed_configuration(haier, rng: np.random.Generator) -> np.ndarray:
+    """Commands with the arms through each other by 3-30 mm (rejection sampling)."""
+    clearance = BilateralClearance()
+    while True:
+        cmd = haier.reference_commands.copy()
+        cmd[: haier.arm_dof] = rng.uniform(haier.arm_lower, haier.arm_upper)
+        if -0.03 < clearance.pair_distances(haier, cmd).min() < -0.003:
+            return cmd
+
+
+def _finite_difference_gradients(
+    clearance, haier, cmd: np.ndarray, step_rad: float = FD_STEP_RAD
+) -> np.ndarray:
+    d = clearance.distances(haier, cmd)[0]
+    fd = np.zeros((d.shape[0], haier.arm_dof))
+    for j in range(haier.arm_dof):
+        step = np.zeros_like(cmd)
+        step[j] = step_rad
+        fd[:, j] = (
+            clearance.distances(haier, cmd + step)[0] - clearance.distances(haier, cmd - step)[0]
+        ) / (2 * step_rad)
+    return fd
 
 
 def _trajectory(haier, q: np.ndarray) -> RobotTrajectory:
@@ -42,14 +68,36 @@ def test_distance_gradients_match_finite_differences(haier, rng: np.random.Gener
     clearance = BilateralClearance()
     cmd = _near_configuration(haier, rng)
     _, grad = clearance.distances(haier, cmd)
-    fd = np.zeros_like(grad)
-    for j in range(haier.arm_dof):
-        step = np.zeros_like(cmd)
-        step[j] = FD_STEP_RAD
-        fd[:, j] = (
-            clearance.distances(haier, cmd + step)[0] - clearance.distances(haier, cmd - step)[0]
-        ) / (2 * FD_STEP_RAD)
-    np.testing.assert_allclose(grad, fd, atol=GRADIENT_TOL)
+    np.testing.assert_allclose(
+        grad, _finite_difference_gradients(clearance, haier, cmd), atol=GRADIENT_TOL
+    )
+
+
+def test_gradients_of_crossed_arms_point_out_of_the_overlap(
+    haier, rng: np.random.Generator
+) -> None:
+    """Penetrating (negative) distances have the signed distance's gradient too: coal's
+    witness points point into the overlap there, and a gradient built on them pushed
+    crossed arms deeper."""
+    clearance = BilateralClearance()
+    cmd = _crossed_configuration(haier, rng)
+    d, grad = clearance.distances(haier, cmd)
+    # EPA's penetration depth is accurate to ~1e-7 m, so the steps are larger here.
+    fd = _finite_difference_gradients(clearance, haier, cmd, PENETRATION_FD_STEP_RAD)
+    crossed = d < 0
+    assert crossed.any()
+    np.testing.assert_allclose(grad[crossed], fd[crossed], atol=PENETRATION_GRADIENT_TOL)
+
+
+def test_crossed_arms_are_pulled_apart(haier, rng: np.random.Generator) -> None:
+    """A smooth motion into a 3-30 mm interpenetration and back ends the margin apart."""
+    crossed = _crossed_configuration(haier, rng)
+    q = _approach(haier, crossed, 25)
+    clearance = BilateralClearance()
+    result = clearance.adjust(_trajectory(haier, q), haier)
+    assert result.adjusted.any()
+    assert not result.infeasible.any()
+    assert result.min_distance_m.min() >= clearance.margin_m - MARGIN_TOL_M
 
 
 def test_without_a_ramp_only_violating_frames_move_and_they_end_clear(

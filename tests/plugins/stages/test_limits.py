@@ -34,6 +34,7 @@ def _robot(acceleration: np.ndarray | None = None) -> Any:
     """Stand-in exposing what the limits stages read from RobotKinematics."""
     return SimpleNamespace(
         command_names=NAMES,
+        arm_dof=2,
         lower=LOWER,
         upper=UPPER,
         velocity_limit=VELOCITY,
@@ -125,6 +126,29 @@ def test_clamp_with_scale_is_stricter(rng: np.random.Generator) -> None:
     assert np.all(np.abs(np.diff(out.q, axis=0)) <= 0.5 * VELOCITY / FPS * (1 + 1e-9))
 
 
+def test_arm_speed_cap_binds_on_the_arms_only(rng: np.random.Generator) -> None:
+    # 60°/s is below both arm limits (3.0 and 1.5 rad/s): the arms are held to it, the
+    # hand joint keeps its own 6 rad/s; 0 switches the cap off (the robot's limits alone).
+    q = _jumpy(rng)
+    cap = np.deg2rad(60.0) / FPS
+    out = ClampLimits(max_arm_speed_deg_s=60.0).apply(_trajectory(q), _robot())
+    steps = np.abs(np.diff(out.q, axis=0))
+    assert np.all(steps[:, :2] <= cap * (1 + 1e-9))
+    assert steps[:, :2].max() == pytest.approx(cap, rel=1e-6)  # it binds
+    assert steps[:, 2].max() > 2 * cap  # the hand is not capped
+    assert _steps_ok(out.q)
+    uncapped = ClampLimits(max_arm_speed_deg_s=0.0).apply(_trajectory(q), _robot())
+    np.testing.assert_array_equal(
+        uncapped.q, ClampLimits(max_arm_speed_deg_s=1e4).apply(_trajectory(q), _robot()).q
+    )
+    assert np.abs(np.diff(uncapped.q[:, 0])).max() == pytest.approx(VELOCITY[0] / FPS, rel=1e-6)
+    retimed = RetimeLimits(max_slowdown=100.0, max_arm_speed_deg_s=60.0).apply(
+        _trajectory(q), _robot()
+    )
+    assert np.all(np.abs(np.diff(retimed.q[:, :2], axis=0)) <= cap * (1 + 1e-9))
+    assert retimed.frames > q.shape[0]
+
+
 def test_retime_keeps_the_path_and_respects_the_limits(rng: np.random.Generator) -> None:
     q = _jumpy(rng)
     # A 1.2 rad jump on a 0.1 rad/frame joint needs a 12x stretch: allowed here, so the
@@ -203,6 +227,9 @@ def test_non_finite_commands_are_refused() -> None:
         (ClampLimits, {"scale": "fast"}, "limits.scale"),
         (RetimeLimits, {"max_slowdown": 0.5}, "limits.max_slowdown"),
         (RetimeLimits, {"max_slowdown": 1e6}, "limits.max_slowdown"),
+        (ClampLimits, {"max_arm_speed_deg_s": -1.0}, "limits.max_arm_speed_deg_s"),
+        (ClampLimits, {"max_arm_speed_deg_s": "fast"}, "limits.max_arm_speed_deg_s"),
+        (RetimeLimits, {"max_arm_speed_deg_s": float("inf")}, "limits.max_arm_speed_deg_s"),
     ],
 )
 def test_bad_options_name_the_option(cls: type, kwargs: dict, message: str) -> None:
