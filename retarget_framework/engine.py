@@ -10,7 +10,8 @@ clearance again: a faster playback can re-create a violation) → validate → s
 
 Retargeting metrics are taken on the conditioned trajectory before resampling (the
 paper's common output stage), so their frames align with the human motion; a retimed
-trajectory (``limits=retime``) is measured on the path it follows.
+trajectory (``limits=retime``) is measured on the path it follows, and its ``temporal.*``
+step statistics on the retimed commands themselves (what a robot is sent).
 """
 
 from __future__ import annotations
@@ -298,7 +299,9 @@ def _run_sequence(
     if resampled is not conditioned:  # resampling can speed a motion up again
         final, last = _condition(pipe, resampled, robot, clock)
         clearance_notes.extend(f"after resampling, {n}" for n in last.notes)
-    conditioned = aligned
+    # The commands as conditioned at the source rate, in their own timing (retimed: the
+    # slower clock), which the temporal metrics describe; fidelity is of the path.
+    timed, conditioned = conditioned, aligned
     metrics: dict[str, Any] = {"sequence": seq, "frames": observations.frames}
     nan_reasons: dict[str, str] = {}
     q_arms = conditioned.q[:, : robot.arm_dof]
@@ -324,8 +327,8 @@ def _run_sequence(
         "retarget.relation_robot": errors.relation_robot,
     }
     arm = slice(0, robot.arm_dof)
-    metrics.update(temporal_metrics(raw.q, conditioned.q, arm))
-    nan_reasons.update(temporal_nan_reasons(raw.frames, conditioned.frames, robot.arm_dof))
+    metrics.update(temporal_metrics(raw.q, timed.q, arm))
+    nan_reasons.update(temporal_nan_reasons(raw.frames, timed.frames, robot.arm_dof))
     m, reasons = hand_metrics(hands, observations.truth, motion.fps, adjusted, infeasible)
     metrics.update(m)
     nan_reasons.update(reasons)

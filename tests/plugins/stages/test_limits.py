@@ -274,3 +274,30 @@ def test_a_run_guarantees_the_limits_and_strict_refuses_an_unsafe_one(tmp_path) 
     assert "hands_above_frame" in summary["unsafe"]
     report = next((tmp_path / "unsafe").glob("*/report.md")).read_text()
     assert "UNSAFE" in report
+
+
+def test_a_retimed_run_reports_the_steps_it_writes(tmp_path) -> None:
+    """limits=retime writes a longer trajectory within the limits; its temporal metrics
+    describe those commands (they described the unretimed path before: 55.8°/frame here,
+    where the commands written step at most 7.64°), while its fidelity is that of the
+    path."""
+    import json
+    import subprocess
+
+    from cli_commands import FAST, RETARGET
+
+    base = [*RETARGET, *FAST, "observer.sequence=hands_above_frame", "solver.continuity=none"]
+    done = subprocess.run(
+        [*base, "limits=retime", "limits.max_slowdown=100", f"output.dir={tmp_path}"],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 0, done.stderr
+    folder = next(tmp_path.glob("*/trajectory.npz")).parent
+    m = json.loads((folder / "metrics.json").read_text())
+    written = np.load(folder / "trajectory.npz")
+    steps = np.degrees(np.abs(np.diff(written["q"][:, :14], axis=0)))
+    assert m["limits.retimed_duration_s"] > (m["frames"] - 1) / 30.0
+    assert m["temporal.max_joint_step_deg"] == pytest.approx(steps.max(), abs=1e-9)
+    assert m["temporal.p95_joint_step_deg"] == pytest.approx(np.percentile(steps, 95), abs=1e-9)
+    assert m["validation.velocity_violations"] == 0
