@@ -58,9 +58,11 @@ ADMM_MAX_ITERATIONS = 5000
 ADMM_TOLERANCE_RAD = 1e-10  # stop when ‖Dx − z‖∞ and the change of z are below this
 EASE_FRAMES = 2.0  # σ of the slowdown's easing in and out [frames]
 MAX_SLOWDOWN_BOUND = 100.0  # largest accepted limits.max_slowdown
-# Arm joint speed cap [deg/s] (4.4 rad/s): a fast signer's arm joints, 10°/frame at 25 fps
-# and 8.3°/frame at 30; the Haier S01's rated 4 rad/s is below it, so it changes nothing
-# there. An arm that must follow faster (a throw) raises it; 0 switches it off.
+# Arm joint speed cap [deg/s] (4.4 rad/s: 10°/frame at 25 fps, 8.3°/frame at 30). A fast
+# signer moves some joints faster (the G1 following sign_hand_estimation_b.pose uncapped:
+# 16.4°/frame, 490°/s, for a few frames); the cap trades that lag for commands an arm can
+# be sent next to a person. The Haier S01's rated 4 rad/s is below it, so it changes
+# nothing there. A motion that must be followed faster raises it; 0 switches it off.
 MAX_ARM_SPEED_DEG_S = 250.0
 MAX_ARM_SPEED_BOUND = 100_000.0  # largest accepted limits.max_arm_speed_deg_s [deg/s]
 
