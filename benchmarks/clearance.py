@@ -14,8 +14,9 @@ deep its random crossings happen to be). Measured, as medians over ``--repeats``
 - ``setup_s``: building the arms' collision geometry (meshes, hulls, pairs) with an empty
   model cache (a robot's first run on a machine), ``cached_setup_s``: reading it from the
   cache (every later run; once per process and robot);
-- ``check_ms``: one frame's closest distance with the broad phase (what every frame of
-  every conditioning round costs), and ``exact_ms`` with every pair queried (without it);
+- ``check_ms``: one frame's check against the margin (a collision query with the margin
+  as security margin, and the exact closest distance where it is nearer: what every
+  frame of every conditioning round costs), and ``exact_ms``: every pair's distance;
 - per workload, ``stage_ms``: the whole stage per frame, ``adjusted``: frames it moved,
   and ``repair_ms``: the stage's time beyond the check per adjusted frame.
 
@@ -156,7 +157,7 @@ def measure(robot_name: str, frames: int, repeats: int, seed: int) -> dict:
             residual=np.zeros(frames),
         )
         check = per_frame(
-            lambda c=configurations: [geo.distances(kin, x, stage.margin_m) for x in c], frames
+            lambda c=configurations: [geo.closest(kin, x, stage.margin_m) for x in c], frames
         )
         exact = per_frame(
             lambda c=configurations: [geo.distances(kin, x, np.inf) for x in c], frames

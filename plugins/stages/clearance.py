@@ -15,16 +15,20 @@ a quadratic programme linearised at the current correction x̄ (the distance gra
 g_kt = n_ktᵀ (J_p2 − J_p1) of coal's witness points, arm columns only), solved exactly in
 its dual (a non-negative least-squares problem over the active pairs), then
 re-linearised until the window is clear or the iteration budget is spent (sequential
-quadratic programming with a trust region). The smoothness term is the point: a
-frame-by-frame repair pushes neighbouring frames to unrelated poses (on the G1's
-``asl_house`` the P95 joint step went from 5 to 13°/frame), while this correction rises and
-decays over ``ramp_s`` so the velocity limits that follow barely touch it. Frames outside
-the windows keep their pose exactly.
+quadratic programming with a trust region on the joint change, which doubles after a
+cut-short step that improved the window and halves after one that did not). The
+smoothness term is the point: a frame-by-frame repair pushes neighbouring frames to
+unrelated poses (on the G1's ``asl_house`` the P95 joint step went from 5 to 13°/frame),
+while this correction rises and decays over ``ramp_s`` so the velocity limits that follow
+barely touch it. Frames outside the windows keep their pose exactly.
 
-Cost: a frame that clears the margin costs one C++ call (placements and every pair's
-distance: ~20 µs on the Haier S01's primitives, ~110 µs on the G1's 25 pairs of mesh
-hulls); the distance gradients (Jacobians and witness points, ~50× more) are
-computed only for the active pairs of the frames in a window.
+Cost: a frame that clears the margin costs one C++ call (placements, an AABB test per
+pair and, behind it, coal's collision query with the margin as its security margin:
+~5 µs on the Haier S01's 9 pairs of primitives, 5–11 µs on the G1's 25 pairs of mesh
+hulls), and reports the margin as its closest distance, a lower bound; the exact
+distances (14 and 58 µs for every pair) are queried only for frames nearer than the
+margin, and the distance gradients (Jacobians and witness points) only for the active
+pairs of the frames in a window.
 """
 
 from __future__ import annotations
@@ -59,7 +63,9 @@ ACTIVE_BAND_M = 0.01  # pairs this close to the margin enter the linearisation [
 # this does not clear is solved again with every pair (as the demo's high_camera_work
 # needs on the G1), so the saving is where the nearest pairs suffice.
 MAX_PAIRS_PER_FRAME = 3
-MAX_STEP_RAD = 0.15  # trust region: largest joint change per SQP iteration [rad]
+MAX_STEP_RAD = 0.15  # trust region: largest joint change of a first SQP step [rad]
+MAX_RADIUS_RAD = 0.3  # ... which grows up to this after steps that worked [rad]
+MIN_RADIUS_RAD = 0.04  # ... and shrinks down to this after steps that did not [rad]
 GRADIENT_EPS = 1e-9  # below this a distance gradient norm is zero (no arm joint moves it)
 RAMP_REACH = 3.0  # a window extends this many ramp lengths beyond its violating frames
 DUAL_REGULARISATION = 1e-10  # relative ridge on the dual's Hessian (redundant pairs)
@@ -68,6 +74,7 @@ DUAL_REGULARISATION = 1e-10  # relative ridge on the dual's Hessian (redundant p
 # by ~0.03 m/rad; at this tolerance they agree with finite differences to ~1e-6.
 GJK_TOLERANCE = 1e-10
 GJK_MAX_ITERATIONS = 1000
+CHECK_TOLERANCE_M = 1e-5  # a frame this near a checked distance gets its exact one [m]
 # Bump when what _ArmGeometry._build stores changes: older cache files are then ignored.
 MODEL_CACHE_VERSION = 1
 
@@ -233,6 +240,20 @@ class _ArmGeometry:
             request.gjk_tolerance = GJK_TOLERANCE
             request.gjk_max_iterations = GJK_MAX_ITERATIONS
         self.pairs = [(p.first, p.second) for p in self.model.collisionPairs]
+        # The check of a frame that clears a distance: coal collision queries with it as
+        # their security margin behind an AABB test per pair, in one C++ call that stops at
+        # the first pair nearer (5–11 µs a frame; every pair's distance costs 14 µs on the
+        # S01 and 58 µs on the G1). Its own GeometryData, so the distance queries'
+        # witness points, which the gradients read, stay those of the last distance query.
+        self._check_data = pin.GeometryData(self.model)
+        for request in self._check_data.collisionRequests:
+            request.enable_contact = False
+            request.gjk_tolerance = GJK_TOLERANCE
+            request.gjk_max_iterations = GJK_MAX_ITERATIONS
+        self._check = pin.BroadPhaseManager_NaiveCollisionManager(
+            robot.model, self.model, self._check_data
+        )
+        self._check_distance = np.nan
         # Broad phase: a bounding sphere per geometry (the sphere about its local AABB, in
         # its own frame), so a pair's distance has the lower bound |c1 − c2| − r1 − r2 from
         # two placements. Most frames hold the arms far apart: the bound then settles them
@@ -302,6 +323,25 @@ class _ArmGeometry:
                 shape.buildConvexHull(True, "Qt")
                 model.geometryObjects[i].geometry = shape.convex
         return model
+
+    def clear_of(self, robot: RobotKinematics, configuration: FloatArray, distance: float) -> bool:
+        """Whether every pair is at least ``distance`` [m] apart at a full configuration.
+        A pair within :data:`CHECK_TOLERANCE_M` beyond it counts as nearer, so ``False``
+        means "query the distances", never a missed violation."""
+        import pinocchio as pin
+
+        if distance != self._check_distance:
+            for request in self._check_data.collisionRequests:
+                request.security_margin = distance + CHECK_TOLERANCE_M
+            self._check_distance = distance
+        return not pin.computeCollisions(robot.model, robot.data, self._check, configuration, True)
+
+    def closest(self, robot: RobotKinematics, configuration: FloatArray, distance: float) -> float:
+        """The closest pair's distance [m] where it is nearer than ``distance``; elsewhere
+        ``distance`` itself, a lower bound (one :meth:`clear_of` call)."""
+        if self.clear_of(robot, configuration, distance):
+            return distance
+        return float(self.distances(robot, configuration, distance).min())
 
     def distances(
         self, robot: RobotKinematics, configuration: FloatArray, below: float
@@ -386,6 +426,9 @@ class BilateralClearance(ClearanceAdjuster):
         geo = self._geometry(robot)
         pin.computeJointJacobians(robot.model, robot.data, robot.configuration(commands))
         grad = np.zeros((len(geo.pairs), robot.arm_dof))
+        # (6, A) arm columns of each parent joint's Jacobian and its origin [m], fetched
+        # once per call: a frame's nearest pairs share links.
+        jacobians: dict[int, tuple[FloatArray, FloatArray]] = {}
         for k in np.flatnonzero(pairs).tolist():
             g1, g2 = geo.pairs[k]
             res = geo.data.distanceResults[k]
@@ -402,15 +445,27 @@ class BilateralClearance(ClearanceAdjuster):
             else:
                 d = float(res.min_distance)
                 n = (p2 - p1) / d if abs(d) > 1e-12 else n
-            row = np.zeros(robot.model.nv)
+            row = np.zeros(robot.arm_dof)
             for sign, g, p in ((-1.0, g1, p1), (1.0, g2, p2)):
                 joint = geo.model.geometryObjects[g].parentJoint
-                J = pin.getJointJacobian(
-                    robot.model, robot.data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+                if joint not in jacobians:
+                    J = pin.getJointJacobian(
+                        robot.model, robot.data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+                    )
+                    origin = np.asarray(robot.data.oMi[joint].translation)
+                    jacobians[joint] = (np.asarray(J)[:, robot.arm_v_index], origin)
+                J, origin = jacobians[joint]
+                # n · v_p with v_p = v_o + ω × r (r = p − origin): n · (ω × r) = ω · (r × n).
+                r = p - origin
+                r_cross_n = np.array(  # np.cross costs ~10x more on two 3-vectors
+                    [
+                        r[1] * n[2] - r[2] * n[1],
+                        r[2] * n[0] - r[0] * n[2],
+                        r[0] * n[1] - r[1] * n[0],
+                    ]
                 )
-                r = p - robot.data.oMi[joint].translation
-                row += sign * (n @ (J[:3] - _cross_columns(r, J[3:])))  # v_p = v_o + ω × r
-            grad[k] = row[robot.arm_v_index]
+                row += sign * (n @ J[:3] + r_cross_n @ J[3:])
+            grad[k] = row
         return grad
 
     def adjust(self, trajectory: RobotTrajectory, robot: RobotKinematics) -> ClearanceResult:
@@ -419,7 +474,7 @@ class BilateralClearance(ClearanceAdjuster):
         q = trajectory.q.copy()
         geo = self._geometry(robot)
         configurations = _configurations(robot, q)  # (T, nq), vectorised over frames
-        closest = np.array([geo.distances(robot, c, self.margin_m).min() for c in configurations])
+        closest = np.array([geo.closest(robot, c, self.margin_m) for c in configurations])
         ramp_frames = self.ramp_s * trajectory.fps
         reach = int(np.ceil(RAMP_REACH * ramp_frames))
         for a, b in _windows(closest < self.margin_m, reach):
@@ -471,11 +526,18 @@ class BilateralClearance(ClearanceAdjuster):
         best_x, best_closest, best_score = x, np.full(n, -np.inf), (n + 1, np.inf)
         bound_rows: set[tuple[int, int, float]] = set()  # (frame, joint, ±1) held bounds
         identity = np.eye(A)
+        # The trust region grows after a step it cut short that improved the window (the
+        # linearisation held that far) and shrinks after a step that did not.
+        radius, truncated = MAX_STEP_RAD, False
         for iteration in range(self.max_iterations + 1):
             frames, rows, rhs, closest = self._linearise(robot, commands, x, max_pairs)
             score = _score(closest, self.margin_m)
             if score < best_score:
                 best_x, best_closest, best_score = x.copy(), closest, score
+                if truncated:
+                    radius = min(2.0 * radius, MAX_RADIUS_RAD)
+            elif iteration > 0:
+                radius = max(0.5 * radius, MIN_RADIUS_RAD)
             if score[0] == 0 or iteration == self.max_iterations or not frames:
                 break
             x_new = x
@@ -497,7 +559,8 @@ class BilateralClearance(ClearanceAdjuster):
                 bound_rows |= outside
             step = np.clip(x_new, low, high) - x
             largest = float(np.abs(step).max())
-            x = x + step * min(1.0, MAX_STEP_RAD / max(largest, 1e-12))
+            truncated = largest > radius
+            x = x + step * min(1.0, radius / max(largest, 1e-12))
         return best_x, best_closest
 
     def _linearise(
@@ -506,8 +569,11 @@ class BilateralClearance(ClearanceAdjuster):
         """The active constraints of the window at correction ``x``: for every pair within
         ``ACTIVE_BAND_M`` of the margin (at most the ``max_pairs`` nearest of a frame; None:
         all), its frame, gradient row (A,) and right-hand side ``margin + slack − d +
-        g·x_t``; and every frame's closest distance (n,) [m]."""
+        g·x_t``; and every frame's closest distance (n,) [m], exact where it is nearer than
+        margin + band (elsewhere that distance, a lower bound)."""
         A = robot.arm_dof
+        geo = self._geometry(robot)
+        band = self.margin_m + ACTIVE_BAND_M
         frames: list[int] = []
         rows: list[FloatArray] = []
         rhs: list[float] = []
@@ -515,9 +581,13 @@ class BilateralClearance(ClearanceAdjuster):
         for t in range(commands.shape[0]):
             cmd = commands[t].copy()
             cmd[:A] += x[t]
-            d = self.pair_distances(robot, cmd, below=self.margin_m + ACTIVE_BAND_M)
+            configuration = robot.configuration(cmd)
+            if geo.clear_of(robot, configuration, band):
+                closest[t] = band  # a lower bound: no pair is active
+                continue
+            d = geo.distances(robot, configuration, below=band)
             closest[t] = d.min()
-            active = d < self.margin_m + ACTIVE_BAND_M
+            active = d < band
             if not active.any():
                 continue
             if max_pairs is not None and active.sum() > max_pairs:
@@ -611,15 +681,6 @@ def _configurations(robot: RobotKinematics, commands: FloatArray) -> FloatArray:
     for qi, qd, mimic in robot.mimic_q_index:
         q[:, qi] = mimic.multiplier * q[:, qd] + mimic.offset
     return q
-
-
-def _cross_columns(r: FloatArray, w: FloatArray) -> FloatArray:
-    """(3, n) r × w_j for every column w_j of ``w`` (3, n): ``np.cross(r, w.T).T`` with
-    the same floating-point operations, without its per-call axis handling (the
-    gradient's hot spot)."""
-    return np.stack(
-        [r[1] * w[2] - r[2] * w[1], r[2] * w[0] - r[0] * w[2], r[0] * w[1] - r[1] * w[0]]
-    )
 
 
 class NoClearance(ClearanceAdjuster):

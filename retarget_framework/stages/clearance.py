@@ -19,7 +19,9 @@ class ClearanceResult(NamedTuple):
     trajectory: RobotTrajectory  # the adjusted trajectory (same frames and commands)
     adjusted: BoolArray  # (T,) frames whose commands were changed
     infeasible: BoolArray  # (T,) frames still closer than the margin afterwards
-    min_distance_m: FloatArray  # (T,) closest cross-arm distance after adjustment [m]
+    # (T,) closest cross-arm distance after adjustment [m] where it is nearer than the
+    # margin; a stage may report a lower bound of at least the margin elsewhere.
+    min_distance_m: FloatArray
     notes: tuple[str, ...] = ()
 
 

@@ -7,7 +7,13 @@ import pytest
 
 from retarget_framework.errors import ConfigError
 from retarget_framework.types import RobotTrajectory
-from retarget_plugins.stages.clearance import BilateralClearance, NoClearance, _configurations
+from retarget_plugins.stages.clearance import (
+    CHECK_TOLERANCE_M,
+    MAX_STEP_RAD,
+    BilateralClearance,
+    NoClearance,
+    _configurations,
+)
 
 FD_STEP_RAD = 1e-6
 GRADIENT_TOL = 1e-4  # [m/rad] analytic vs central differences (GJK witness-point accuracy)
@@ -121,6 +127,22 @@ def test_without_a_ramp_only_violating_frames_move_and_they_end_clear(
     assert result.notes and "1 frame(s) adjusted" in result.notes[0]
 
 
+def test_the_trust_region_grows_where_the_linearisation_holds(haier) -> None:
+    """A frame that must move farther than three first-size steps allow (the margin 0.3 m
+    beyond where its arms are) is cleared within three SQP steps: each step that the
+    trust region cut short and that improved the window lets the next one go farther. A
+    fixed region stops 0.065 m short here."""
+    near = _near_configuration(haier, np.random.default_rng(0))
+    q = np.stack([haier.reference_commands, near, haier.reference_commands])
+    margin = BilateralClearance().distances(haier, near)[0].min() + 0.3
+    clearance = BilateralClearance(margin_m=margin, ramp_s=0.0, max_iterations=3)
+    result = clearance.adjust(_trajectory(haier, q), haier)
+    assert not result.infeasible.any()
+    assert result.min_distance_m[1] >= margin - MARGIN_TOL_M
+    change = np.abs(result.trajectory.q[1, : haier.arm_dof] - near[: haier.arm_dof]).max()
+    assert change > 3 * MAX_STEP_RAD
+
+
 def _approach(haier, near: np.ndarray, frames: int) -> np.ndarray:
     """(frames, C) a smooth approach from the reference to ``near`` and back."""
     bump = np.sin(np.linspace(0.0, np.pi, frames)) ** 2
@@ -166,23 +188,46 @@ def test_the_correction_is_the_smallest_smooth_one(haier, rng: np.random.Generat
     assert min(closest) < margin
 
 
-def test_unadjusted_frames_report_the_exact_closest_distance(
+def test_the_fast_check_agrees_with_every_pairs_distance(haier, rng: np.random.Generator) -> None:
+    # One collision query per frame stands in for the distances: a frame it calls clear
+    # must be at least the distance apart (else a violation goes unseen), a frame it does
+    # not must get its exact closest distance, and the configurations must be those of
+    # RobotKinematics.configuration.
+    clearance = BilateralClearance()
+    geo = clearance._geometry(haier)
+    q = np.tile(haier.reference_commands, (24, 1))
+    q[:, : haier.arm_dof] = rng.uniform(haier.arm_lower, haier.arm_upper, (24, haier.arm_dof))
+    q[:8] = [_near_configuration(haier, rng) for _ in range(8)]
+    q[8:12] = [_crossed_configuration(haier, rng) for _ in range(4)]
+    configurations = _configurations(haier, q)
+    exact = np.array([clearance.pair_distances(haier, cmd).min() for cmd in q])
+    for t in range(q.shape[0]):
+        np.testing.assert_array_equal(configurations[t], haier.configuration(q[t]))
+    for distance in (0.0, 0.02, 0.05, 0.3):
+        near = exact < distance
+        assert near.any() and not near.all(), "both outcomes are exercised"
+        closest = np.array([geo.closest(haier, c, distance) for c in configurations])
+        # (EPA's penetration depths differ by ~1e-7 m between warm starts)
+        np.testing.assert_allclose(closest[near], exact[near], atol=MARGIN_TOL_M)
+        clear = exact >= distance + CHECK_TOLERANCE_M
+        np.testing.assert_array_equal(closest[clear], distance)
+        assert np.all(closest <= exact + MARGIN_TOL_M), "a bound never exceeds the distance"
+
+
+def test_frames_the_stage_leaves_keep_their_pose_and_report_a_bound(
     haier, rng: np.random.Generator
 ) -> None:
-    # The fast path (one C++ call per clear frame) must report what the full per-pair
-    # query gives, and build the same configurations as RobotKinematics.configuration.
-    clearance = BilateralClearance()
     q = np.tile(haier.reference_commands, (12, 1))
     q[:, : haier.arm_dof] = rng.uniform(haier.arm_lower, haier.arm_upper, (12, haier.arm_dof))
     q[:6] = [_near_configuration(haier, rng) for _ in range(6)]
-    for t in range(q.shape[0]):
-        np.testing.assert_array_equal(_configurations(haier, q)[t], haier.configuration(q[t]))
-    result = BilateralClearance(margin_m=0.0).adjust(_trajectory(haier, q), haier)
-    expected = [clearance.distances(haier, cmd)[0].min() for cmd in q]
+    exact = np.array([BilateralClearance().pair_distances(haier, cmd).min() for cmd in q])
+    margin = 0.004  # below every near configuration's 5 mm
+    result = BilateralClearance(margin_m=margin).adjust(_trajectory(haier, q), haier)
     clear = ~result.adjusted
     assert clear[:6].all()
-    np.testing.assert_allclose(result.min_distance_m[clear], np.array(expected)[clear], atol=1e-9)
     np.testing.assert_array_equal(result.trajectory.q[clear], q[clear])
+    assert np.all(result.min_distance_m[clear] >= margin)
+    assert np.all(result.min_distance_m[clear] <= exact[clear] + GJK_TOL_M)
 
 
 @pytest.mark.parametrize("below", [0.0, 0.03, 0.2])
