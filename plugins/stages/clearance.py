@@ -270,6 +270,13 @@ class _ArmGeometry:
         self.radius = np.array(radius)  # (G,) [m]
         slot = {g: i for i, g in enumerate(used)}
         self.pair_slots = np.array([(slot[a], slot[b]) for a, b in self.pairs], dtype=np.intp)
+        # Proxies into the model and data, fetched once: each index into one of
+        # Pinocchio's vectors from Python costs ~1 µs, the largest cost of the repair's
+        # loops. They stay valid (the vectors are never resized) and see every update.
+        self.results = list(self.data.distanceResults)  # (P,) per pair
+        self.placements = [self.data.oMg[g] for g in used]  # (G,) per used geometry
+        self.parent_joints = [int(o.parentJoint) for o in self.model.geometryObjects]
+        self._local_centres = list(self.local_centre)
 
     @staticmethod
     def _build(robot: RobotKinematics, arm_links: set[str], reduced: str | None) -> Any:
@@ -356,12 +363,8 @@ class _ArmGeometry:
         import pinocchio as pin
 
         pin.updateGeometryPlacements(robot.model, robot.data, self.model, self.data, configuration)
-        placements = self.data.oMg
         centre = np.array(
-            [
-                placements[int(g)].act(c)
-                for g, c in zip(self.objects, self.local_centre, strict=True)
-            ]
+            [m.act(c) for m, c in zip(self.placements, self._local_centres, strict=True)]
         )
         a, b = self.pair_slots[:, 0], self.pair_slots[:, 1]
         bound = np.linalg.norm(centre[a] - centre[b], axis=1) - self.radius[a] - self.radius[b]
@@ -431,7 +434,7 @@ class BilateralClearance(ClearanceAdjuster):
         jacobians: dict[int, tuple[FloatArray, FloatArray]] = {}
         for k in np.flatnonzero(pairs).tolist():
             g1, g2 = geo.pairs[k]
-            res = geo.data.distanceResults[k]
+            res = geo.results[k]
             p1, p2 = np.asarray(res.getNearestPoint1()), np.asarray(res.getNearestPoint2())
             # coal's witness points satisfy p2 − p1 = d · normal, with the normal (o1 -> o2)
             # the direction that separates the shapes: apart (d > 0) it is p2 − p1, while
@@ -447,7 +450,7 @@ class BilateralClearance(ClearanceAdjuster):
                 n = (p2 - p1) / d if abs(d) > 1e-12 else n
             row = np.zeros(robot.arm_dof)
             for sign, g, p in ((-1.0, g1, p1), (1.0, g2, p2)):
-                joint = geo.model.geometryObjects[g].parentJoint
+                joint = geo.parent_joints[g]
                 if joint not in jacobians:
                     J = pin.getJointJacobian(
                         robot.model, robot.data, joint, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
