@@ -156,15 +156,14 @@ def _mesh_files(
     return files
 
 
-def _model_cache_path(desc: Any, links: set[str], reduced: str | None) -> Path | None:
+def _model_cache_path(desc: Any, links: set[str], text: str) -> Path | None:
     """Where the arms' finished geometry model (hulls and pairs) is cached: a file named
-    by the hash of everything it is built from -- the URDF, the arm links, the mesh
-    files (path, size, modification time), the package directories, Pinocchio's version.
-    ``None`` (no cache) where a mesh cannot be located."""
+    by the hash of everything it is built from -- the URDF's ``text``, the arm links, the
+    mesh files (path, size, modification time), the package directories, Pinocchio's
+    version. ``None`` (no cache) where a mesh cannot be located."""
     import pinocchio as pin
 
     urdf_path = Path(desc.urdf_path)
-    text = reduced if reduced is not None else urdf_path.read_text()
     package_dirs = [Path(p) for p in desc.package_dirs]
     meshes = _mesh_files(text, urdf_path.parent, links, package_dirs)
     if meshes is None:
@@ -228,11 +227,13 @@ class _ArmGeometry:
 
         desc = robot.description
         arm_links = {link for arm in desc.arms for link in arm.collision_links}
-        reduced = _arm_collision_urdf(Path(desc.urdf_path), arm_links)
-        cache = _model_cache_path(desc, arm_links, reduced)
+        urdf_path = Path(desc.urdf_path)
+        # The cache is keyed by the URDF's own text: the reduced text below is a function
+        # of it and the arm links, so a run that finds the model skips that work.
+        cache = _model_cache_path(desc, arm_links, urdf_path.read_text())
         self.model = _load_cached_model(cache) if cache is not None else None
         if self.model is None:
-            self.model = self._build(robot, arm_links, reduced)
+            self.model = self._build(robot, arm_links, _arm_collision_urdf(urdf_path, arm_links))
             if cache is not None:
                 _store_cached_model(self.model, cache)
         self.data = pin.GeometryData(self.model)

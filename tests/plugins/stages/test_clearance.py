@@ -344,7 +344,14 @@ def test_the_arms_collision_model_is_cached_and_a_damaged_cache_is_rebuilt(
     built = _ArmGeometry(haier)
     files = sorted((tmp_path / "retarget-framework" / "collision").glob("*.bin"))
     assert len(files) == 1 and files[0].with_suffix(".sha256").is_file()
-    cached = _ArmGeometry(haier)
+    from retarget_plugins.stages import clearance as module
+
+    def no_reduction(*_: object) -> None:
+        raise AssertionError("a cached model is read without reducing the URDF")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(module, "_arm_collision_urdf", no_reduction)
+        cached = _ArmGeometry(haier)
     assert cached.pairs == built.pairs
     np.testing.assert_array_equal(
         cached.distances(haier, q, np.inf), built.distances(haier, q, np.inf)
