@@ -415,20 +415,21 @@ class BilateralClearance(ClearanceAdjuster):
         self, robot: RobotKinematics, commands: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
         """Per-pair distances (P,) [m] and their gradients (P, A) w.r.t. the arm commands."""
-        d = self.pair_distances(robot, commands)
-        return d, self._gradients(robot, commands, np.ones(d.shape, dtype=bool))
+        configuration = robot.configuration(commands)
+        d = self._geometry(robot).distances(robot, configuration, np.inf)
+        return d, self._gradients(robot, configuration, np.ones(d.shape, dtype=bool))
 
     def _gradients(
-        self, robot: RobotKinematics, commands: FloatArray, pairs: BoolArray
+        self, robot: RobotKinematics, configuration: FloatArray, pairs: BoolArray
     ) -> FloatArray:
         """(P, A) distance gradients of the ``pairs`` (P,) (other rows zero) from the
-        witness points of the last :meth:`pair_distances` query, which must be of the same
-        ``commands``: reusing that query (not repeating it) keeps coal's warm-started GJK
+        witness points of the last distance query, which must be of the same full
+        ``configuration`` (nq,): reusing that query (not repeating it) keeps coal's warm-started GJK
         on the same sequence of queries whether or not gradients are needed."""
         import pinocchio as pin
 
         geo = self._geometry(robot)
-        pin.computeJointJacobians(robot.model, robot.data, robot.configuration(commands))
+        pin.computeJointJacobians(robot.model, robot.data, configuration)
         grad = np.zeros((len(geo.pairs), robot.arm_dof))
         # (6, A) arm columns of each parent joint's Jacobian and its origin [m], fetched
         # once per call: a frame's nearest pairs share links.
@@ -597,7 +598,7 @@ class BilateralClearance(ClearanceAdjuster):
             if max_pairs is not None and active.sum() > max_pairs:
                 active = np.zeros_like(active)
                 active[np.argsort(d, kind="stable")[:max_pairs]] = True
-            grad = self._gradients(robot, cmd, active)
+            grad = self._gradients(robot, configuration, active)
             for k in np.flatnonzero(active).tolist():
                 if np.linalg.norm(grad[k]) > GRADIENT_EPS:
                     frames.append(t)
