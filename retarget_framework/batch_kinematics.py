@@ -25,20 +25,44 @@ indexed ``role_index * H + side``.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, NamedTuple
+from collections.abc import Mapping, Sequence
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
 from retarget_framework.errors import RobotDescriptionError
 from retarget_framework.jit import jit, jit_inline
-from retarget_framework.types import N_HANDS, FloatArray
+from retarget_framework.types import FRAME_ROLES, N_HANDS, FloatArray
 
-if TYPE_CHECKING:
-    from retarget_framework.robot import RobotKinematics
-
-FRAME_ROLES = ("shoulder", "elbow", "wrist", "palm")
 MOTION_CHECK_TOLERANCE = 1e-9  # a joint motion must be a pure screw to this accuracy
 PROBE_ANGLE_RAD = 1.0  # joint displacement used to read a joint's motion axis [rad]
+
+
+class ArmChains(Protocol):
+    """What the batched kinematics reads of a robot: the attributes of
+    :class:`~retarget_framework.robot.RobotKinematics` it uses (a protocol, so this module
+    does not import the one that builds it)."""
+
+    @property
+    def model(self) -> Any: ...  # pinocchio.Model
+
+    @property
+    def q_reference(self) -> FloatArray: ...  # (nq,)
+
+    @property
+    def command_names(self) -> Sequence[str]: ...
+
+    @property
+    def arm_dof(self) -> int: ...
+
+    @property
+    def frame_ids(self) -> Mapping[str, Sequence[int]]: ...  # role -> frame id per side
+
+    @property
+    def mimics(self) -> Sequence[Any]: ...  # MimicJoint: .joint, .driver
+
+    @property
+    def description(self) -> Any: ...  # RobotDescription: .name
 
 
 class BatchPoses(NamedTuple):
@@ -77,7 +101,7 @@ class BatchKinematics:
         support: (F, A) bool, the arm joints that move each frame.
     """
 
-    def __init__(self, robot: RobotKinematics) -> None:
+    def __init__(self, robot: ArmChains) -> None:
         import pinocchio as pin
 
         self.robot = robot
@@ -165,7 +189,7 @@ class BatchKinematics:
         )
 
     @staticmethod
-    def _motion_axis(robot: RobotKinematics, data: object, jid: int) -> tuple[bool, FloatArray]:
+    def _motion_axis(robot: ArmChains, data: object, jid: int) -> tuple[bool, FloatArray]:
         """(revolute?, unit axis in the joint frame) of a 1-DoF joint, read from Pinocchio."""
         import pinocchio as pin
 

@@ -32,7 +32,7 @@ from retarget_framework.batch_kinematics import (
     frame_index,
 )
 from retarget_framework.jit import jit, jit_inline
-from retarget_framework.objective import (
+from retarget_framework.objective_terms import (
     ALL_TERMS,
     ARM_ROW_TARGETS,
     ARM_ROWS_MAX,
@@ -314,7 +314,7 @@ class RowTargets(NamedTuple):
 
 
 # Residual blocks of one frame, in the order of the term switches ``on`` (TERM_BLOCKS,):
-# per side the arm terms (objective.arm_rows) and the palm, then the two bilateral rows.
+# per side the arm terms (objective_terms.arm_rows) and the palm, then the two bilateral rows.
 TERM_BLOCKS = ("upper_arm", "forearm", "flexion", "bend", "wrist", "elbow", "palm",
                "bilateral_x", "bilateral_y")  # fmt: skip
 ROW_RESIDUALS_MAX = N_HANDS * (ARM_ROWS_MAX + 3) + 2  # residual rows one frame can have

@@ -31,10 +31,10 @@ from threadpoolctl import threadpool_limits
 from retarget_framework.continuity import apply_continuity, check_continuity, keep_candidates
 from retarget_framework.errors import ConfigError, SolverError
 from retarget_framework.lifeline import Lifeline
-from retarget_framework.objective import (
+from retarget_framework.objective import FrameObjective
+from retarget_framework.objective_terms import (
     ALL_TERMS,
     ARM_TERMS,
-    FrameObjective,
     FrameTargets,
     ObjectiveWeights,
     frame_targets,

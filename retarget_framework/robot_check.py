@@ -45,9 +45,16 @@ from retarget_framework.geometry import (
     rotation_angle_deg,
 )
 from retarget_framework.robot import LIMIT_TOLERANCE_RAD, Robot, RobotKinematics
-from retarget_framework.types import LEFT, N_HANDS, RIGHT, SIDES, FloatArray, GeometricTargets
+from retarget_framework.types import (
+    FRAME_ROLES,
+    LEFT,
+    N_HANDS,
+    RIGHT,
+    SIDES,
+    FloatArray,
+    GeometricTargets,
+)
 
-FRAME_ROLES = ("shoulder", "elbow", "wrist", "palm")
 STANDARD_HANDSHAPES = ("open", "fist", "one", "two", "three", "four", "thumb", "grasp")
 FK_POSITION_TOL_M = 1e-6  # cross-library frame position agreement [m]
 FK_ROTATION_TOL_RAD = 1e-6  # cross-library frame rotation agreement [rad]
@@ -433,7 +440,8 @@ def _check_reference(kin: RobotKinematics, add: Add) -> None:
 
 
 def _check_arm_structure(kin: RobotKinematics, add: Add) -> None:
-    from retarget_framework.objective import FrameObjective, ObjectiveWeights
+    from retarget_framework.objective import FrameObjective
+    from retarget_framework.objective_terms import ObjectiveWeights
 
     proximal = FrameObjective(kin, ObjectiveWeights()).proximal
     problems = []

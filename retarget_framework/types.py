@@ -28,6 +28,8 @@ IntArray = NDArray[np.int64]
 SIDES: tuple[str, str] = ("left", "right")
 LEFT, RIGHT = 0, 1
 N_HANDS = 2
+# The named frames every arm of a robot description has (ArmSpec.<role>_frame).
+FRAME_ROLES: tuple[str, str, str, str] = ("shoulder", "elbow", "wrist", "palm")
 N_HAND_LANDMARKS = 21
 
 # OpenPose hand order: wrist, then thumb/index/middle/ring/little, four points each.

@@ -107,7 +107,7 @@ def test_schedule_options_are_validated(option, value, message):
 
 def test_distal_starts_keep_the_arm_and_spread_the_wrist(haier):
     from retarget_framework.ik import DISTAL_DISTINCT_RAD
-    from retarget_framework.objective import frame_targets
+    from retarget_framework.objective_terms import frame_targets
 
     solver = PinocchioSolver(workers=1)
     objective, library = solver._objective_and_library(haier)

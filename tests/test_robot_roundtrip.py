@@ -56,12 +56,8 @@ def test_round_trip_recovers_directions_and_palms(robot: str, solver: str) -> No
 def test_round_trip_targets_are_exact_at_the_samples(robot: str) -> None:
     """The objective vanishes at the sampled configurations (so the test above measures
     the solver, not inconsistent targets) — including the bilateral relation."""
-    from retarget_framework.objective import (
-        ALL_TERMS,
-        FrameObjective,
-        ObjectiveWeights,
-        frame_targets,
-    )
+    from retarget_framework.objective import FrameObjective
+    from retarget_framework.objective_terms import ALL_TERMS, ObjectiveWeights, frame_targets
 
     kin = kinematics(robot)
     q_true, targets = round_trip_targets(kin, 8, SEED)

@@ -44,7 +44,8 @@ from retarget_framework.ik import (
     stage_tolerance,
     within_limits,
 )
-from retarget_framework.objective import ALL_TERMS, ARM_TERMS, FrameObjective
+from retarget_framework.objective import FrameObjective
+from retarget_framework.objective_terms import ALL_TERMS, ARM_TERMS
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.types import (
     N_HANDS,

@@ -8,7 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from retarget_framework.ik import FrameIKSolver, SolverConfig, Stage, stage_tolerance
-from retarget_framework.objective import FrameObjective, FrameTargets
+from retarget_framework.objective import FrameObjective
+from retarget_framework.objective_terms import FrameTargets
 from retarget_framework.types import FloatArray
 
 DAMPING_INITIAL = 1e-3  # LM damping μ at the start of a stage [cost / rad²]

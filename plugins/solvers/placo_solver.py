@@ -55,11 +55,8 @@ import numpy as np
 from retarget_framework.errors import ConfigError, RobotDescriptionError
 from retarget_framework.geometry import EPS_LENGTH
 from retarget_framework.ik import FrameIKSolver, SolverConfig, Stage, stage_tolerance
-from retarget_framework.objective import (
-    FrameObjective,
-    FrameTargets,
-    ObjectiveWeights,
-)
+from retarget_framework.objective import FrameObjective
+from retarget_framework.objective_terms import FrameTargets, ObjectiveWeights
 from retarget_framework.ranges import at_least, greater, ranges
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.types import LEFT, N_HANDS, RIGHT, SIDES, FloatArray

@@ -23,8 +23,8 @@ from typing import Any
 
 import pluggy
 
+import retarget_framework.plugins.hookspecs as hookspecs
 from retarget_framework.errors import PluginError, choices
-from retarget_framework.plugins import hookspecs
 from retarget_framework.plugins.entry import ConfigEntry
 
 

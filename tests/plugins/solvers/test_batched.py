@@ -16,12 +16,13 @@ from solver_cases import (
 )
 from test_pinocchio_solver import random_frame_targets, well_conditioned
 
-from retarget_framework.batch_kinematics import FRAME_ROLES, frame_index
+from retarget_framework.batch_kinematics import frame_index
 from retarget_framework.batch_objective import BatchObjective, RowTargets, jlog3, log3
 from retarget_framework.geometry import angle_between_deg, arm_geometry, rotation_angle_deg
 from retarget_framework.ik import ChunkedIKSolver
-from retarget_framework.objective import ALL_TERMS, FrameObjective, ObjectiveWeights
-from retarget_framework.types import N_HANDS, RIGHT, GeometricTargets
+from retarget_framework.objective import FrameObjective
+from retarget_framework.objective_terms import ALL_TERMS, ObjectiveWeights
+from retarget_framework.types import FRAME_ROLES, N_HANDS, RIGHT, GeometricTargets
 from retarget_plugins.solvers import retarget_framework_register
 from retarget_plugins.solvers.batched import BatchedSolver, BatchedSolverConfig
 from retarget_plugins.solvers.pinocchio_solver import PinocchioSolver

@@ -14,12 +14,8 @@ from solver_cases import (
     unreachable_targets,
 )
 
-from retarget_framework.objective import (
-    ALL_TERMS,
-    FrameObjective,
-    FrameTargets,
-    ObjectiveWeights,
-)
+from retarget_framework.objective import FrameObjective
+from retarget_framework.objective_terms import ALL_TERMS, FrameTargets, ObjectiveWeights
 from retarget_framework.types import N_HANDS, RIGHT
 from retarget_plugins.solvers.pinocchio_solver import PinocchioSolver
 

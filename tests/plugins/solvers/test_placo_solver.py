@@ -14,7 +14,8 @@ from solver_cases import (
 )
 
 from retarget_framework.errors import ConfigError
-from retarget_framework.objective import FrameObjective, frame_targets
+from retarget_framework.objective import FrameObjective
+from retarget_framework.objective_terms import frame_targets
 from retarget_framework.types import RIGHT
 from retarget_plugins.solvers import retarget_framework_register
 from retarget_plugins.solvers.placo_solver import PlacoSolver, PlacoSolverConfig
