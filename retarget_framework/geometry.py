@@ -23,12 +23,28 @@ from retarget_framework.types import (
 )
 
 EPS_LENGTH = 1e-9  # below this a vector has no direction [m]
+MIN_DEPTH_M = 1e-6  # a point at or behind this depth has no projection [m]
 
 
 def unit(v: FloatArray, axis: int = -1) -> FloatArray:
     """Normalise along ``axis``; zero vectors stay zero."""
     n = np.linalg.norm(v, axis=axis, keepdims=True)
     return np.divide(v, n, out=np.zeros_like(v), where=n > EPS_LENGTH)
+
+
+def project(
+    points_camera: FloatArray, K: FloatArray, min_depth_m: float = MIN_DEPTH_M
+) -> FloatArray:
+    """(..., 2) pixels of (..., 3) camera points [m] through the pinhole intrinsics K (3, 3);
+    NaN where a point is not in front of the camera (depth <= ``min_depth_m``) or not finite.
+
+    The one projection of the product's numpy code (observers, metrics, sinks); the unified
+    reconstruction's differentiable camera is its torch counterpart."""
+    points = np.asarray(points_camera)
+    uvw = points @ np.asarray(K).T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = uvw[..., :2] / uvw[..., 2:3]
+    return np.where(points[..., 2:3] > min_depth_m, uv, np.nan)
 
 
 def camera_to_robot(v_camera: FloatArray) -> FloatArray:

@@ -21,12 +21,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from retarget_framework.geometry import project
 from retarget_framework.temporal import normalised_local_hands
 from retarget_framework.types import FloatArray, GroundTruth, HumanMotion, Observations
 
 FINGERTIPS = (4, 8, 12, 16, 20)
 M_TO_MM = 1000.0
-MIN_DEPTH_M = 1e-6  # a landmark at or behind the camera has no projection [m]
 
 
 def weighted_percentile(values: FloatArray, weights: FloatArray, q: float) -> float:
@@ -48,14 +48,6 @@ def _weighted(values: FloatArray, weights: FloatArray) -> tuple[float, float]:
         return float("nan"), float("nan")
     v, w = values[keep], weights[keep]
     return float(np.sum(v * w) / np.sum(w)), weighted_percentile(v, w, 95.0)
-
-
-def project(points_camera: FloatArray, K: FloatArray) -> FloatArray:
-    """(..., 2) pixels of (..., 3) camera points [m]; NaN at or behind the camera."""
-    z = points_camera[..., 2:3]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        uv = (points_camera @ K.T)[..., :2] / z
-    return np.where(z > MIN_DEPTH_M, uv, np.nan)
 
 
 def hand_2d_errors(motion: HumanMotion, obs: Observations) -> tuple[FloatArray, FloatArray]:

@@ -12,6 +12,7 @@ from retarget_framework.geometry import (
     bilateral_relation,
     camera_to_robot,
     palm_frames,
+    project,
     rotation_angle_deg,
 )
 from retarget_framework.types import R_CAMERA_TO_ROBOT
@@ -105,3 +106,15 @@ def test_active_arms_detects_the_raised_arm() -> None:
     assert active.shape == (T, 2)
     assert not active[:, 0].any() and active[:, 1].all()
     assert not active_arms(forearm, np.arange(T) != 3, threshold_deg=30.0).any()
+
+
+def test_projection_is_the_pinhole_and_undefined_behind_the_camera() -> None:
+    K = np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]])
+    points = np.array([[0.1, 0.0, 1.0], [0.1, -0.2, 2.0], [0.1, 0.0, -1.0], [0.1, 0.0, 0.0]])
+    uv = project(points, K)
+    np.testing.assert_allclose(uv[:2], [[370.0, 240.0], [345.0, 190.0]])
+    assert np.all(np.isnan(uv[2:]))
+    # A caller's own depth threshold (the video sink draws nothing nearer than 1 mm).
+    near = project(np.array([[0.0, 0.0, 5e-4], [0.0, 0.0, 2e-3]]), K, min_depth_m=1e-3)
+    assert np.all(np.isnan(near[0])) and np.allclose(near[1], [320.0, 240.0])
+    assert project(np.zeros((0, 3)), K).shape == (0, 2)

@@ -10,7 +10,6 @@ import pytest
 from retarget_framework.metrics_reconstruction import (
     TRUTH_KEYS,
     hand_accelerations_mm,
-    project,
     reconstruction_metrics,
     truth_metrics,
     weighted_percentile,
@@ -102,10 +101,3 @@ def test_accelerations_of_a_parabola() -> None:
     np.testing.assert_allclose(acc, 4.0)
     invalid = dataclasses.replace(motion, valid=np.r_[np.zeros(T - 2, bool), True, True])
     assert hand_accelerations_mm(invalid).size == 0
-
-
-def test_projection_is_undefined_behind_the_camera() -> None:
-    K = np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]])
-    uv = project(np.array([[0.1, 0.0, 1.0], [0.1, 0.0, -1.0]]), K)
-    np.testing.assert_allclose(uv[0], [370.0, 240.0])
-    assert np.all(np.isnan(uv[1]))

@@ -87,6 +87,7 @@ from typing import NamedTuple
 import numpy as np
 
 from retarget_framework.errors import InputError
+from retarget_framework.geometry import project
 from retarget_framework.temporal import bridge_gaps, gaussian_smooth_valid
 from retarget_framework.types import (
     BODY_KEYPOINTS,
@@ -526,7 +527,7 @@ def lift_body(
         Zf = np.cross(X, Y)
         nose_pred = mid + NOSE_TORSO_M[1] * Y + NOSE_TORSO_M[2] * Zf  # (T, 2, 3)
         line = _unit(body_2d[:, ls] - body_2d[:, rs])
-        offset = np.sum((_project(nose_pred, K) - body_2d[:, None, nose]) * line[:, None], -1)
+        offset = np.sum((project(nose_pred, K) - body_2d[:, None, nose]) * line[:, None], -1)
         sigma_px = NOSE_SIGMA_M * f / z
         nose_cost = np.where(seen[:, nose, None], (offset / sigma_px[:, None]) ** 2, 0.0)
     nose_cost = np.where(torso[:, None], np.nan_to_num(nose_cost), 0.0)
@@ -830,11 +831,6 @@ def _inside_body_cost(local: FloatArray, width: float, torso_length: float) -> F
     head = (np.abs(x) < HEAD_HALF_WIDTH_M) & (y >= 0.0) & (y < HEAD_HEIGHT_M)
     inside = (chest | head) & (zf > -BODY_BACK_M)
     return np.where(inside, _hinge((BODY_FRONT_M - zf) / BODY_SURFACE_SIGMA_M), 0.0)
-
-
-def _project(points: FloatArray, K: FloatArray) -> FloatArray:
-    uvw = points @ K.T
-    return uvw[..., :2] / uvw[..., 2:3]
 
 
 def _relaxed_arm_torso(upper: float, fore: float) -> FloatArray:

@@ -36,6 +36,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from retarget_framework.errors import ConfigError, InputError
+from retarget_framework.geometry import project
 from retarget_framework.plugins import ConfigEntry
 from retarget_framework.ranges import anything, at_least, greater, ranges
 from retarget_framework.safe_load import load_npz
@@ -415,11 +416,6 @@ def fit_pinhole(points_camera: FloatArray, pixels: FloatArray) -> tuple[float, f
     return float(f), float(cx), float(cy)
 
 
-def _project(points_camera: FloatArray, K: FloatArray) -> FloatArray:
-    uvw = points_camera @ K.T
-    return uvw[..., :2] / uvw[..., 2:3]
-
-
 def camera_points(frames: PersonFrames, key: str = "pred_keypoints_3d") -> FloatArray:
     """(T, N, 3) ``key`` + ``pred_cam_t`` in camera coordinates [m]; NaN on invalid frames."""
     n = REQUIRED_KEYS.get(key, OPTIONAL_KEYS.get(key))
@@ -505,7 +501,7 @@ def reprojection_error_px(frames: PersonFrames, K: FloatArray) -> FloatArray:
     """(T, 70) |project(kp3d + cam_t) - pred_keypoints_2d| [px]; NaN on invalid frames."""
     pixels = frames.stack("pred_keypoints_2d", (N_MHR70, 2))
     assert pixels is not None
-    return np.linalg.norm(_project(camera_points(frames), K) - pixels, axis=-1)
+    return np.linalg.norm(project(camera_points(frames), K) - pixels, axis=-1)
 
 
 class Keypoints2d(NamedTuple):

@@ -52,6 +52,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from retarget_framework.errors import ConfigError, InputError, PluginError
+from retarget_framework.geometry import project
 from retarget_framework.io import atomic_save_npz, user_cache_dir
 from retarget_framework.native_output import filtered_stderr
 from retarget_framework.plugins import ConfigEntry
@@ -881,12 +882,6 @@ def default_intrinsics(width: int, height: int, focal_px: float | None = None) -
     return np.array([[f, 0.0, width / 2.0], [0.0, f, height / 2.0], [0.0, 0.0, 1.0]])
 
 
-def project(points: FloatArray, K: FloatArray) -> FloatArray:
-    """(..., 2) pixels of (..., 3) camera points [m]."""
-    uvw = points @ K.T
-    return uvw[..., :2] / uvw[..., 2:3]
-
-
 def place_in_camera(
     local_m: FloatArray, pixels: FloatArray, weight: FloatArray, K: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
@@ -953,8 +948,10 @@ def place_in_camera(
     P = Xe + sol[:, None, :]
     in_front = (P[..., 2] > MIN_DEPTH_M) | (we == 0)
     good = in_front.all(1)
-    r = project(P, K) - ue
-    rms = np.sqrt((we * (r**2).sum(-1)).sum(1) / np.maximum(we.sum(1), 1e-12))
+    r = project(P, K) - ue  # NaN at a point behind the camera, which only a weight-0 point
+    # of a good frame can be: it adds nothing to the error
+    sq = np.where(we > 0, we * (r**2).sum(-1), 0.0)
+    rms = np.sqrt(sq.sum(1) / np.maximum(we.sum(1), 1e-12))
     t_enough = np.where(good[:, None], sol, np.nan)
     t[enough] = t_enough
     err = np.full(T, np.nan)

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from retarget_framework.errors import ConfigError, InputError, RobotDescriptionError
+from retarget_framework.geometry import project
 from retarget_framework.io import OutputError, atomic_path
 from retarget_framework.robot import RobotKinematics
 from retarget_framework.stages.sink import RunContext, SequenceResult, Sink
@@ -89,16 +90,6 @@ def source_indices(n_out: int, n_source: int) -> np.ndarray:
     )
 
 
-def project(points_camera: FloatArray, K: FloatArray) -> FloatArray:
-    """(..., 2) pixels of (..., 3) camera points [m]; NaN where the point is not in front."""
-    pts = np.asarray(points_camera, dtype=np.float64)
-    z = pts[..., 2:3]
-    uvw = pts @ np.asarray(K, dtype=np.float64).T
-    with np.errstate(divide="ignore", invalid="ignore"):
-        uv = uvw[..., :2] / uvw[..., 2:3]
-    return np.where(z > MIN_DEPTH_M, uv, np.nan)
-
-
 @dataclass(frozen=True)
 class Skeleton2D:
     """Line strips of the human in pixels: arms (shoulder line, both arms) and fingers."""
@@ -109,12 +100,12 @@ class Skeleton2D:
 
 def reprojected_skeleton(motion: HumanMotion, K: FloatArray, t: int) -> Skeleton2D:
     """The reconstructed human of frame t projected through the intrinsics K."""
-    shoulders = project(motion.shoulders[t], K)  # (H, 2)
-    elbows = project(motion.elbows[t], K)
-    wrists = project(motion.wrists[t], K)
+    shoulders = project(motion.shoulders[t], K, MIN_DEPTH_M)  # (H, 2)
+    elbows = project(motion.elbows[t], K, MIN_DEPTH_M)
+    wrists = project(motion.wrists[t], K, MIN_DEPTH_M)
     arms = [shoulders]
     arms += [np.stack([shoulders[h], elbows[h], wrists[h]]) for h in range(len(SIDES))]
-    hands_px = project(motion.hands[t], K)  # (H, 21, 2)
+    hands_px = project(motion.hands[t], K, MIN_DEPTH_M)  # (H, 21, 2)
     hands = tuple([hands_px[h, list(chain)] for chain in FINGER_CHAINS] for h in range(len(SIDES)))
     return Skeleton2D(arms=arms, hands=(hands[0], hands[1]))
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from retarget_framework.errors import ConfigError, choices
+from retarget_framework.geometry import project
 from retarget_framework.plugins import ConfigEntry
 from retarget_framework.ranges import anything, between, ranges
 from retarget_framework.stages.observer import Observer
@@ -142,12 +143,6 @@ def intrinsics() -> FloatArray:
     """(3, 3) pinhole matrix of the demo camera [px]."""
     w, h = IMAGE_SIZE
     return np.array([[FOCAL_PX, 0.0, w / 2.0], [0.0, FOCAL_PX, h / 2.0], [0.0, 0.0, 1.0]])
-
-
-def project(points_camera: FloatArray, K: FloatArray) -> FloatArray:
-    """(..., 2) pixel coordinates of (..., 3) camera points."""
-    uvw = points_camera @ K.T
-    return uvw[..., :2] / uvw[..., 2:3]
 
 
 def camera_extrinsics(camera: CameraPose) -> tuple[FloatArray, FloatArray]:

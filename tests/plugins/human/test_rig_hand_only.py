@@ -9,13 +9,14 @@ import numpy as np
 import pytest
 
 from retarget_framework.errors import InputError
+from retarget_framework.geometry import project
 from retarget_framework.types import BODY_KEYPOINTS, LEFT, RIGHT, Observations
 from retarget_plugins.human.rig import (
     HAND_ONLY_UPPER_ARM_CAMERA,
     RigHumanModel,
     hand_only_landmarks,
 )
-from retarget_plugins.observers.demo import DemoObserver, project
+from retarget_plugins.observers.demo import DemoObserver
 from retarget_plugins.robots.haier_s01 import HaierS01
 from retarget_plugins.stages.reconstruction import RELAXED_ARM_BODY
 from retarget_plugins.stages.targets import RelativeGeometry

@@ -11,8 +11,9 @@ from pose_format import Pose
 from pose_format.numpy import NumPyPoseBody
 from pose_format.pose_header import PoseHeader, PoseHeaderComponent, PoseHeaderDimensions
 
+from retarget_framework.geometry import project
 from retarget_framework.types import BODY_KEYPOINTS, HumanMotion
-from retarget_plugins.observers.demo import IMAGE_SIZE, DemoObserver, project
+from retarget_plugins.observers.demo import IMAGE_SIZE, DemoObserver
 from retarget_plugins.observers.mediapipe_layout import POSE33_NAMES
 
 # COCO-WholeBody's 23 body points (MMPose order) and the names of our keypoints in it.

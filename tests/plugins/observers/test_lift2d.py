@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from retarget_framework.errors import InputError
+from retarget_framework.geometry import project
 from retarget_framework.types import BODY_KEYPOINTS, N_BODY
-from retarget_plugins.observers.demo import SEQUENCES, DemoObserver, project
+from retarget_plugins.observers.demo import SEQUENCES, DemoObserver
 from retarget_plugins.observers.lift2d import (
     MIN_KEYPOINT_CONF,
     hand_size_depth,

@@ -17,8 +17,8 @@ from pose_format.utils.generic import reduce_holistic
 from synthetic_pose import IMAGE_SIZE, demo_truth, write_holistic, write_wholebody
 
 from retarget_framework.errors import InputError
+from retarget_framework.geometry import project
 from retarget_framework.types import BODY_KEYPOINTS, LEFT, RIGHT
-from retarget_plugins.observers.demo import project
 from retarget_plugins.observers.pose_file import (
     PoseFileObserver,
     perspective_hands,

@@ -14,6 +14,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from retarget_framework.errors import ConfigError, InputError
+from retarget_framework.geometry import project
 from retarget_framework.types import BODY_KEYPOINTS, LEFT, RIGHT
 from retarget_plugins.observers.mediapipe_layout import POSE33_TO_BODY, map_body
 from retarget_plugins.observers.video import (
@@ -23,7 +24,6 @@ from retarget_plugins.observers.video import (
     observations_from_perception,
     palm_size,
     place_in_camera,
-    project,
     similarity_align,
     turned_perception,
     upright_turns,

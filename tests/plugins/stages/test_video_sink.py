@@ -10,13 +10,13 @@ import pytest
 from visual_cases import FPS, context, demo_result
 
 from retarget_framework.errors import ConfigError, InputError
+from retarget_framework.geometry import project
 from retarget_framework.plugins import options
 from retarget_plugins.stages.filters import ResampleFilter
 from retarget_plugins.stages.video_sink import (
     ROBOT_ASPECT,
     SIDE_BY_SIDE_MP4,
     VideoSink,
-    project,
     source_indices,
 )
 
