@@ -26,10 +26,15 @@ EPS_LENGTH = 1e-9  # below this a vector has no direction [m]
 MIN_DEPTH_M = 1e-6  # a point at or behind this depth has no projection [m]
 
 
-def unit(v: FloatArray, axis: int = -1) -> FloatArray:
-    """Normalise along ``axis``; zero vectors stay zero."""
+def unit(
+    v: FloatArray, axis: int = -1, *, min_norm: float = EPS_LENGTH, undefined: float = 0.0
+) -> FloatArray:
+    """Normalise along ``axis``. A vector no longer than ``min_norm`` (in ``v``'s units) has
+    no direction: it becomes ``undefined`` in every component (0: the zero vector; NaN:
+    "undefined" that propagates). A non-finite vector becomes ``undefined`` too."""
+    v = np.asarray(v)
     n = np.linalg.norm(v, axis=axis, keepdims=True)
-    return np.divide(v, n, out=np.zeros_like(v), where=n > EPS_LENGTH)
+    return np.divide(v, n, out=np.full(v.shape, undefined), where=n > min_norm)
 
 
 def project(

@@ -30,6 +30,7 @@ from threadpoolctl import threadpool_limits
 
 from retarget_framework.continuity import apply_continuity, check_continuity, keep_candidates
 from retarget_framework.errors import ConfigError, SolverError
+from retarget_framework.geometry import unit
 from retarget_framework.lifeline import Lifeline
 from retarget_framework.objective import FrameObjective
 from retarget_framework.objective_terms import (
@@ -207,8 +208,8 @@ class StartLibrary:
         self.q = samples
         self.q_ref = q_ref
         feats = robot.features_batch(samples)
-        self.upper_arm = _unit(feats.elbow - feats.shoulder)  # (S, H, 3)
-        self.forearm = _unit(feats.wrist - feats.elbow)
+        self.upper_arm = unit(feats.elbow - feats.shoulder)  # (S, H, 3)
+        self.forearm = unit(feats.wrist - feats.elbow)
         self.elbow_rel = feats.elbow - feats.shoulder  # (S, H, 3) [m]
         self.wrist_rel = feats.wrist - feats.shoulder
         self._sq_upper_arm = np.sum(self.upper_arm**2, axis=-1)  # (S, H)
@@ -469,11 +470,6 @@ def branch_starts(
             starts.append(alternative)
             used.append(pick >= 0)
     return np.stack(starts, axis=1), np.stack(used, axis=1)
-
-
-def _unit(v: FloatArray) -> FloatArray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.maximum(n, 1e-12)
 
 
 _WORKER_STATE: tuple[ChunkedIKSolver, RobotKinematics] | None = None

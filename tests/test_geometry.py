@@ -14,6 +14,7 @@ from retarget_framework.geometry import (
     palm_frames,
     project,
     rotation_angle_deg,
+    unit,
 )
 from retarget_framework.types import R_CAMERA_TO_ROBOT
 
@@ -118,3 +119,15 @@ def test_projection_is_the_pinhole_and_undefined_behind_the_camera() -> None:
     near = project(np.array([[0.0, 0.0, 5e-4], [0.0, 0.0, 2e-3]]), K, min_depth_m=1e-3)
     assert np.all(np.isnan(near[0])) and np.allclose(near[1], [320.0, 240.0])
     assert project(np.zeros((0, 3)), K).shape == (0, 2)
+
+
+def test_unit_normalises_and_says_where_a_direction_is_undefined() -> None:
+    v = np.array([[3.0, 0.0, 4.0], [0.0, 0.0, 0.0], [np.nan, 1.0, 0.0], [1e-5, 0.0, 0.0]])
+    out = unit(v)
+    np.testing.assert_allclose(out[0], [0.6, 0.0, 0.8])
+    np.testing.assert_array_equal(out[1:3], 0.0)  # zero and non-finite: the zero vector
+    np.testing.assert_allclose(out[3], [1.0, 0.0, 0.0])  # short but above 1e-9
+    nan = unit(v, min_norm=1e-4, undefined=np.nan)
+    np.testing.assert_allclose(nan[0], [0.6, 0.0, 0.8])
+    assert np.all(np.isnan(nan[1:])), "zero, non-finite and shorter than min_norm"
+    np.testing.assert_allclose(unit(v.T, axis=0)[:, 0], [0.6, 0.0, 0.8])

@@ -23,10 +23,12 @@ Features (:data:`FEATURE_NAMES`), per hand and frame:
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import numpy as np
 
+from retarget_framework.geometry import unit
 from retarget_framework.types import (
     HAND_INDEX,
     HAND_LITTLE,
@@ -54,6 +56,9 @@ N_FEATURES = len(FEATURE_NAMES)
 # Below this palm length or bone length the hand is degenerate (a collapsed detection):
 # its features are undefined and its confidence is 0 [m].
 MIN_SEGMENT_M = 1e-4
+# Directions of hand segments: NaN where a segment is shorter than MIN_SEGMENT_M (no
+# direction; the frame is then unusable).
+_direction = functools.partial(unit, min_norm=MIN_SEGMENT_M, undefined=np.nan)
 # Relative bone-length deviation from the hand's own median at which the confidence has
 # dropped to exp(-1/2): a reconstructed hand whose phalanges stretch by a quarter is not
 # a hand pose the classifier should trust.
@@ -74,11 +79,6 @@ class HandFeatures(NamedTuple):
     confidence: FloatArray  # (T, H) in [0, 1]; 0 where the hand is unseen or degenerate
 
 
-def _unit(v: FloatArray) -> FloatArray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.maximum(n, MIN_SEGMENT_M)
-
-
 def _angle(a: FloatArray, b: FloatArray) -> FloatArray:
     """Unsigned angle (...) [rad] between vectors (..., 3); atan2 form, exact near 0 and pi."""
     cross = np.linalg.norm(np.cross(a, b), axis=-1)
@@ -92,9 +92,9 @@ def palm_axes(landmarks: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray
     normal: their cross product (palmar for a right hand, dorsal for a left one; the
     features only use its magnitude).
     """
-    distal = _unit(landmarks[..., HAND_MIDDLE[0], :] - landmarks[..., HAND_WRIST, :])
+    distal = _direction(landmarks[..., HAND_MIDDLE[0], :] - landmarks[..., HAND_WRIST, :])
     across = landmarks[..., HAND_LITTLE[0], :] - landmarks[..., HAND_INDEX[0], :]
-    lateral = _unit(across - np.sum(across * distal, axis=-1, keepdims=True) * distal)
+    lateral = _direction(across - np.sum(across * distal, axis=-1, keepdims=True) * distal)
     return distal, lateral, np.asarray(np.cross(distal, lateral), dtype=np.float64)
 
 

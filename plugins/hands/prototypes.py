@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from retarget_framework.errors import ConfigError, choices
+from retarget_framework.geometry import unit
 from retarget_framework.types import (
     HAND_INDEX,
     HAND_LITTLE,
@@ -88,10 +89,6 @@ _THUMB_BONES = np.array([0.044, 0.031, 0.027])  # metacarpal, proximal, distal [
 _FINGER_IDS = (HAND_INDEX, HAND_MIDDLE, HAND_RING, HAND_LITTLE)
 
 
-def _unit(v: FloatArray) -> FloatArray:
-    return v / np.linalg.norm(v, axis=-1, keepdims=True)
-
-
 def _rodrigues(v: FloatArray, axis: FloatArray, angle: FloatArray) -> FloatArray:
     """Rotate (N, 3) vectors about (N, 3) unit axes by (N,) angles [rad]."""
     c, s = np.cos(angle)[:, None], np.sin(angle)[:, None]
@@ -127,7 +124,7 @@ def finger_angle_hand(
         out[:, ids[0]] = point
         direction = np.broadcast_to(ex, (N, 3)).copy()
         direction = _rodrigues(direction, np.broadcast_to(ez, (N, 3)), splay)
-        axis = _unit(np.cross(direction, ez))  # flexion turns the finger toward +z (palmar)
+        axis = unit(np.cross(direction, ez))  # flexion turns the finger toward +z (palmar)
         cumulative = np.zeros(N)
         for k, flex in enumerate((mcp, pip, dip)):
             cumulative = cumulative + flex
@@ -136,8 +133,8 @@ def finger_angle_hand(
             out[:, ids[k + 1]] = point
     abd, opp, t_mcp, t_ip = (angles[:, 16 + j] for j in range(4))
     e1 = np.stack([np.cos(opp) * np.cos(abd), -np.cos(opp) * np.sin(abd), np.sin(opp)], axis=-1)
-    toward_palm = _unit(np.broadcast_to(ey + 0.5 * ez, (N, 3)))
-    e2 = _unit(toward_palm - np.sum(toward_palm * e1, -1, keepdims=True) * e1)
+    toward_palm = unit(np.broadcast_to(ey + 0.5 * ez, (N, 3)))
+    e2 = unit(toward_palm - np.sum(toward_palm * e1, -1, keepdims=True) * e1)
     point = np.broadcast_to(_THUMB_CMC, (N, 3)).copy()
     out[:, HAND_THUMB[0]] = point
     cumulative = np.zeros(N)

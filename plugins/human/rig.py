@@ -49,6 +49,7 @@ import torch
 
 from retarget_framework import lbfgs
 from retarget_framework.errors import ConfigError, InputError
+from retarget_framework.geometry import unit
 from retarget_framework.stages.human_model import HumanLandmarks, HumanModel, LandmarksVJP
 from retarget_framework.temporal import gaussian_smooth_valid
 from retarget_framework.types import (
@@ -84,7 +85,6 @@ from retarget_plugins.human.rig_shape import (
     RigShape,
     nearest_true,
     torso_frames,
-    unit_or_nan,
 )
 from retarget_plugins.human.rotations import (
     axis_angle_to_matrix,
@@ -588,11 +588,13 @@ def hand_only_landmarks(obs: Observations) -> tuple[FloatArray, FloatArray]:
         if not seen[:, s].any():
             continue
         rows = nearest_true(seen[:, s])
-        distal = np.nan_to_num(unit_or_nan(local[:, s, HAND_MIDDLE[0]] - local[:, s, HAND_WRIST]))
+        distal = np.nan_to_num(
+            unit(local[:, s, HAND_MIDDLE[0]] - local[:, s, HAND_WRIST], undefined=np.nan)
+        )
         smooth = gaussian_smooth_valid(distal, HAND_ONLY_SMOOTHING_FRAMES, seen[:, s])
-        distal = unit_or_nan(smooth)[rows]
+        distal = unit(smooth, undefined=np.nan)[rows]
         g = HAND_ONLY_UPPER_ARM_CAMERA
-        u = unit_or_nan(g - np.sum(distal * g, axis=-1, keepdims=True) * distal)
+        u = unit(g - np.sum(distal * g, axis=-1, keepdims=True) * distal, undefined=np.nan)
         w = wrist[rows, s]
         elbow = w - fore[s] * distal
         shoulder = elbow - upper[s] * u

@@ -8,11 +8,13 @@ when plugins register) does not import torch.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 
 from retarget_framework.errors import InputError
+from retarget_framework.geometry import unit
 from retarget_framework.types import (
     BODY_KEYPOINTS,
     HAND_INDEX,
@@ -23,6 +25,9 @@ from retarget_framework.types import (
     HAND_WRIST,
     FloatArray,
 )
+
+# Directions here are NaN where undefined (a zero or non-finite vector): "undefined" propagates.
+_direction = functools.partial(unit, undefined=np.nan)
 
 SIDE_MIRROR: FloatArray = np.array([[1.0, 1.0, 1.0], [-1.0, 1.0, 1.0]])  # (2, 3) canonical
 # left chain -> each side, as a per-axis sign in torso coordinates
@@ -225,13 +230,7 @@ def torso_frames(body_3d: FloatArray) -> tuple[FloatArray, FloatArray]:
     origin = np.where(_finite_rows(neck)[:, None], neck, mid)
     hips = 0.5 * (body[:, _KP["left_hip"]] + body[:, _KP["right_hip"]])
     up = np.where(_finite_rows(hips)[:, None], mid - hips, np.array([0.0, -1.0, 0.0]))
-    X = unit_or_nan(ls - rs)
-    Z = unit_or_nan(np.cross(X, up))
+    X = _direction(ls - rs)
+    Z = _direction(np.cross(X, up))
     Y = np.cross(Z, X)
     return np.stack([X, Y, Z], axis=-1), origin
-
-
-def unit_or_nan(v: FloatArray) -> FloatArray:
-    """Rows of ``v`` normalised; a zero row becomes NaN (propagates as "undefined")."""
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return v / np.linalg.norm(v, axis=-1, keepdims=True)

@@ -87,7 +87,7 @@ from typing import NamedTuple
 import numpy as np
 
 from retarget_framework.errors import InputError
-from retarget_framework.geometry import project
+from retarget_framework.geometry import project, unit
 from retarget_framework.temporal import bridge_gaps, gaussian_smooth_valid
 from retarget_framework.types import (
     BODY_KEYPOINTS,
@@ -211,6 +211,8 @@ _LONG_FINGERS = (HAND_INDEX, HAND_MIDDLE, HAND_RING, HAND_LITTLE)
 _KP = {name: i for i, name in enumerate(BODY_KEYPOINTS)}
 _SIDE_NAMES = ("left", "right")
 _EPS = 1e-12
+# Directions in this module are NaN where undefined (a zero or non-finite vector).
+_direction = functools.partial(unit, min_norm=_EPS, undefined=np.nan)
 
 
 # --------------------------------------------------------------------------- geometry
@@ -282,7 +284,7 @@ def segment_candidates(
     parent = np.broadcast_to(parent, (*batch, 3))
     length = np.broadcast_to(np.asarray(length, dtype=np.float64), batch)
     sigma_length = np.broadcast_to(np.asarray(sigma_length, dtype=np.float64), batch)
-    u = _unit(np.broadcast_to(ray, (*batch, 3)))
+    u = _direction(np.broadcast_to(ray, (*batch, 3)))
     closest = np.sum(parent * u, axis=-1, keepdims=True) * u  # (..., 3)
     h2 = np.sum((closest - parent) ** 2, axis=-1)
     grid = np.linspace(0.0, SEGMENT_REACH, SEGMENT_GRID)  # in units of the length
@@ -365,12 +367,6 @@ def path_cost(cost: FloatArray, points: FloatArray, sigma: float, path: np.ndarr
             total + np.sum(np.where(np.isfinite(step), step, 0.0) ** 2, axis=(1, 2, 3)) / sigma**2
         )
     return total
-
-
-def _unit(v: FloatArray) -> FloatArray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(n > _EPS, v / n, np.nan)
 
 
 def _running_quantile(x: FloatArray, half_width: int, q: float) -> FloatArray:
@@ -521,12 +517,12 @@ def lift_body(
         # Along the image shoulder line, the nose's sideways offset says which way the
         # chest (and, by the prior, the face) points. The camera's vertical stands in
         # for the spine here: the lean hardly moves the nose sideways.
-        X = _unit(left - right)
+        X = _direction(left - right)
         camera_up = np.array([0.0, -1.0, 0.0])
-        Y = _unit(camera_up - np.sum(camera_up * X, axis=-1, keepdims=True) * X)
+        Y = _direction(camera_up - np.sum(camera_up * X, axis=-1, keepdims=True) * X)
         Zf = np.cross(X, Y)
         nose_pred = mid + NOSE_TORSO_M[1] * Y + NOSE_TORSO_M[2] * Zf  # (T, 2, 3)
-        line = _unit(body_2d[:, ls] - body_2d[:, rs])
+        line = _direction(body_2d[:, ls] - body_2d[:, rs])
         offset = np.sum((project(nose_pred, K) - body_2d[:, None, nose]) * line[:, None], -1)
         sigma_px = NOSE_SIGMA_M * f / z
         nose_cost = np.where(seen[:, nose, None], (offset / sigma_px[:, None]) ** 2, 0.0)
@@ -536,7 +532,7 @@ def lift_body(
     pick = np.arange(T)
     out[:, ls], out[:, rs] = left[pick, yaw], right[pick, yaw]
     shoulder_mid = mid[pick, yaw]
-    Xs = _unit(out[:, ls] - out[:, rs])
+    Xs = _direction(out[:, ls] - out[:, rs])
     turn_deg = np.degrees(np.arcsin(np.clip(2 * np.abs(deltas[pick, yaw]) / width, 0, 1)))
 
     # Hips: the hip midpoint on its ray at the torso's length below the shoulder
@@ -547,14 +543,14 @@ def lift_body(
     lean_deg = np.full(T, np.nan)
     torso_len = TORSO_LENGTH_M
     if hip_seen.any():
-        hip_ray = _unit(0.5 * (_unit(d[:, hips[0]]) + _unit(d[:, hips[1]])))
+        hip_ray = _direction(0.5 * (_direction(d[:, hips[0]]) + _direction(d[:, hips[1]])))
         torso0 = _consistent_length(
             TORSO_LENGTH_M, _projected_length(shoulder_mid, hip_ray, hip_seen)
         )
-        view = _unit(shoulder_mid)
+        view = _direction(shoulder_mid)
 
         def lean_prior(children: FloatArray, rows: np.ndarray) -> FloatArray:
-            spine = _unit(children - shoulder_mid[rows, None])  # shoulders -> hips
+            spine = _direction(children - shoulder_mid[rows, None])  # shoulders -> hips
             # Lean: the spine's angle out of the plane facing the camera, positive with
             # the hips farther away (the torso leaning toward the camera).
             lean = np.arcsin(np.clip(np.sum(spine * view[rows, None], axis=-1), -1.0, 1.0))
@@ -594,8 +590,8 @@ def lift_body(
             out[hip_seen, h] = (d[:, h] * (hip_mid[:, 2] + sign * offset)[:, None])[hip_seen]
         spine_up = shoulder_mid - hip_mid
         Ys[hip_seen] = spine_up[hip_seen]
-        lean_deg = np.degrees(np.arcsin(np.clip(np.sum(_unit(-spine_up) * view, -1), -1, 1)))
-    Ys = _unit(Ys - np.sum(Ys * Xs, axis=-1, keepdims=True) * Xs)
+        lean_deg = np.degrees(np.arcsin(np.clip(np.sum(_direction(-spine_up) * view, -1), -1, 1)))
+    Ys = _direction(Ys - np.sum(Ys * Xs, axis=-1, keepdims=True) * Xs)
     Zs: FloatArray = np.asarray(np.cross(Xs, Ys), dtype=np.float64)
     neck = _KP["neck"]
     neck_ok = torso & seen[:, neck]
@@ -767,7 +763,7 @@ def _arm_candidates(
     origin = torso.origin[:, None, None, None]
     sh4 = sh[:, :, None, None]
     el4 = elbows[:, :, :, None]
-    up4 = _unit(elbows - sh[:, :, None])[:, :, :, None]
+    up4 = _direction(elbows - sh[:, :, None])[:, :, :, None]
     hand_z = hand_depth_m[:, :, None, None]
 
     def wrist_prior(children: FloatArray) -> FloatArray:
@@ -776,7 +772,7 @@ def _arm_candidates(
         cost = ((forward - FOREARM_FORWARD) / FORWARD_SIGMA) ** 2
         reach = np.sum((children - sh4) * fwd4, axis=-1) / (upper + fore)
         cost += _hinge(-reach / BEHIND_SIGMA)
-        fn = _unit(fa)
+        fn = _direction(fa)
         cos = np.sum(fn * up4, axis=-1)
         bent = fn - cos[..., None] * up4  # the forearm's part across the upper arm
         cost += _hinge(-np.sum(bent * fwd4, axis=-1) / BEHIND_SIGMA)
@@ -877,8 +873,8 @@ class _HandModel:
         )  # (6, 3) in PALM_POINTS order
         self.phalanges = shape.finger_phalanges[side]  # (4, 3)
         self.thumb = shape.thumb_segments[side]  # (3,)
-        self.thumb_rest = _unit(THUMB1_REST_DIRECTION * mirror)
-        self.thumb_flex = _unit(THUMB1_FLEXION_DIRECTION * mirror)
+        self.thumb_rest = _direction(THUMB1_REST_DIRECTION * mirror)
+        self.thumb_flex = _direction(THUMB1_FLEXION_DIRECTION * mirror)
 
 
 def _palm_candidates(offsets_m: FloatArray, template: FloatArray) -> FloatArray:
@@ -901,8 +897,8 @@ def _palm_candidates(offsets_m: FloatArray, template: FloatArray) -> FloatArray:
     for c, sign in enumerate((1.0, -1.0)):
         c1 = np.concatenate([Bm[:, :, 0], sign * zeta[:, :1]], axis=1)
         c2 = np.concatenate([Bm[:, :, 1], sign * zeta[:, 1:]], axis=1)
-        c1 = _unit(c1)
-        c2 = _unit(c2 - np.sum(c2 * c1, axis=-1, keepdims=True) * c1)
+        c1 = _direction(c1)
+        c2 = _direction(c2 - np.sum(c2 * c1, axis=-1, keepdims=True) * c1)
         R_plane = np.stack([c1, c2, np.cross(c1, c2)], axis=-1)
         out[:, c] = R_plane @ E.T
     return out
@@ -1099,7 +1095,9 @@ def _lift_one_hand(
     distal, palmar = R[:, :, 0], R[:, :, 2]
     thumb_rest = np.einsum("nij,j->ni", R, model.thumb_rest)
     thumb_flex = np.einsum("nij,j->ni", R, model.thumb_flex)
-    thumb_flex = _unit(thumb_flex - np.sum(thumb_flex * thumb_rest, -1, keepdims=True) * thumb_rest)
+    thumb_flex = _direction(
+        thumb_flex - np.sum(thumb_flex * thumb_rest, -1, keepdims=True) * thumb_rest
+    )
     ok = ok_all[frames]
     chains = [
         _lift_finger(
@@ -1207,7 +1205,7 @@ def _lift_finger(
             roots, _ = ray_sphere(parent, child_rays[:, seg], lengths[:, seg])
             straight = parent + lengths[:, seg, None] * prev
             child = np.where(child_ok[:, seg, None], roots[:, bit], straight)
-            v = _unit(child - parent)
+            v = _direction(child - parent)
             flex = np.arctan2(np.sum(v * flex_dir, axis=-1), np.sum(v * prev, axis=-1))
             side = np.sum(v * np.cross(prev, flex_dir), axis=-1)
             cost[:, state] += _hinge((lo - flex) / FLEXION_SIGMA_RAD)
@@ -1217,6 +1215,6 @@ def _lift_finger(
             # The next segment flexes about the same axis: its rest is this segment, its
             # flexion direction this one's turned by the flexion.
             axis = np.cross(prev, flex_dir)
-            flex_dir = _unit(np.cross(axis, v))
+            flex_dir = _direction(np.cross(axis, v))
             parent, prev = child, v
     return np.nan_to_num(cost, nan=0.0), pts
