@@ -3,7 +3,7 @@
 Kernels are compiled on first use and cached on disk in the user's cache directory
 (:func:`~retarget_framework.io.user_cache_dir`: ``$RETARGET_KERNEL_CACHE``, else
 ``$XDG_CACHE_HOME/retarget-framework/kernels``, else ``~/.cache/...``; numba's own
-``NUMBA_CACHE_DIR`` still wins when set), never inside the installed source tree (a
+``NUMBA_CACHE_DIR`` is used instead when set), never inside the installed source tree (a
 read-only or shared install, a wheel, an editable checkout under version control), so
 only the first run on a machine pays the compilation; later processes load them in well
 under a second. ``nogil`` lets callers run kernels in
@@ -12,10 +12,14 @@ division by zero, like numpy.
 
 Cache freshness. numba keys a cached kernel on its own source file only, so a kernel
 that calls or inlines a compiled function of another module would keep the old machine
-code after that module changes (numba documents this limitation). Here the key of a
-kernel also covers every kernel module (a ``.py`` file using these decorators) of its
-top-level package and of ``retarget_framework``: editing or upgrading any of them
-recompiles the kernels that might depend on it.
+code after that module changes (numba documents this limitation). Here every kernel is
+cached in a sub-directory named by a digest of every kernel module (a ``.py`` file using
+these decorators) of its top-level package and of ``retarget_framework``, and of numba's
+version: editing or upgrading any of them starts a new directory, so the kernels that
+might depend on it are compiled again. The location goes to numba through its supported
+setting, ``numba.config.CACHE_DIR`` (the ``NUMBA_CACHE_DIR`` variable), for the moment of
+the decoration, when numba reads it; no numba internals are touched. Directories of older
+sources are pruned (:data:`KEPT_SOURCE_DIRS` are kept).
 """
 
 from __future__ import annotations
@@ -23,20 +27,27 @@ from __future__ import annotations
 import functools
 import hashlib
 import importlib
+import logging
 import os
+import shutil
 import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar, cast
 
 import numba
-import numba.core.caching as caching
+import numba.core.config
 import numba.core.event
 
 F = TypeVar("F", bound=Callable[..., Any])
 
+log = logging.getLogger(__name__)
+
 KERNEL_MARKER = "@jit"  # a module whose source holds this defines kernels (@jit, @jit_inline)
-_OURS: set[tuple[str, str]] = set()  # (module, qualname) of the functions decorated here
+KERNEL_CACHE_ENV = "RETARGET_KERNEL_CACHE"  # where compiled kernels go (a directory)
+KERNEL_CACHE_NAME = "retarget-framework/kernels"
+SOURCE_DIR_PREFIX = "src-"  # a cache sub-directory per digest of the kernel sources
+KEPT_SOURCE_DIRS = 4  # the newest source directories kept (other checkouts, a downgrade)
 
 
 def jit(fn: F) -> F:
@@ -61,11 +72,16 @@ def jit_inline(fn: F) -> F:
 
 
 def _compile(fn: F, **options: Any) -> F:
-    _OURS.add((fn.__module__, fn.__qualname__))
+    config: Any = numba.core.config  # CACHE_DIR is set from NUMBA_CACHE_DIR at import
+    previous = config.CACHE_DIR
+    # numba reads the location when the decorator enables caching: set for that call only.
+    config.CACHE_DIR = str(_source_dir(fn.__module__)) if _cache_root() is not None else ""
     try:
         return cast(F, numba.njit(cache=True, nogil=True, error_model="numpy", **options)(fn))
     except RuntimeError:
         return cast(F, numba.njit(cache=False, nogil=True, error_model="numpy", **options)(fn))
+    finally:
+        config.CACHE_DIR = previous
 
 
 # -- cache freshness ---------------------------------------------------------------------
@@ -101,58 +117,72 @@ def dependency_stamp(module: str) -> tuple[str, ...]:
     return tuple(_package_stamp(r) for r in sorted(roots))
 
 
-def _covering(base: type) -> type:
-    """``base`` (a numba cache locator) for the functions decorated here, with the
-    source stamp extended by :func:`dependency_stamp`."""
+@functools.cache
+def _cache_root() -> Path | None:
+    """The directory every source directory lives in: ``NUMBA_CACHE_DIR`` when the user set
+    it, else the product's cache directory; None when no writable place exists (kernels
+    are then compiled in memory in every process)."""
+    from retarget_framework.errors import RetargetError
+    from retarget_framework.io import user_cache_dir
 
-    class Locator(base):
-        def __init__(self, py_func: Callable[..., Any], py_file: str) -> None:
-            super().__init__(py_func, py_file)
-            self._module = py_func.__module__
-
-        def get_source_stamp(self) -> Any:
-            return (super().get_source_stamp(), dependency_stamp(self._module))
-
-        @classmethod
-        def from_function(cls, py_func: Callable[..., Any], py_file: str) -> Any:
-            if (py_func.__module__, py_func.__qualname__) not in _OURS:
-                return None  # another library's function: numba's own locators
-            return super().from_function(py_func, py_file)
-
-    Locator.__name__ = Locator.__qualname__ = f"Covering{base.__name__}"
-    Locator.covering = True
-    return Locator
+    user = os.environ.get("NUMBA_CACHE_DIR")
+    if user:
+        return Path(user).expanduser()
+    try:
+        return user_cache_dir(KERNEL_CACHE_NAME, KERNEL_CACHE_ENV)
+    except RetargetError:
+        return None
 
 
-KERNEL_CACHE_ENV = "RETARGET_KERNEL_CACHE"  # where compiled kernels go (a directory)
-KERNEL_CACHE_NAME = "retarget-framework/kernels"
+def source_dir_name(module: str) -> str:
+    """The cache sub-directory of ``module``'s kernels: a digest of what they may depend
+    on (:func:`dependency_stamp`) and of numba's version."""
+    digest = hashlib.sha1(repr((numba.__version__, dependency_stamp(module))).encode())
+    return SOURCE_DIR_PREFIX + digest.hexdigest()[:16]
 
 
-class ProductCacheLocator(caching.UserWideCacheLocator):
-    """numba's user-wide locator, in this product's cache directory."""
+@functools.cache
+def _source_dir(module: str) -> Path:
+    root = _cache_root()
+    assert root is not None
+    path = root / source_dir_name(module)
+    if not path.is_dir():
+        _prune(root)
+    return path
 
-    def __init__(self, py_func: Callable[..., Any], py_file: str) -> None:
-        from retarget_framework.io import user_cache_dir
 
-        self._py_file = py_file
-        self._lineno = py_func.__code__.co_firstlineno
-        root = user_cache_dir(KERNEL_CACHE_NAME, KERNEL_CACHE_ENV)
-        self._cache_path = os.path.join(str(root), self.get_suitable_cache_subpath(py_file))
+def _prune(root: Path) -> None:
+    """Remove all but the :data:`KEPT_SOURCE_DIRS` - 1 newest source directories, before a
+    new one is started (each code change or upgrade starts one). A directory another
+    process still reads is only a cache: numba compiles what it cannot load."""
+    try:
+        dirs = [d for d in root.glob(SOURCE_DIR_PREFIX + "*") if d.is_dir()]
+        dirs.sort(key=lambda d: d.stat().st_mtime, reverse=True)
+    except OSError:
+        return
+    for stale in dirs[KEPT_SOURCE_DIRS - 1 :]:
+        shutil.rmtree(stale, ignore_errors=True)
+        log.debug("removed the kernel cache of older sources %s", stale)
 
 
 def kernel_cache_dir() -> Path:
-    """Where compiled kernels are cached (``NUMBA_CACHE_DIR`` when set, else the
-    product's directory); nothing is created."""
+    """Where this installation's compiled kernels are cached (``NUMBA_CACHE_DIR`` when set,
+    else the product's directory, in the sub-directory of the current sources); nothing
+    is created."""
     from retarget_framework.io import user_cache_dir
 
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        return Path(os.environ["NUMBA_CACHE_DIR"]).expanduser()
-    return user_cache_dir(KERNEL_CACHE_NAME, KERNEL_CACHE_ENV, create=False)
+    user = os.environ.get("NUMBA_CACHE_DIR")
+    root = (
+        Path(user).expanduser()
+        if user
+        else user_cache_dir(KERNEL_CACHE_NAME, KERNEL_CACHE_ENV, create=False)
+    )
+    return root / source_dir_name(__name__)
 
 
 def kernel_cache_is_empty() -> bool:
-    """True before the first run on a machine (or after the cache was cleared): that run
-    compiles every kernel it uses."""
+    """True before the first run on a machine (or after the cache was cleared, or the
+    sources changed): that run compiles every kernel it uses."""
     root = kernel_cache_dir()
     return not (root.is_dir() and any(root.rglob("*.nbi")))
 
@@ -214,18 +244,3 @@ def announce_compilation(log_line: Callable[[str], None]) -> CompileProgress:
     progress = CompileProgress(log_line)
     numba.core.event.register("numba:compile", progress)
     return progress
-
-
-def _install_locators() -> None:
-    """Put the covering locators first: numba's ``NUMBA_CACHE_DIR`` when the user set it,
-    then the product's cache directory (unless the user chose the locators with
-    ``NUMBA_CACHE_LOCATOR_CLASSES``)."""
-    classes: list[Any] = caching.CacheImpl._locator_classes
-    if os.environ.get("NUMBA_CACHE_LOCATOR_CLASSES") or any(
-        getattr(c, "covering", False) for c in classes
-    ):
-        return
-    classes[:0] = [_covering(b) for b in (caching.UserProvidedCacheLocator, ProductCacheLocator)]
-
-
-_install_locators()

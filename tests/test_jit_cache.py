@@ -60,18 +60,43 @@ def test_editing_an_inlined_helper_recompiles_its_callers(tmp_path: Path) -> Non
 
 
 def test_the_cache_location_and_its_first_run_check(tmp_path: Path, monkeypatch) -> None:
-    from retarget_framework.jit import kernel_cache_dir, kernel_cache_is_empty
+    from retarget_framework.jit import kernel_cache_dir, kernel_cache_is_empty, source_dir_name
 
     monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
     monkeypatch.setenv(KERNEL_CACHE_ENV, str(tmp_path / "kernels"))
-    assert kernel_cache_dir() == tmp_path / "kernels"
+    current = tmp_path / "kernels" / source_dir_name("retarget_framework.jit")
+    assert kernel_cache_dir() == current
     assert kernel_cache_is_empty()  # no directory yet
-    (tmp_path / "kernels" / "pkg").mkdir(parents=True)
+    (current / "pkg").mkdir(parents=True)
     assert kernel_cache_is_empty()  # a directory without kernels
-    (tmp_path / "kernels" / "pkg" / "mod.fn-1.py311.nbi").write_bytes(b"")
+    stale = tmp_path / "kernels" / "src-0123456789abcdef" / "pkg"
+    stale.mkdir(parents=True)
+    (stale / "mod.fn-1.py311.nbi").write_bytes(b"")
+    assert kernel_cache_is_empty(), "kernels of other sources are not this run's"
+    (current / "pkg" / "mod.fn-1.py311.nbi").write_bytes(b"")
     assert not kernel_cache_is_empty()
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))
-    assert kernel_cache_dir() == tmp_path / "numba"  # numba's own variable wins
+    assert kernel_cache_dir().parent == tmp_path / "numba"  # numba's own variable wins
+
+
+def test_older_source_directories_are_pruned_when_new_sources_start_one(
+    tmp_path: Path,
+) -> None:
+    pkg = tmp_path / "kernelpkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "kernel.py").write_text(textwrap.dedent(KERNEL))
+    helper = pkg / "helper.py"
+    cache = tmp_path / "cache"
+    for i in range(6):
+        helper.write_text(textwrap.dedent(HELPER.format(increment=f"{i}.0")))
+        stat = helper.stat()
+        os.utime(helper, ns=(stat.st_atime_ns, stat.st_mtime_ns + (i + 1) * 10**9))
+        assert _run(tmp_path) == f"{1.0 + 2 * i}"
+    kept = sorted(d.name for d in cache.glob("src-*"))
+    # kernelpkg's kernels and retarget_framework's own (none compiled here) share a root;
+    # only the newest few source directories of the six stay.
+    assert 1 <= len(kept) <= 4, kept
 
 
 def test_compilation_progress_reports_compiles_and_nothing_for_cached_kernels() -> None:
