@@ -7,7 +7,9 @@ This module checks both the way the stages will use them, for any installed robo
 check                     what it verifies
 ========================  ===============================================================
 ``description``           the config entry instantiates; the URDF exists
-``libraries``             Pinocchio, Placo and MuJoCo (unless ``mujoco_compatible=False``)
+``libraries``             Pinocchio and every plugin's kinematics library (the placo
+                          solver's Placo; the MuJoCo validator's MuJoCo unless
+                          ``mujoco_compatible=False``: hook ``retarget_framework_check_robot``)
                           load the URDF
 ``frames``                every named frame exists; at random configurations the three
                           libraries agree on its pose
@@ -31,9 +33,10 @@ Checks run independently where they can, so one report names every problem found
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from abc import ABC, abstractmethod
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -143,31 +146,49 @@ def _instantiate_entry(group: str, name: str, overrides: dict[str, Any]) -> Any:
 
 
 # -- the libraries --------------------------------------------------------------------------
-class _Libraries:
-    """The robot's URDF in Pinocchio (the framework's model), Placo and MuJoCo."""
+class KinematicsLibrary(ABC):
+    """A library a plugin runs robots in (Placo for the placo solver, MuJoCo for the
+    validator), loaded with a robot's URDF so the check can compare it with Pinocchio.
+    Plugins return their subclass from the ``retarget_framework_check_robot`` hook."""
 
-    def __init__(self, urdf: str, with_mujoco: bool) -> None:
+    name: ClassVar[str]  # shown in the check's report ("Placo")
+
+    @abstractmethod
+    def __init__(self, urdf: str) -> None:
+        """Load the URDF; raise with the library's own message if it cannot."""
+
+    @abstractmethod
+    def poses(
+        self, joint_values: Mapping[str, float], frames: Sequence[str]
+    ) -> dict[str, FloatArray]:
+        """Frame name -> (4, 4) pose in the robot's base at the given joint values (every
+        1-DoF joint of the URDF, mimic joints included)."""
+
+    def limits(self, joints: Sequence[str]) -> dict[str, tuple[float, float]]:
+        """Joint -> (lower, upper) [rad] as the library enforces them, for the ``joints``
+        it limits (default: it reads none of its own)."""
+        return {}
+
+
+class _Libraries:
+    """The robot's URDF in Pinocchio (the framework's model) and in every installed
+    plugin's kinematics library."""
+
+    def __init__(self, urdf: str, description: Any) -> None:
         import pinocchio as pin
+
+        from retarget_framework.plugins import plugin_manager
 
         self.pin_model = pin.buildModelFromUrdf(urdf)
         self.pin_data = self.pin_model.createData()
-        self.placo: Any = None
-        self.mujoco: Any = None
+        self.libraries: list[KinematicsLibrary] = []
         self.errors: dict[str, str] = {}
-        try:
-            import placo
-
-            self.placo = placo.RobotWrapper(urdf, placo.Flags.ignore_collisions)
-        except Exception as exc:  # report which library failed and why
-            self.errors["placo"] = str(exc)
-        if with_mujoco:
+        found = plugin_manager().hook.retarget_framework_check_robot(description=description)
+        for cls in sorted((c for c in found if c is not None), key=lambda c: c.name):
             try:
-                import mujoco
-
-                model = mujoco.MjModel.from_xml_path(urdf)
-                self.mujoco = (mujoco, model, mujoco.MjData(model))
-            except Exception as exc:
-                self.errors["mujoco"] = str(exc)
+                self.libraries.append(cls(urdf))
+            except Exception as exc:  # report which library failed and why
+                self.errors[cls.name] = str(exc)
 
     def joint_values(self, q: FloatArray) -> dict[str, float]:
         model = self.pin_model
@@ -183,30 +204,14 @@ class _Libraries:
 
         pin.framesForwardKinematics(self.pin_model, self.pin_data, q)
         out = {
-            "pinocchio": {
+            "Pinocchio": {
                 f: self.pin_data.oMf[self.pin_model.getFrameId(f)].homogeneous.copy()
                 for f in frames
             }
         }
         values = self.joint_values(q)
-        if self.placo is not None:
-            for name, value in values.items():
-                self.placo.set_joint(name, value)
-            self.placo.update_kinematics()
-            out["placo"] = {f: np.asarray(self.placo.get_T_world_frame(f)) for f in frames}
-        if self.mujoco is not None:
-            mujoco, model, data = self.mujoco
-            for name, value in values.items():  # mimic joints too: FK ignores equalities
-                data.qpos[model.joint(name).qposadr[0]] = value
-            mujoco.mj_kinematics(model, data)
-            poses = {}
-            for f in frames:
-                T = np.eye(4)
-                body = data.body(f)
-                T[:3, :3] = np.asarray(body.xmat).reshape(3, 3)
-                T[:3, 3] = body.xpos
-                poses[f] = T
-            out["mujoco"] = poses
+        for library in self.libraries:
+            out[library.name] = library.poses(values, frames)
         return out
 
 
@@ -237,7 +242,7 @@ def check_robot(
         return report
     add(CheckResult("description", True, f"URDF {urdf}"))
     try:
-        libs = _Libraries(str(urdf), description.mujoco_compatible)
+        libs = _Libraries(str(urdf), description)
     except Exception as exc:
         add(CheckResult("libraries", False, f"Pinocchio cannot load {urdf}: {exc}"))
         return report
@@ -245,7 +250,7 @@ def check_robot(
         failed = "; ".join(f"{lib} cannot load {urdf.name}: {e}" for lib, e in libs.errors.items())
         add(CheckResult("libraries", False, failed))
     else:
-        loaded = "Pinocchio, Placo" + (", MuJoCo" if libs.mujoco is not None else "")
+        loaded = ", ".join(["Pinocchio", *(library.name for library in libs.libraries)])
         add(CheckResult("libraries", True, f"{loaded} load {urdf.name}"))
     model = libs.pin_model
 
@@ -327,15 +332,15 @@ def _check_limits(
         limits[j] = (lo, hi)
         if not (np.isfinite(lo) and np.isfinite(hi) and lo < hi):
             problems.append(f"{j!r} has limits [{lo}, {hi}]")
-    if libs.mujoco is not None:
-        _, mj, _ = libs.mujoco
-        for j, (lo, hi) in limits.items():
-            rng = mj.jnt_range[mj.joint(j).id]
-            if bool(mj.jnt_limited[mj.joint(j).id]) and (
-                abs(rng[0] - lo) > LIMIT_AGREEMENT_TOL_RAD
-                or abs(rng[1] - hi) > LIMIT_AGREEMENT_TOL_RAD
+    for library in libs.libraries:
+        for j, (lo_lib, hi_lib) in library.limits(list(limits)).items():
+            lo, hi = limits[j]
+            if (
+                abs(lo_lib - lo) > LIMIT_AGREEMENT_TOL_RAD
+                or abs(hi_lib - hi) > LIMIT_AGREEMENT_TOL_RAD
             ):
-                problems.append(f"MuJoCo reads {j!r} limits {tuple(rng)}, Pinocchio ({lo}, {hi})")
+                read = f"({lo_lib}, {hi_lib})"
+                problems.append(f"{library.name} reads {j!r} limits {read}, Pinocchio ({lo}, {hi})")
     if problems:
         add(CheckResult("limits", False, "; ".join(problems)))
     else:
@@ -387,7 +392,7 @@ def _check_frame_agreement(
     worst: dict[str, tuple[float, float, str]] = {}
     for commands in rng.uniform(kin.lower, kin.upper, size=(samples, kin.n_commands)):
         poses = libs.poses(kin.configuration(commands), frames)
-        ref = poses["pinocchio"]
+        ref = poses["Pinocchio"]
         for lib, got in poses.items():
             for f in frames:
                 dp = float(np.linalg.norm(got[f][:3, 3] - ref[f][:3, 3]))
@@ -399,7 +404,7 @@ def _check_frame_agreement(
         for lib, (dp, dr, f) in worst.items()
         if dp > FK_POSITION_TOL_M or dr > FK_ROTATION_TOL_RAD
     ]
-    libs_compared = ", ".join(lib for lib in worst if lib != "pinocchio")
+    libs_compared = ", ".join(lib for lib in worst if lib != "Pinocchio")
     if bad:
         add(CheckResult("frames", False, "; ".join(bad)))
     else:

@@ -45,11 +45,17 @@ FIXTURE_DIST = Path(__file__).parent / "fixtures" / "plugin_dist"
 def test_every_hook_is_documented_with_its_arguments() -> None:
     pm = plugin_manager()
     specs = [n for n in dir(pm.hook) if n.startswith(hookspecs.PROJECT)]
-    assert specs == ["retarget_framework_register"]
+    assert specs == ["retarget_framework_check_robot", "retarget_framework_register"]
+    arguments = {
+        "retarget_framework_check_robot": ["description"],
+        "retarget_framework_register": [],
+    }
     for name in specs:
         spec = getattr(hookspecs, name)
-        assert spec.__doc__ and spec.__doc__.strip().count("\n") == 0, name
-        assert list(inspect.signature(spec).parameters) == []
+        assert spec.__doc__, name
+        assert list(inspect.signature(spec).parameters) == arguments[name]
+        for argument in arguments[name]:
+            assert f"``{argument}``" in spec.__doc__, (name, argument)
 
 
 def test_builtins_register_through_entry_points() -> None:

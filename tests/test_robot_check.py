@@ -6,12 +6,13 @@ import dataclasses
 import subprocess
 import sys
 
+import pinocchio as pin
 import pytest
 
 from retarget_framework.errors import PluginError
-from retarget_framework.plugins import options
+from retarget_framework.plugins import hookimpl, options, plugin_manager
 from retarget_framework.robot import Robot, RobotDescription
-from retarget_framework.robot_check import CheckReport, check_robot, load_robot
+from retarget_framework.robot_check import CheckReport, KinematicsLibrary, check_robot, load_robot
 
 FAST = {"fk_samples": 4, "round_trip_frames": 4}
 
@@ -104,3 +105,70 @@ def test_cli_check_of_an_unknown_robot_exits_2() -> None:
     run = _cli("check", "nao")
     assert run.returncode == 2
     assert "haier_s01" in run.stderr
+
+
+class _ShiftedLibrary(KinematicsLibrary):
+    """A plugin's library that places every frame 1 mm off and reads one limit wrong."""
+
+    name = "Shifted"
+
+    def __init__(self, urdf: str) -> None:
+        self.pinocchio = pin.buildModelFromUrdf(urdf)
+        self.data = self.pinocchio.createData()
+
+    def poses(self, joint_values, frames):  # type: ignore[no-untyped-def]
+        model, q = self.pinocchio, pin.neutral(self.pinocchio)
+        for name, value in joint_values.items():
+            q[model.idx_qs[model.getJointId(name)]] = value
+        pin.framesForwardKinematics(model, self.data, q)
+        out = {}
+        for f in frames:
+            T = self.data.oMf[model.getFrameId(f)].homogeneous.copy()
+            T[0, 3] += 1e-3
+            out[f] = T
+        return out
+
+    def limits(self, joints):  # type: ignore[no-untyped-def]
+        return {joints[0]: (-9.0, 9.0)}
+
+
+class _Unloadable(KinematicsLibrary):
+    name = "Unloadable"
+
+    def __init__(self, urdf: str) -> None:
+        raise RuntimeError("no such robot format")
+
+    def poses(self, joint_values, frames):  # type: ignore[no-untyped-def]
+        raise AssertionError("never loaded")
+
+
+class _LibraryPlugin:
+    """A third party's plugin adding its kinematics library to the check."""
+
+    def __init__(self, library: type[KinematicsLibrary]) -> None:
+        self.library = library
+
+    @hookimpl
+    def retarget_framework_check_robot(self, description):  # type: ignore[no-untyped-def]
+        return self.library
+
+
+@pytest.mark.parametrize("library", [_ShiftedLibrary, _Unloadable])
+def test_a_plugins_library_is_compared_with_pinocchio(library) -> None:  # type: ignore[no-untyped-def]
+    plugin = _LibraryPlugin(library)
+    plugin_manager().register(plugin)
+    try:
+        report = check_robot(load_robot("haier_s01"), solvers=(), **FAST)
+    finally:
+        plugin_manager().unregister(plugin)
+    problems = failed(report)
+    if library is _Unloadable:
+        assert problems["libraries"].startswith("Unloadable cannot load haier_s01.urdf: no such")
+        assert "frames" not in problems and "limits" not in problems
+    else:
+        assert "Shifted disagrees with Pinocchio" in problems["frames"]
+        assert "by 1.00e-03 m" in problems["frames"]
+        assert "Shifted reads 'left_shoulder_pitch_joint' limits (-9.0, 9.0)" in problems["limits"]
+        assert "libraries" not in problems
+    names = [r.name for r in report.results]
+    assert "libraries" in names  # the built-in libraries are still loaded and compared

@@ -3,6 +3,8 @@ targets, limits)."""
 
 from __future__ import annotations
 
+from typing import Any
+
 from retarget_framework.plugins import ConfigEntry, hookimpl
 
 
@@ -34,3 +36,11 @@ def retarget_framework_register() -> list[ConfigEntry]:
             "(batched analytic FK and Jacobians)",
         ),
     ]
+
+
+@hookimpl
+def retarget_framework_check_robot(description: Any) -> Any:
+    """Placo, the placo solver's library, for ``retarget-plugins check``."""
+    from retarget_plugins.solvers.placo_solver import PlacoLibrary
+
+    return PlacoLibrary

@@ -47,6 +47,7 @@ when that objective stops decreasing or the budget runs out.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -59,6 +60,7 @@ from retarget_framework.objective import FrameObjective
 from retarget_framework.objective_terms import FrameTargets, ObjectiveWeights
 from retarget_framework.ranges import at_least, greater, ranges
 from retarget_framework.robot import RobotKinematics
+from retarget_framework.robot_check import KinematicsLibrary
 from retarget_framework.types import LEFT, N_HANDS, RIGHT, SIDES, FloatArray
 
 DAMPING_MIN, DAMPING_MAX = 1e-10, 1e4  # bounds of the step damping μ [cost / rad²]
@@ -457,3 +459,22 @@ class PlacoSolver(FrameIKSolver):
             f"damping={c.damping}, dt={c.dt}, velocity_limits={c.velocity_limits}, "
             f"bilateral={c.bilateral}, weights={c.weights})"
         )
+
+
+class PlacoLibrary(KinematicsLibrary):
+    """Placo for ``retarget-plugins check``: the URDF as the placo solver loads it."""
+
+    name = "Placo"
+
+    def __init__(self, urdf: str) -> None:
+        import placo
+
+        self.robot = placo.RobotWrapper(urdf, placo.Flags.ignore_collisions)
+
+    def poses(
+        self, joint_values: Mapping[str, float], frames: Sequence[str]
+    ) -> dict[str, FloatArray]:
+        for name, value in joint_values.items():
+            self.robot.set_joint(name, value)
+        self.robot.update_kinematics()
+        return {f: np.asarray(self.robot.get_T_world_frame(f)) for f in frames}

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from retarget_framework.plugins import ConfigEntry, hookimpl
 
 
@@ -32,3 +34,12 @@ def retarget_framework_register() -> list[ConfigEntry]:
         *frame_series.config_entries(),
         *validators.config_entries(),
     ]
+
+
+@hookimpl
+def retarget_framework_check_robot(description: Any) -> Any:
+    """MuJoCo, the validator's library, for ``retarget-plugins check`` (none for a robot
+    that declares no MuJoCo model, ``mujoco_compatible=False``)."""
+    from retarget_plugins.stages.validators import MujocoLibrary
+
+    return MujocoLibrary if description.mujoco_compatible else None

@@ -28,6 +28,7 @@ would enforce; for kinematic playback the coupled joints are set from
 from __future__ import annotations
 
 import functools
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,6 +39,7 @@ from retarget_framework.metrics_temporal import VELOCITY_SLACK
 from retarget_framework.plugins import ConfigEntry
 from retarget_framework.ranges import between, ranges
 from retarget_framework.robot import RobotKinematics
+from retarget_framework.robot_check import KinematicsLibrary
 from retarget_framework.stages.validator import Validator
 from retarget_framework.types import SIDES, FloatArray, RobotTrajectory
 
@@ -254,3 +256,43 @@ def config_entries() -> list[ConfigEntry]:
             "kinematic MuJoCo playback: finite states, joint-limit violations, cross-arm clearance",
         )
     ]
+
+
+class MujocoLibrary(KinematicsLibrary):
+    """MuJoCo for ``retarget-plugins check``: the URDF as the validator plays it back
+    (kinematics only: joint equalities are not applied, so mimic joints take the values
+    given)."""
+
+    name = "MuJoCo"
+
+    def __init__(self, urdf: str) -> None:
+        import mujoco
+
+        self._mujoco = mujoco
+        self.model = mujoco.MjModel.from_xml_path(urdf)
+        self.data = mujoco.MjData(self.model)
+
+    def poses(
+        self, joint_values: Mapping[str, float], frames: Sequence[str]
+    ) -> dict[str, FloatArray]:
+        model, data = self.model, self.data
+        for name, value in joint_values.items():
+            data.qpos[model.joint(name).qposadr[0]] = value
+        self._mujoco.mj_kinematics(model, data)
+        poses = {}
+        for f in frames:
+            T = np.eye(4)
+            body = data.body(f)
+            T[:3, :3] = np.asarray(body.xmat).reshape(3, 3)
+            T[:3, 3] = body.xpos
+            poses[f] = T
+        return poses
+
+    def limits(self, joints: Sequence[str]) -> dict[str, tuple[float, float]]:
+        out = {}
+        for j in joints:
+            jid = self.model.joint(j).id
+            if bool(self.model.jnt_limited[jid]):
+                lo, hi = self.model.jnt_range[jid]
+                out[j] = (float(lo), float(hi))
+        return out
