@@ -10,8 +10,10 @@ sequences.
 
 Improvement is positive when the variant is better: ``baseline - variant`` for errors
 (lower is better), ``variant - baseline`` for the metrics in :data:`HIGHER_IS_BETTER`.
-The paper's own comparisons (:data:`KNOWN_COMPARISONS`) have fixed baselines and named
-rows; any other swept override is compared against its first value.
+The paper's own comparisons have fixed baselines and named rows, declared by the
+experiment presets (``conf/experiment/*.yaml``, ``experiment.comparisons``; a job of a
+preset records them in its config); any other swept override is compared against its
+first value.
 
 Outputs, in the sweep directory (or ``--out``): ``report.md`` (Tables I-III, task level,
 simulation validation, every paired difference, per-sequence metrics), ``report.json``
@@ -23,6 +25,7 @@ error traces of one sequence, read from each job's ``frame_errors.npz``).
 from __future__ import annotations
 
 import argparse
+import functools
 import io
 import math
 import re
@@ -147,111 +150,56 @@ class KnownComparison:
     table: str  # "I", "repair", "II" or "III"
 
 
-KNOWN_COMPARISONS: tuple[KnownComparison, ...] = (
-    KnownComparison(
-        "Relative geometry",
-        "targets",
-        "absolute_position",
-        "relative_geometry",
-        ("retarget.forearm_deg_mean", "retarget.palm_deg_mean"),
-        "II",
-    ),
-    KnownComparison(
-        "Torso frame",
-        "targets.frame",
-        "camera",
-        "torso",
-        (
-            "truth.upper_arm_deg_mean",
-            "truth.forearm_deg_mean",
-            "truth.palm_deg_mean",
-            "truth.camera.upper_arm_deg_mean",
-            "truth.camera.forearm_deg_mean",
-            "truth.camera.palm_deg_mean",
-        ),
-        "II",
-    ),
-    KnownComparison(
-        "3D body evidence",
-        "reconstruction.weights.body_3d",
-        "0",
-        "1",
-        (
-            "truth.upper_arm_deg_mean",
-            "truth.forearm_deg_mean",
-            "truth.elbow_bend_dir_deg_mean",
-            "truth.palm_deg_mean",
-            "task.wrist_approach_deg",
-        ),
-        "I",
-    ),
-    KnownComparison(
-        "IK continuity",
-        "solver.continuity",
-        "none",
-        "viterbi",
-        # The IK's own steps (before the filter and the velocity limits, which cap both
-        # variants' final steps at the robot's limit), then the conditioned ones.
-        (
-            "temporal.max_joint_step_deg_before",
-            "temporal.p95_joint_step_deg_before",
-            *tuple(key for _, key in TEMPORAL_METRICS),
-            "temporal.p95_joint_step_deg",
-            *FIDELITY_METRICS,
-            "truth.upper_arm_deg_mean",
-            "truth.forearm_deg_mean",
-            "truth.palm_deg_mean",
-        ),
-        "III",
-    ),
-    KnownComparison(
-        "Palm calibration",
-        "targets.palm_calibration",
-        "false",
-        "true",
-        ("retarget.palm_deg_mean",),
-        "II",
-    ),
-    KnownComparison(
-        "Bilateral relation",
-        "targets.bilateral",
-        "false",
-        "true",
-        ("retarget.wrist_sep_err", "retarget.height_order_agreement"),
-        "II",
-    ),
-    KnownComparison(
-        "Gaussian conditioning",
-        "filter",
-        "none",
-        "gaussian",
-        tuple(key for _, key in TEMPORAL_METRICS) + FIDELITY_METRICS,
-        "III",
-    ),
-    *(
-        KnownComparison(
-            f"Unified vs {baseline.replace('_', '-')}",
-            "reconstruction",
-            baseline,
-            "unified",
-            ("reconstruction.hand_2d_px_mean", "reconstruction.local_3d_mean"),
-            "I",
+EXPERIMENT_PACKAGE = "retarget_conf"  # the experiment presets: <package>/experiment/*.yaml
+COMPARISONS_KEY = "experiment.comparisons"  # where a preset declares its comparisons
+
+
+def comparisons_of(cfg: Any, source: str) -> list[KnownComparison]:
+    """The comparisons a config declares at ``experiment.comparisons`` (an experiment
+    preset, or a job's recorded config that used one): name -> {name, key, baseline,
+    variant, table, headline}. ``source`` names the file in errors."""
+    from omegaconf import OmegaConf
+
+    node = OmegaConf.select(cfg, COMPARISONS_KEY, default=None)
+    if node is None:
+        return []
+    declared = OmegaConf.to_container(node)
+    if not isinstance(declared, dict):
+        raise InputError(f"{source}: {COMPARISONS_KEY} should map names to comparisons")
+    found = []
+    fields = ("name", "key", "baseline", "variant", "table", "headline")
+    for slug, spec in declared.items():
+        if not (isinstance(spec, dict) and set(fields) <= set(spec)):
+            raise InputError(
+                f"{source}: {COMPARISONS_KEY}.{slug!s} needs the fields {', '.join(fields)}"
+            )
+        found.append(
+            KnownComparison(
+                str(spec["name"]),
+                str(spec["key"]),
+                _normalise(str(spec["baseline"])),
+                _normalise(str(spec["variant"])),
+                tuple(str(h) for h in spec["headline"]),
+                str(spec["table"]),
+            )
         )
-        for baseline in ("framewise", "video_level", "late_fusion")
-    ),
-    KnownComparison(
-        "Model-space repair",
-        "repair",
-        "none",
-        "roundtrip",
-        (
-            "reconstruction.roundtrip_outliers_after",
-            "reconstruction.local_3d_mean",
-            "reconstruction.accel_mm_mean",
-        ),
-        "repair",
-    ),
-)
+    return found
+
+
+@functools.cache
+def preset_comparisons() -> tuple[KnownComparison, ...]:
+    """The comparisons the installed experiment presets declare (``+experiment=...``), so a
+    sweep of the same override without the preset gets the same named rows."""
+    from importlib.resources import files
+
+    from omegaconf import OmegaConf
+
+    folder = files(EXPERIMENT_PACKAGE).joinpath("experiment")
+    found: list[KnownComparison] = []
+    for entry in sorted(folder.iterdir(), key=lambda e: e.name):
+        if entry.name.endswith(".yaml"):
+            found += comparisons_of(OmegaConf.create(entry.read_text()), entry.name)
+    return tuple(found)
 
 
 # -- loading ---------------------------------------------------------------------------------
@@ -265,6 +213,7 @@ class Variant:
     sequence_dirs: dict[str, Path] = field(default_factory=dict)
     margin_m: float = DEFAULT_MARGIN_M
     notes: list[str] = field(default_factory=list)
+    comparisons: list[KnownComparison] = field(default_factory=list)  # its config declares
 
     def label(self, keys: Iterable[str]) -> str:
         parts = [f"{k}={self.overrides.get(k, '<default>')}" for k in keys]
@@ -363,12 +312,14 @@ def _sequence_folder(name: str, directories: Any) -> str:
     return sequence_folder(name)
 
 
-def _job_config(job: Path) -> tuple[dict[str, str], float]:
-    """(overrides, clearance margin [m]) of a job from its ``.hydra`` directory."""
+def _job_config(job: Path) -> tuple[dict[str, str], float, list[KnownComparison]]:
+    """(overrides, clearance margin [m], declared comparisons) of a job from its ``.hydra``
+    directory."""
     from omegaconf import OmegaConf
 
     overrides: dict[str, str] = {}
     margin = DEFAULT_MARGIN_M
+    comparisons: list[KnownComparison] = []
     hydra_dir = job / ".hydra"
     if not hydra_dir.is_dir():
         hydra_dir = job.parent / ".hydra"  # a job whose summary lies one level down
@@ -384,7 +335,8 @@ def _job_config(job: Path) -> tuple[dict[str, str], float]:
         value = OmegaConf.select(cfg, "validator.margin_m", default=None)
         if value is not None:
             margin = float(value)
-    return overrides, margin
+        comparisons = comparisons_of(cfg, str(config_file))
+    return overrides, margin, comparisons
 
 
 def load_sweep(sweep_dir: Path) -> list[Variant]:
@@ -405,10 +357,11 @@ def load_sweep(sweep_dir: Path) -> list[Variant]:
         )
     variants: dict[tuple[tuple[str, str], ...], Variant] = {}
     for job in jobs:
-        overrides, margin = _job_config(job)
+        overrides, margin, comparisons = _job_config(job)
         variant_keys = {k: v for k, v in overrides.items() if k not in SEQUENCE_KEYS}
         key = tuple(sorted(variant_keys.items()))
         variant = variants.setdefault(key, Variant(overrides=variant_keys, margin_m=margin))
+        variant.comparisons += [c for c in comparisons if c not in variant.comparisons]
         variant.jobs.append(job)
         summary = _load_json(job / "summary.json")
         sequences = summary.get("sequences") if isinstance(summary, dict) else None
@@ -556,6 +509,10 @@ class Comparison:
 def find_comparisons(variants: Sequence[Variant]) -> list[Comparison]:
     """Every baseline/variant pair that differs in exactly one swept override."""
     swept = swept_keys(variants)
+    # The jobs' own declarations (a preset's, recorded in each job's config) first, then
+    # the installed presets'.
+    declared = [c for v in variants for c in v.comparisons] + list(preset_comparisons())
+    known_comparisons = list(dict.fromkeys(declared))
     found: list[Comparison] = []
     for key in swept:
         others = [k for k in swept if k != key]
@@ -571,7 +528,7 @@ def find_comparisons(variants: Sequence[Variant]) -> list[Comparison]:
                 suffix = (
                     " (" + ", ".join(f"{k}={c}" for k, c in zip(others, context, strict=True)) + ")"
                 )
-            known = [c for c in KNOWN_COMPARISONS if c.key == key]
+            known = [c for c in known_comparisons if c.key == key]
             if known:
                 for spec in known:
                     if spec.baseline in by_value and spec.variant in by_value:

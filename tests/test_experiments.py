@@ -63,6 +63,23 @@ def test_preset_sweeps_its_variants(experiment: str) -> None:
         assert OmegaConf.select(cfg, key, default=_MISSING) is not _MISSING, key
 
 
+@pytest.mark.parametrize("experiment", sorted(EXPERIMENTS))
+def test_preset_declares_the_comparisons_of_what_it_sweeps(experiment: str) -> None:
+    """retarget-report's named rows come from the preset: each comparison it declares is of
+    the swept key, between two of the swept values, with a headline of metric keys."""
+    from retarget_framework.report import comparisons_of
+
+    cfg = _compose(experiment)
+    ((key, values),) = EXPERIMENTS[experiment].items()
+    declared = comparisons_of(cfg, experiment)
+    assert declared, f"{experiment} declares no experiment.comparisons"
+    for c in declared:
+        assert c.key == key, (c.name, c.key)
+        assert c.baseline in values and c.variant in values, (c.name, c.baseline, c.variant)
+        assert c.table in {"I", "II", "III", "repair"}
+        assert c.headline and all("." in m for m in c.headline), c.headline
+
+
 def _run(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([*args], capture_output=True, text=True, timeout=900)
 

@@ -223,6 +223,28 @@ def test_unknown_sweeps_compare_against_the_first_value(tmp_path: Path) -> None:
     assert names == ["filter.sigma: 1.25 → 2.0", "filter.sigma: 1.25 → 3.0"]
 
 
+def test_a_jobs_recorded_preset_names_its_comparison(tmp_path: Path) -> None:
+    """A third party's preset (not installed here) declares its comparison in the jobs'
+    configs: the report takes its name, baseline and headline from there."""
+    declared = """experiment:
+  comparisons:
+    wider_kernel:
+      name: Wider kernel
+      key: filter.sigma
+      baseline: "3.0"
+      variant: "1.25"
+      table: III
+      headline: [retarget.palm_deg_mean]
+"""
+    for num, sigma in enumerate(("1.25", "3.0")):
+        _job(tmp_path, num, [f"filter.sigma={sigma}"], {"a": _metrics(1 + num, 1)})
+        (tmp_path / str(num) / ".hydra" / "config.yaml").write_text(declared)
+    (comparison,) = find_comparisons(load_sweep(tmp_path))
+    assert comparison.name == "Wider kernel"
+    assert comparison.baseline.overrides["filter.sigma"] == "3.0"
+    assert comparison.headline == ("retarget.palm_deg_mean",) and comparison.table == "III"
+
+
 def test_cli_writes_markdown_json_and_plots(tmp_path: Path, capsys) -> None:
     _palm_sweep(tmp_path)
     main([str(tmp_path), "--resamples", "500", "--min-n", "1"])

@@ -8,6 +8,29 @@
 # temporal.max_joint_step_deg moves little (demo, S01, batched, 2026-12-22: before
 # 23.9 -> 11.0 deg/frame, after 6.64 -> 6.64; only the 3 of 28 sequences whose per-frame
 # choice flips branches differ, so the interval reaches 0).
+# What retarget-report compares in this sweep (its named rows and table); a sweep of the
+# same override without the preset gets the same rows.
+experiment:
+  comparisons:
+    ik_continuity:
+      name: IK continuity
+      key: solver.continuity
+      baseline: "none"
+      variant: viterbi
+      table: III
+      headline:
+        - temporal.max_joint_step_deg_before
+        - temporal.p95_joint_step_deg_before
+        - temporal.max_joint_step_deg
+        - temporal.p95_second_diff_deg
+        - temporal.max_second_diff_deg
+        - temporal.p95_joint_step_deg
+        - retarget.upper_arm_deg_mean
+        - retarget.forearm_deg_mean
+        - retarget.palm_deg_mean
+        - truth.upper_arm_deg_mean
+        - truth.forearm_deg_mean
+        - truth.palm_deg_mean
 hydra:
   sweeper:
     params:
