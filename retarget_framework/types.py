@@ -208,6 +208,9 @@ class HumanMotion:
     # observes hips. They give the torso frame its spine (geometry.person_torso_frames).
     hips: FloatArray | None = None
     params: Mapping[str, FloatArray] = field(default_factory=dict)  # human-model params (T, ...)
+    # The human model's sequence constants (HumanModel.state(), e.g. the rig's body shape):
+    # with them, ``params`` reproduce the landmarks in any instance of the same model.
+    model_state: Mapping[str, FloatArray] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
 
     @property

@@ -40,6 +40,7 @@ effective angle stays within its anatomical range.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Mapping
 from typing import Any, NamedTuple
@@ -305,6 +306,25 @@ class RigHumanModel(HumanModel):
         self._shape = shape
         self._cache.clear()
         self._kernel = None
+
+    def state(self) -> dict[str, np.ndarray]:
+        """The fitted shape, field by field (float64 arrays)."""
+        return {
+            f.name: np.asarray(getattr(self._shape, f.name), dtype=np.float64)
+            for f in dataclasses.fields(self._shape)
+        }
+
+    def with_state(self, state: Mapping[str, np.ndarray]) -> RigHumanModel:
+        """A model with the same options and the shape ``state`` holds (:meth:`state`)."""
+        if not state:
+            return self
+        fields = {f.name for f in dataclasses.fields(RigShape)}
+        if set(state) != fields:
+            raise InputError(
+                f"a rig shape has the fields {sorted(fields)}; the motion stores {sorted(state)}"
+            )
+        copies = {k: np.array(v, dtype=np.float64)[()] for k, v in state.items()}
+        return self.with_shape(RigShape(**copies))
 
     def with_shape(self, shape: RigShape) -> RigHumanModel:
         """A model with the same options and another shape."""

@@ -20,7 +20,6 @@ from retarget_framework.ranges import at_least, greater, ranges
 # Keys of HumanMotion.params the unified reconstruction stores (besides the model inputs).
 CAM_INCREMENTS = "cam_increments"  # (T, 3) [m] per-frame camera-translation increments
 HAND_CONFIDENCE = "hand_confidence"  # (T, 2) hand-tracker confidence per frame in [0, 1]
-SHAPE_PREFIX = "shape."  # per-sequence model constants stored in params (see regenerate)
 NON_MODEL_KEYS = (CAM_INCREMENTS, HAND_CONFIDENCE)
 
 

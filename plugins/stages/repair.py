@@ -291,14 +291,16 @@ class RoundTrip(Repairer):
                 ]
         params["hands"] = hands.reshape(motion.params["hands"].shape)
         params["arms"] = arms.reshape(motion.params["arms"].shape)
-        # Every stored entry is per frame: only the repaired frames are regenerated, so
+        # Every param is per frame: only the repaired frames are regenerated, so
         # the cost grows with what was repaired, not with the sequence.
         frames = np.flatnonzero(flagged.any(axis=1))
         # Imported here, not at the top: it runs the (torch) human model, and this module
         # is imported whenever plugins register, before any input is read.
         from retarget_plugins.stages.unified import regenerate
 
-        landmarks = regenerate(self.human, {k: v[frames] for k, v in params.items()})
+        landmarks = regenerate(
+            self.human, {k: v[frames] for k, v in params.items()}, motion.model_state
+        )
         new_hands = landmarks.hands.detach().cpu().numpy().astype(np.float64)
         body = landmarks.body.detach().cpu().numpy().astype(np.float64)
         rows = {name: i for i, name in enumerate(BODY_LANDMARKS)}

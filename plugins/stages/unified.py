@@ -89,7 +89,6 @@ from retarget_plugins.stages.reconstruction_configs import (
     HAND_CONFIDENCE,
     HAND_INITS,
     NON_MODEL_KEYS,
-    SHAPE_PREFIX,
     UnifiedScales,
     UnifiedWeights,
 )
@@ -412,7 +411,8 @@ class Unified(Reconstructor):
             obs,
             landmarks,
             cam,
-            params=_store_params(self.human, inputs, cam, evidence_conf(obs)),
+            params=_store_params(inputs, cam, evidence_conf(obs)),
+            model_state=self.human.state(),
             notes=(*obs.notes, f"{self.option}: {summary}"),
         )
 
@@ -728,6 +728,7 @@ def motion_from_landmarks(
     *,
     params: dict[str, np.ndarray],
     notes: tuple[str, ...],
+    model_state: Mapping[str, np.ndarray] | None = None,
 ) -> HumanMotion:
     """A :class:`HumanMotion` from model landmarks (camera [m]) shifted by ``cam`` (T, 3)."""
     body = (landmarks.body + cam[:, None]).detach().cpu().numpy().astype(np.float64)
@@ -764,6 +765,7 @@ def motion_from_landmarks(
         hand_valid=seen & obs.valid[:, None],
         neck=body[:, rows["neck"]],
         params=params,
+        model_state=dict(model_state or {}),
         notes=notes,
     )
 
@@ -777,45 +779,30 @@ def _body_seen(obs: Observations) -> bool:
 
 
 def _store_params(
-    model: HumanModel, inputs: dict[str, torch.Tensor], cam: torch.Tensor, conf: np.ndarray
+    inputs: dict[str, torch.Tensor], cam: torch.Tensor, conf: np.ndarray
 ) -> dict[str, np.ndarray]:
-    T = cam.shape[0]
     out = {k: v.detach().cpu().numpy().astype(np.float64) for k, v in inputs.items()}
     out[CAM_INCREMENTS] = cam.detach().cpu().numpy().astype(np.float64)
     out[HAND_CONFIDENCE] = conf
-    # A model holding its per-sequence shape as state (the rig) travels with it, per
-    # frame like every other entry, so the motion alone reproduces its landmarks.
-    shape = getattr(model, "shape", None)
-    if dataclasses.is_dataclass(shape) and not isinstance(shape, type):
-        for f in dataclasses.fields(shape):
-            value = np.asarray(getattr(shape, f.name), dtype=np.float64)
-            out[SHAPE_PREFIX + f.name] = np.broadcast_to(value, (T, *value.shape)).copy()
     return out
 
 
-def regenerate(model: HumanModel, params: Mapping[str, np.ndarray]) -> HumanLandmarks:
+def regenerate(
+    model: HumanModel,
+    params: Mapping[str, np.ndarray],
+    state: Mapping[str, np.ndarray] | None = None,
+) -> HumanLandmarks:
     """Landmarks (camera [m], camera increments applied) of a motion's stored params.
 
-    The inverse of what :class:`Unified` stores: the model inputs, the camera increments
-    added to every landmark, and (for a model with a ``shape`` state and ``with_shape``)
-    the stored per-sequence shape.
+    The inverse of what :class:`Unified` stores: the model inputs and the camera
+    increments added to every landmark, with the model holding the motion's constants
+    ``state`` (``HumanMotion.model_state``, :meth:`HumanModel.with_state`).
     """
-    stored_shape = {
-        k.removeprefix(SHAPE_PREFIX): v[0] for k, v in params.items() if k.startswith(SHAPE_PREFIX)
-    }
-    if stored_shape:
-        current = getattr(model, "shape", None)
-        with_shape = getattr(model, "with_shape", None)
-        if current is None or with_shape is None:
-            raise InputError(
-                f"the motion stores a model shape {sorted(stored_shape)} but {model!r} takes none"
-            )
-        model = with_shape(type(current)(**stored_shape))
+    if state:
+        model = model.with_state(state)
     dtype = getattr(model, "dtype", torch.float64)
     inputs = {
-        k: torch.as_tensor(v, dtype=dtype)
-        for k, v in params.items()
-        if k not in NON_MODEL_KEYS and not k.startswith(SHAPE_PREFIX)
+        k: torch.as_tensor(v, dtype=dtype) for k, v in params.items() if k not in NON_MODEL_KEYS
     }
     # One thread, as in the optimisation: a long sequence's ops are big enough for torch
     # to split them over two, which is ~8x slower here (10,000 rig frames: 0.14 s on one

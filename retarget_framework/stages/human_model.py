@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
+from retarget_framework.errors import InputError
 from retarget_framework.types import Observations
 
 if TYPE_CHECKING:  # torch is imported where a model runs, not by every plugin that imports
@@ -61,6 +62,23 @@ class HumanModel(ABC):
         Raises :class:`~retarget_framework.errors.InputError` when the observations lack
         what the model needs, naming the sequence and the missing part.
         """
+
+    def state(self) -> dict[str, np.ndarray]:
+        """The sequence's constants that :meth:`initialise` fixed (shape, scale), as arrays;
+        ``{}`` for a model that keeps none (the default). A reconstruction stores them with
+        its motion (``HumanMotion.model_state``) so that another instance of the model (the
+        repair's) reproduces the motion's landmarks from its params (:meth:`with_state`)."""
+        return {}
+
+    def with_state(self, state: Mapping[str, np.ndarray]) -> HumanModel:
+        """A model like this one holding the constants of :meth:`state` (``self`` is not
+        changed); the default keeps none and accepts only an empty state."""
+        if state:
+            raise InputError(
+                f"the motion stores human-model constants {sorted(state)} but {self!r} "
+                "keeps none: reconstruct and repair with the same human model"
+            )
+        return self
 
     def forward_vjp(
         self, params: Mapping[str, np.ndarray], wrt: tuple[str, ...]

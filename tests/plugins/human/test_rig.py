@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
@@ -263,6 +265,41 @@ def test_initialise_reproduces_the_demo_sequence() -> None:
     e_hand = np.linalg.norm(lm.hands.numpy() - obs.init_hand_3d, axis=-1)
     assert e_body.mean() < 1e-3 * FIT_BODY_MM and e_hand.mean() < 1e-3 * FIT_HAND_MM
     np.testing.assert_allclose(model.shape.upper_arm, 0.30, atol=1e-9)  # the demo's arm
+
+
+def test_the_fitted_shape_travels_as_state_to_another_instance(rng) -> None:
+    """state()/with_state(): a fresh rig given a fitted rig's state forms the same
+    landmarks from the same params; the fitted instance is not changed."""
+    d = RigShape.default()
+    fitted = RigHumanModel(shape=dataclasses.replace(d, upper_arm=np.array([0.33, 0.27])))
+    p = random_params(rng, 4)
+    fresh = RigHumanModel()
+    rebuilt = fresh.with_state(fitted.state())
+    assert rebuilt is not fresh and fresh.shape is not rebuilt.shape
+    np.testing.assert_array_equal(rebuilt.forward(p).hands, fitted.forward(p).hands)
+    assert not np.allclose(fresh.forward(p).hands, fitted.forward(p).hands)
+    assert fresh.with_state({}) is fresh
+    with pytest.raises(InputError, match="rig shape has the fields"):
+        fresh.with_state({"upper_arm": np.ones(2)})
+
+
+def test_a_model_without_state_refuses_one() -> None:
+    from retarget_framework.stages.human_model import HumanModel
+
+    class Stateless(HumanModel):
+        def parameter_sizes(self) -> dict[str, int]:
+            return {}
+
+        def forward(self, params):  # type: ignore[no-untyped-def]
+            raise AssertionError
+
+        def initialise(self, observations):  # type: ignore[no-untyped-def]
+            raise AssertionError
+
+    model = Stateless()
+    assert model.state() == {} and model.with_state({}) is model
+    with pytest.raises(InputError, match=r"constants \['scale'\].*same human model"):
+        model.with_state({"scale": np.ones(())})
 
 
 def test_float32_forward(rng) -> None:

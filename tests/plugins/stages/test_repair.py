@@ -45,7 +45,7 @@ def _with_artifacts(motion: HumanMotion) -> HumanMotion:
         params["hands"][t, side] = -params["hands"][t, side]  # every joint turned round
         params["arms"][t, side, 8] += 1.2  # wrist extension
         params["arms"][t, side, 7] -= 1.0  # forearm twist
-    lm = regenerate(RigHumanModel(), params)
+    lm = regenerate(RigHumanModel(), params, motion.model_state)
     return dataclasses.replace(motion, hands=lm.hands.numpy(), params=params)
 
 
@@ -85,7 +85,9 @@ def test_parameter_space_artifacts_are_found_and_undone(clean: HumanMotion) -> N
     # Landmarks: regenerated through the model, back near the clean hands.
     err = np.linalg.norm(repaired.hands - clean.hands, axis=-1).max()
     assert err < REPAIR_TOL_M
-    np.testing.assert_allclose(regenerate(RigHumanModel(), repaired.params).hands, repaired.hands)
+    np.testing.assert_allclose(
+        regenerate(RigHumanModel(), repaired.params, repaired.model_state).hands, repaired.hands
+    )
     untouched = ~expected
     np.testing.assert_array_equal(repaired.hands[untouched], broken.hands[untouched])
 

@@ -72,8 +72,8 @@ def test_params_are_the_papers_variables_and_reproduce_the_landmarks(
     assert p["hands"].shape == (T, 2, 54)
     assert p[CAM_INCREMENTS].shape == (T, 3)
     assert p[HAND_CONFIDENCE].shape == (T, 2)
-    # A fresh model (default shape) regenerates the same landmarks from the params alone.
-    lm = regenerate(RigHumanModel(), p)
+    # A fresh model regenerates the same landmarks from the params and the fitted shape.
+    lm = regenerate(RigHumanModel(), p, motion.model_state)
     np.testing.assert_allclose(lm.hands.numpy(), motion.hands, atol=REGENERATE_TOL_M)
     np.testing.assert_allclose(lm.body[:, 5:7].numpy(), motion.wrists, atol=REGENERATE_TOL_M)
 
