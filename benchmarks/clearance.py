@@ -98,9 +98,10 @@ def motion(kin, workload: str, frames: int, seed: int) -> np.ndarray:
 
 def robots() -> dict[str, type]:
     """Installed robot options -> their config node types."""
-    from retarget_framework.plugins.manager import registered_entries
+    from retarget_framework.plugins.manager import complete_options, registered_entries
 
-    return {r.entry.name: r.entry.node for r in registered_entries() if r.entry.group == "robot"}
+    complete = complete_options("robot")
+    return {r.entry.name: r.entry.node for r in registered_entries() if r.entry.name in complete}
 
 
 def measure(robot_name: str, frames: int, repeats: int, seed: int) -> dict:

@@ -740,7 +740,11 @@ def _check_main(argv: list[str]) -> None:
         description="Load a robot in Pinocchio, Placo and MuJoCo; check its frames, limits, "
         "presets and reference pose; run every solver's round trip on it.",
     )
-    parser.add_argument("robot", help="an installed robot (see 'retarget-plugins --group robot')")
+    parser.add_argument(
+        "robot",
+        help="an installed robot (see 'retarget-plugins --group robot') or a robot's YAML "
+        "description file",
+    )
     parser.add_argument("--solver", action="append", help="only this solver (repeatable)")
     parser.add_argument("--fk-samples", type=int, default=FK_SAMPLES)
     parser.add_argument("--frames", type=int, default=ROUND_TRIP_FRAMES, help="round-trip frames")

@@ -87,8 +87,9 @@ class RobotDescription:
     notes: tuple[str, ...] = ()  # facts about the robot every run's report states
     # command -> acceleration limit [rad/s^2]; URDF has no such attribute, so a plugin
     # states them here (commands not named have none). Velocity limits come from the
-    # URDF's <limit velocity=...>.
+    # URDF's <limit velocity=...>; ``velocity_limits`` [rad/s] overrides them per command.
     acceleration_limits: Mapping[str, float] = field(default_factory=dict)
+    velocity_limits: Mapping[str, float] = field(default_factory=dict)
 
 
 class Robot(ABC):
@@ -246,6 +247,18 @@ class RobotKinematics:
         # Pinocchio reads a missing velocity attribute as 0 (and some exporters write 0):
         # no limit, not a joint that cannot move.
         self.velocity_limit = np.where(np.isfinite(velocity) & (velocity > 0), velocity, np.inf)
+        overrides = description.velocity_limits
+        unknown_v = sorted(set(overrides) - set(self.command_names))
+        bad_v = {n: v for n, v in overrides.items() if not v > 0}
+        if unknown_v or bad_v:
+            raise RobotDescriptionError(
+                f"robot {description.name!r}: velocity_limits [rad/s] "
+                + (f"names {unknown_v}, which are not commands; " if unknown_v else "")
+                + (f"must be > 0, got {bad_v}; " if bad_v else "")
+                + f"commands: {choices(self.command_names)}"
+            )
+        for name, limit in description.velocity_limits.items():
+            self.velocity_limit[list(self.command_names).index(name)] = float(limit)
         unknown = sorted(set(description.acceleration_limits) - set(self.command_names))
         if unknown:
             raise RobotDescriptionError(
@@ -435,6 +448,9 @@ def build_description(
     locked: Mapping[str, float] | None = None,
     package_dirs: Sequence[Path] = (),
     notes: Sequence[str] = (),
+    velocity_limits: Mapping[str, float] | None = None,
+    acceleration_limits: Mapping[str, float] | None = None,
+    mujoco_compatible: bool = True,
 ) -> RobotDescription:
     """Build a :class:`RobotDescription` from plain (config) mappings."""
     arm_specs = tuple(
@@ -468,4 +484,7 @@ def build_description(
         locked=dict(locked or {}),
         package_dirs=tuple(Path(p) for p in package_dirs),
         notes=tuple(notes),
+        velocity_limits=dict(velocity_limits or {}),
+        acceleration_limits=dict(acceleration_limits or {}),
+        mujoco_compatible=bool(mujoco_compatible),
     )

@@ -104,7 +104,16 @@ class CheckReport:
 
 
 def load_robot(name: str) -> Robot:
-    """Instantiate an installed robot from its registered config entry (``+robot=name``)."""
+    """Instantiate an installed robot from its registered config entry (``+robot=name``),
+    or the robot a YAML description file describes (a path ending in ``.yaml``)."""
+    from pathlib import Path
+
+    if name.endswith((".yaml", ".yml")):
+        from retarget_framework.robot_yaml import UrdfRobot
+
+        if not Path(name).is_file():
+            raise PluginError(f"robot file {name}: no such file")
+        return UrdfRobot(name)
     return _instantiate_entry("robot", name, {})
 
 
@@ -135,6 +144,11 @@ def _instantiate_entry(group: str, name: str, overrides: dict[str, Any]) -> Any:
             message += f"; {note}"
         raise PluginError(message)
     cfg = OmegaConf.merge(OmegaConf.structured(entries[name].node), overrides)
+    missing = sorted(str(k) for k in OmegaConf.missing_keys(cfg))
+    if missing:
+        needs = ", ".join(f"{group}.{k}=<value>" for k in missing)
+        hint = " (check a robot file directly: retarget-plugins check my_robot.yaml)"
+        raise PluginError(f"{group} {name!r} needs {needs}" + (hint if group == "robot" else ""))
     try:
         return instantiate(cfg, _convert_="all")
     except RetargetError:

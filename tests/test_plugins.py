@@ -21,6 +21,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pluggy
 import pytest
 from cli_commands import PLUGINS, QUICK_STAGES, RETARGET
@@ -188,6 +189,53 @@ def test_out_of_tree_plugin_is_installed_and_selected(tmp_path: Path) -> None:
         assert (tmp_path / "thank_you" / "trajectory.npz").is_file()
     finally:
         subprocess.run([*pip, "uninstall", "-q", "-y", "retarget-test-plugin"], check=True)
+
+
+YAML_ROBOT_DIST = Path(__file__).parent / "fixtures" / "yaml_robot_dist"
+
+
+@pytest.mark.slow
+def test_a_yaml_only_robot_package_installs_checks_and_retargets(tmp_path: Path) -> None:
+    """A third party's robot as a YAML file and a URDF in a package, registered by one
+    entry point: listed with its distribution, passes the check, and retargets the demo
+    exactly as the Haier S01 it describes."""
+    pip = [sys.executable, "-m", "pip"]
+    subprocess.run(
+        [*pip, "install", "-q", "--no-deps", "--no-build-isolation", str(YAML_ROBOT_DIST)],
+        check=True,
+    )
+
+    def python(*code_and_args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [sys.executable, "-c", *code_and_args], capture_output=True, text=True
+        )
+
+    try:
+        listing = python("from retarget_framework.cli import plugins_main; plugins_main()")
+        row = next(line for line in listing.stdout.splitlines() if " yaml_s01 " in line)
+        assert "retarget-yaml-robot" in row and "YAML-only" in row, row
+        check = python(
+            "import sys; from retarget_framework.cli import plugins_main; "
+            "sys.argv = ['retarget-plugins', 'check', 'yaml_s01', '--solver', 'batched', "
+            "'--frames', '8']; plugins_main()"
+        )
+        assert check.returncode == 0, check.stdout + check.stderr
+        assert "all checks passed" in check.stdout
+        q = {}
+        for robot in ("yaml_s01", "haier_s01"):
+            run = python(
+                "from retarget_framework.cli import main; main()",
+                f"+robot={robot}",
+                "+solver=batched",
+                "observer.sequence=thank_you",
+                f"output.dir={tmp_path / robot}",
+                "progress=false",
+            )
+            assert run.returncode == 0, run.stderr
+            q[robot] = np.load(tmp_path / robot / "thank_you" / "trajectory.npz")["q"]
+        np.testing.assert_array_equal(q["yaml_s01"], q["haier_s01"])
+    finally:
+        subprocess.run([*pip, "uninstall", "-q", "-y", "retarget-yaml-robot"], check=True)
 
 
 BROKEN_DIST = "retarget-broken-plugin"

@@ -10,7 +10,7 @@ import pinocchio as pin
 import pytest
 
 from retarget_framework.errors import PluginError
-from retarget_framework.plugins import hookimpl, options, plugin_manager
+from retarget_framework.plugins import complete_options, hookimpl, options, plugin_manager
 from retarget_framework.robot import Robot, RobotDescription
 from retarget_framework.robot_check import CheckReport, KinematicsLibrary, check_robot, load_robot
 
@@ -93,7 +93,7 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("robot", options("robot"))
+@pytest.mark.parametrize("robot", complete_options("robot"))
 def test_cli_check_passes_on_every_installed_robot(robot: str) -> None:
     run = _cli("check", robot, "--frames", "8", "--fk-samples", "5")
     assert run.returncode == 0, run.stdout + run.stderr

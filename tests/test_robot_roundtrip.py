@@ -12,7 +12,7 @@ import functools
 import numpy as np
 import pytest
 
-from retarget_framework.plugins import options
+from retarget_framework.plugins import complete_options, options
 from retarget_framework.robot import LIMIT_TOLERANCE_RAD, RobotKinematics
 from retarget_framework.robot_check import (
     ROUND_TRIP_CANDIDATES,
@@ -33,7 +33,7 @@ def kinematics(robot: str) -> RobotKinematics:
 
 
 @pytest.mark.parametrize("solver", options("solver"))
-@pytest.mark.parametrize("robot", options("robot"))
+@pytest.mark.parametrize("robot", complete_options("robot"))
 def test_round_trip_recovers_directions_and_palms(robot: str, solver: str) -> None:
     kin = kinematics(robot)
     q_true, targets = round_trip_targets(kin, FRAMES, SEED)
@@ -52,7 +52,7 @@ def test_round_trip_recovers_directions_and_palms(robot: str, solver: str) -> No
         )
 
 
-@pytest.mark.parametrize("robot", options("robot"))
+@pytest.mark.parametrize("robot", complete_options("robot"))
 def test_round_trip_targets_are_exact_at_the_samples(robot: str) -> None:
     """The objective vanishes at the sampled configurations (so the test above measures
     the solver, not inconsistent targets) — including the bilateral relation."""

@@ -19,6 +19,7 @@ from __future__ import annotations
 import functools
 import importlib.metadata
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import pluggy
@@ -26,6 +27,35 @@ import pluggy
 import retarget_framework.plugins.hookspecs as hookspecs
 from retarget_framework.errors import PluginError, choices
 from retarget_framework.plugins.entry import ConfigEntry
+
+# Entry points of packages that ship robots as data: ``my_robot = "my_robot_package"``
+# registers the package's ``my_robot.yaml`` (:mod:`retarget_framework.robot_yaml`).
+ROBOT_FILES = "retarget_framework.robots"
+
+
+def robot_file_entry(ep: importlib.metadata.EntryPoint) -> ConfigEntry:
+    """``+robot=<ep.name>``: the robot file ``<ep.name>.yaml`` of package ``ep.value``, as the
+    generic :class:`~retarget_framework.robot_yaml.UrdfRobotConfig` with that file as its
+    ``description`` (overrides of single keys still work: ``robot.reference.<joint>=``)."""
+    import dataclasses
+    from importlib.resources import files
+
+    from retarget_framework.robot_yaml import UrdfRobotConfig, load_yaml
+
+    path = Path(str(files(ep.value).joinpath(f"{ep.name}.yaml")))
+    if not path.is_file():
+        raise PluginError(
+            f"{ROBOT_FILES} entry point {ep.name} = {ep.value!r}: the package holds no "
+            f"{ep.name}.yaml (a robot file is named after its entry point)"
+        )
+    summary = str(load_yaml(path).get("summary") or f"a robot described by {path.name}")
+    node = dataclasses.make_dataclass(
+        "".join(part.title() for part in ep.name.split("_")) + "Config",
+        [("description", str | None, dataclasses.field(default=str(path)))],
+        bases=(UrdfRobotConfig,),
+        namespace={"__module__": UrdfRobotConfig.__module__, "__doc__": summary},
+    )
+    return ConfigEntry("robot", ep.name, node, summary)
 
 
 @dataclass(frozen=True)
@@ -83,6 +113,12 @@ def _plugins() -> _Plugins:
     for dist in list(importlib.metadata.distributions()):
         distribution = dist.metadata["Name"] or "(unknown)"
         for ep in dist.entry_points:
+            if ep.group == ROBOT_FILES:  # a package shipping <name>.yaml beside a URDF
+                try:
+                    entries.append(RegisteredEntry(robot_file_entry(ep), ep.name, distribution))
+                except Exception as exc:
+                    broken.append(BrokenPlugin(distribution, ep.name, ep.value, _one_line(exc)))
+                continue
             if ep.group != hookspecs.PROJECT or pm.has_plugin(ep.name):
                 continue
             try:
@@ -158,6 +194,24 @@ def registered_entries() -> tuple[RegisteredEntry, ...]:
 def options(group: str) -> list[str]:
     """Names registered in one config group."""
     return [r.entry.name for r in registered_entries() if r.entry.group == group]
+
+
+def complete_options(group: str) -> list[str]:
+    """The options of a group that build with no further setting: not those with a
+    required field (``robot=urdf`` needs ``robot.description=<file>``). What "every
+    installed robot" means to a check or a benchmark."""
+    import dataclasses
+
+    from omegaconf import MISSING
+
+    def complete(node: type[Any]) -> bool:
+        return all(f.default is not MISSING for f in dataclasses.fields(node))
+
+    return [
+        r.entry.name
+        for r in registered_entries()
+        if r.entry.group == group and complete(r.entry.node)
+    ]
 
 
 def broken_note() -> str:
