@@ -20,7 +20,6 @@ def retarget_framework_register() -> list[ConfigEntry]:
             group="robot",
             name="urdf",
             node=UrdfRobotConfig,
-            description="any robot from its YAML description and URDF "
-            "(robot.description=<file>)",
+            description="any robot from its YAML description and URDF (robot.description=<file>)",
         )
     ]
