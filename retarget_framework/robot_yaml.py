@@ -229,7 +229,7 @@ class UrdfRobot(Robot):
 
     def __init__(self, description: str | None = None, **fields: Any) -> None:
         if description is not None:
-            source = Path(str(description)).expanduser()
+            source = Path(str(description)).expanduser().absolute()
             if not source.is_file():
                 raise RobotDescriptionError(
                     f"robot.description={description}: no such file (give the robot's YAML "

@@ -19,6 +19,7 @@ def rng() -> np.random.Generator:
 
 @pytest.fixture(scope="session")
 def haier():
-    from retarget_plugins.robots.haier_s01 import HaierS01
+    from retarget_framework.robot_yaml import UrdfRobot
+    from retarget_plugins.robots.haier_s01 import ROBOT_FILE
 
-    return HaierS01().kinematics
+    return UrdfRobot(str(ROBOT_FILE)).kinematics

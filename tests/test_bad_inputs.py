@@ -400,9 +400,10 @@ OBSERVATION_CASES: list[tuple[str, type[RetargetError], Callable[..., object], l
 
 def _robot(tmp: Path, change: str) -> Callable[[], object]:
     from retarget_framework.robot import RobotKinematics
-    from retarget_plugins.robots.haier_s01 import HaierS01
+    from retarget_framework.robot_yaml import UrdfRobot
+    from retarget_plugins.robots.haier_s01 import ROBOT_FILE
 
-    d = HaierS01().description()
+    d = UrdfRobot(str(ROBOT_FILE)).description()
     if change == "frame":
         arm = dataclasses.replace(d.arms[0], palm_frame="left_plam")
         d = dataclasses.replace(d, arms=(arm, d.arms[1]))
@@ -435,9 +436,10 @@ def _robot(tmp: Path, change: str) -> Callable[[], object]:
 
 
 def _preset(name: str) -> Callable[[], object]:
-    from retarget_plugins.robots.haier_s01 import HaierS01
+    from retarget_framework.robot_yaml import UrdfRobot
+    from retarget_plugins.robots.haier_s01 import ROBOT_FILE
 
-    return lambda: HaierS01().description().hands[0].preset(name)
+    return lambda: UrdfRobot(str(ROBOT_FILE)).description().hands[0].preset(name)
 
 
 ROBOT_CASES: list[tuple[str, type[RetargetError], Callable[..., object], list[str]]] = [

@@ -147,7 +147,7 @@ def test_hydra_composes_a_selection() -> None:
     register_configs()
     with initialize_config_module(config_module="retarget_conf", version_base="1.3"):
         cfg = compose("config", overrides=["+robot=haier_s01", "+solver=pinocchio"])
-    assert cfg.robot._target_.endswith("HaierS01")
+    assert cfg.robot._target_.endswith("UrdfRobot") and cfg.robot.description.endswith("s01.yaml")
     assert cfg.solver._target_.endswith("PinocchioSolver")
     assert cfg.filter.sigma_frames == 1.25
 
@@ -248,7 +248,7 @@ from retarget_framework.plugins import ConfigEntry, hookimpl
 
 @dataclass{decorator}
 class BrokenRobotConfig:
-    _target_: str = "retarget_plugins.robots.haier_s01.HaierS01"
+    _target_: str = "retarget_framework.robot_yaml.UrdfRobot"
 
 @hookimpl
 def {hook}():

@@ -12,9 +12,10 @@ from retarget_framework.robot import RobotKinematics
 
 
 def _description():
-    from retarget_plugins.robots.haier_s01 import HaierS01
+    from retarget_framework.robot_yaml import UrdfRobot
+    from retarget_plugins.robots.haier_s01 import ROBOT_FILE
 
-    return HaierS01().description()
+    return UrdfRobot(str(ROBOT_FILE)).description()
 
 
 def test_missing_frame_is_named_with_alternatives() -> None:
@@ -78,14 +79,15 @@ def test_layout_slices(haier) -> None:
 def test_substitutes_and_description_notes_reach_the_notes() -> None:
     """A hand state formed by another preset is stated in every run's report (the engine
     writes ``RobotKinematics.notes`` into it), never replaced silently."""
-    from retarget_plugins.robots.haier_s01 import HaierS01
+    from retarget_framework.robot_yaml import UrdfRobot
+    from retarget_plugins.robots.haier_s01 import ROBOT_FILE
 
-    kin = HaierS01(substitutes={"four": "open"}).kinematics
+    kin = UrdfRobot(str(ROBOT_FILE), substitutes={"four": "open"}).kinematics
     for hand in kin.description.hands:
         assert hand.preset("four") == hand.preset("open")
     assert kin.notes == (
         "robot 'haier_s01': the left hand cannot form 'four'; it forms 'open' instead",
         "robot 'haier_s01': the right hand cannot form 'four'; it forms 'open' instead",
     )
-    d = dataclasses.replace(HaierS01().description(), notes=("torso fixed",))
+    d = dataclasses.replace(UrdfRobot(str(ROBOT_FILE)).description(), notes=("torso fixed",))
     assert RobotKinematics(d).notes == ("torso fixed",)

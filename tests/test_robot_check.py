@@ -24,9 +24,10 @@ class _Broken(Robot):
         self.edit = edit
 
     def description(self) -> RobotDescription:
-        from retarget_plugins.robots.haier_s01 import HaierS01
+        from retarget_framework.robot_yaml import UrdfRobot
+        from retarget_plugins.robots.haier_s01 import ROBOT_FILE
 
-        return self.edit(HaierS01().description())
+        return self.edit(UrdfRobot(str(ROBOT_FILE)).description())
 
 
 def missing_palm_frame(d: RobotDescription) -> RobotDescription:

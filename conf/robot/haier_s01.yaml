@@ -1,4 +1,4 @@
-# Haier S01 preset on top of the plugin's structured schema (HaierS01Config).
+# Haier S01 preset on top of its description file (plugins/robots/haier_s01/haier_s01.yaml).
 # Override on the command line, e.g. robot.reference.left_elbow_joint=0.3 or
 # robot.presets.grasp=[1.2,0.5,0.9,0.9,0.9,0.9].
 defaults:

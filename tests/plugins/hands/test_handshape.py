@@ -71,9 +71,10 @@ def test_channels_are_the_robot_presets_of_the_decoded_states(haier) -> None:
 
 
 def test_substituted_states_use_the_substitute_and_say_so() -> None:
-    from retarget_plugins.robots.haier_s01 import HaierS01
+    from retarget_framework.robot_yaml import UrdfRobot
+    from retarget_plugins.robots.haier_s01 import ROBOT_FILE
 
-    robot = HaierS01(substitutes={"two": "one"}).kinematics
+    robot = UrdfRobot(str(ROBOT_FILE), substitutes={"two": "one"}).kinematics
     _, motion = _demo("name")
     out = Handshape().adapt(motion, robot)
     assert out.states is not None

@@ -10,6 +10,7 @@ import pytest
 
 from retarget_framework.errors import InputError
 from retarget_framework.geometry import project
+from retarget_framework.robot_yaml import UrdfRobot
 from retarget_framework.types import BODY_KEYPOINTS, LEFT, RIGHT, Observations
 from retarget_plugins.human.rig import (
     HAND_ONLY_UPPER_ARM_CAMERA,
@@ -17,7 +18,7 @@ from retarget_plugins.human.rig import (
     hand_only_landmarks,
 )
 from retarget_plugins.observers.demo import DemoObserver
-from retarget_plugins.robots.haier_s01 import HaierS01
+from retarget_plugins.robots.haier_s01 import ROBOT_FILE
 from retarget_plugins.stages.reconstruction import RELAXED_ARM_BODY
 from retarget_plugins.stages.targets import RelativeGeometry
 from retarget_plugins.stages.unified import Unified
@@ -128,5 +129,5 @@ def test_unified_reconstructs_a_hand_close_up() -> None:
     # robot holds both arms at the reference) while the seen hand stays valid.
     assert not motion.valid.any() and motion.hand_valid[:, RIGHT].any()
     assert any("no body in any frame: arms held" in n for n in motion.notes)
-    targets = RelativeGeometry().extract(motion, HaierS01().kinematics)
+    targets = RelativeGeometry().extract(motion, UrdfRobot(str(ROBOT_FILE)).kinematics)
     assert not targets.active.any()

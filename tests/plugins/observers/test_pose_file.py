@@ -483,7 +483,8 @@ def test_retarget_runs_on_the_2d_only_files_and_agrees_with_holistic(tmp_path: P
     """The three pose2d files end to end with default settings; the 2D-only football
     clip's robot against the same clip's Holistic run: the mean angle between the two
     trajectories' upper-arm and forearm directions (robot forward kinematics)."""
-    from retarget_plugins.robots.haier_s01 import HaierS01
+    from retarget_framework.robot_yaml import UrdfRobot
+    from retarget_plugins.robots.haier_s01 import ROBOT_FILE
 
     out = tmp_path / "out"
     proc = subprocess.run(
@@ -506,7 +507,7 @@ def test_retarget_runs_on_the_2d_only_files_and_agrees_with_holistic(tmp_path: P
     for metrics in summary["sequences"].values():
         assert metrics["validation.finite"] == 1.0
         assert metrics["validation.joint_limit_violations"] == 0
-    kin = HaierS01().kinematics
+    kin = UrdfRobot(str(ROBOT_FILE)).kinematics
 
     def features(name: str):  # type: ignore[no-untyped-def]
         with np.load(out / name / "trajectory.npz", allow_pickle=False) as f:

@@ -6,14 +6,9 @@ import numpy as np
 import pytest
 
 from retarget_framework.robot import RobotKinematics
+from retarget_framework.robot_yaml import UrdfRobot
 from retarget_framework.types import SIDES
-from retarget_plugins.robots.haier_s01 import (
-    URDF_PATH,
-    HaierS01,
-    HaierS01Config,
-    default_presets,
-    retarget_framework_register,
-)
+from retarget_plugins.robots.haier_s01 import ROBOT_FILE, URDF_PATH
 from retarget_plugins.robots.haier_s01 import generate_urdf as gen
 
 FK_POSITION_TOL_M = 1e-6  # cross-library frame position agreement [m]
@@ -33,7 +28,7 @@ def rng() -> np.random.Generator:
 
 @pytest.fixture(scope="module")
 def kinematics() -> RobotKinematics:
-    return HaierS01().kinematics
+    return UrdfRobot(str(ROBOT_FILE)).kinematics
 
 
 def random_commands(kin: RobotKinematics, rng: np.random.Generator, n: int) -> np.ndarray:
@@ -224,20 +219,26 @@ def test_committed_urdf_matches_generator():
     )
 
 
-# -- (e) config entry -> Hydra instantiate ---------------------------------------------------
+# -- (e) the registered description file -> Hydra instantiate -------------------------------
 def test_config_entry_instantiates_through_hydra():
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
-    (entry,) = retarget_framework_register()
-    assert (entry.group, entry.name, entry.node) == ("robot", "haier_s01", HaierS01Config)
-    cfg = OmegaConf.structured(HaierS01Config)
+    from retarget_framework.plugins import registered_entries
+
+    (reg,) = [
+        r for r in registered_entries() if (r.entry.group, r.entry.name) == ("robot", "haier_s01")
+    ]
+    assert reg.plugin == "haier_s01" and reg.distribution == "retarget-framework"
+    cfg = OmegaConf.structured(reg.entry.node)
+    assert cfg.description == str(ROBOT_FILE)
     cfg.reference.left_elbow_joint = 0.3
     robot = instantiate(cfg)
-    assert isinstance(robot, HaierS01)
+    assert isinstance(robot, UrdfRobot)
     desc = robot.description()
     assert desc.reference["left_elbow_joint"] == pytest.approx(0.3)
-    assert desc.hands[1].preset("fist") == tuple(default_presets()["fist"])
+    assert desc.reference["right_elbow_joint"] == pytest.approx(0.15)  # the file's
+    assert desc.hands[1].preset("fist") == (0.5, 0.8, 1.5, 1.5, 1.5, 1.5)
     assert desc.arms[0].collision_links == (
         "left_upper_arm_link",
         "left_forearm_link",
@@ -245,6 +246,18 @@ def test_config_entry_instantiates_through_hydra():
     )
     kin = robot.kinematics
     assert kin.reference_commands[list(kin.command_names).index("left_elbow_joint")] == 0.3
+
+
+def test_the_description_file_names_the_generators_joints_and_frames():
+    """haier_s01.yaml and generate_urdf.py's tables agree: the arm joints, collision links
+    and hand channels the file names are the generator's, and its URDF is the generated one."""
+    desc = UrdfRobot(str(ROBOT_FILE)).description()
+    assert desc.urdf_path == URDF_PATH
+    for side, arm, hand in zip(SIDES, desc.arms, desc.hands, strict=True):
+        assert arm.joints == gen.arm_joint_names(side)
+        assert arm.collision_links == gen.collision_links(side)
+        assert hand.channels == gen.hand_channel_names(side)
+        assert (arm.shoulder_frame, arm.palm_frame) == (f"{side}_shoulder", f"{side}_palm")
 
 
 def test_config_composes_from_the_yaml_preset():
@@ -257,5 +270,5 @@ def test_config_composes_from_the_yaml_preset():
     with initialize_config_module(config_module="retarget_conf", version_base=None):
         cfg = compose(config_name="robot/haier_s01")
     robot = instantiate(cfg.robot)
-    assert isinstance(robot, HaierS01)
+    assert isinstance(robot, UrdfRobot)
     assert robot.kinematics.n_commands == 26
