@@ -390,3 +390,39 @@ def test_a_run_goes_on_beside_a_broken_plugin_and_one_that_selects_it_fails(
     assert f"unknown robot {BROKEN_ENTRY_POINT!r}; installed robots: " in selected.stderr
     assert "'haier_s01'" in selected.stderr and CAUSE_LINE in selected.stderr
     assert "warning:" not in selected.stderr  # named once, in the error
+
+
+def _robot_file_distribution(root: Path, name: str, with_file: bool) -> Path:
+    """A distribution registering package ``<name>_pkg``'s ``<name>.yaml`` as a robot
+    (entry-point group retarget_framework.robots), the Haier S01's file copied in."""
+    from retarget_plugins.robots.haier_s01 import ROBOT_FILE, URDF_PATH
+
+    info = root / f"{name}_pkg-0.1.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name}-dist\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(f"[retarget_framework.robots]\n{name} = {name}_pkg\n")
+    package = root / f"{name}_pkg"
+    package.mkdir()
+    (package / "__init__.py").write_text("")
+    if with_file:
+        (package / f"{name}.yaml").write_text(ROBOT_FILE.read_text())
+        (package / URDF_PATH.name).write_text(URDF_PATH.read_text())
+    return root
+
+
+def test_robot_files_register_and_a_missing_one_is_a_broken_plugin(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fresh_plugins: None
+) -> None:
+    monkeypatch.syspath_prepend(str(_robot_file_distribution(tmp_path / "a", "lab_arms", True)))
+    monkeypatch.syspath_prepend(str(_robot_file_distribution(tmp_path / "b", "no_file", False)))
+    try:
+        (reg,) = [r for r in registered_entries() if r.entry.name == "lab_arms"]
+        assert (reg.entry.group, reg.distribution) == ("robot", "lab_arms-dist")
+        assert reg.entry.description.startswith("Haier S01")  # the file's summary
+        (broken,) = broken_plugins()
+        assert (broken.distribution, broken.entry_point) == ("no_file-dist", "no_file")
+        assert "holds no no_file.yaml" in broken.cause
+        assert "no_file" not in options("robot")
+    finally:
+        for name in ("lab_arms_pkg", "no_file_pkg"):
+            sys.modules.pop(name, None)
