@@ -8,10 +8,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from retarget_framework.api import build_pipeline, build_stage, compose_config, instantiate_observer
 from retarget_framework.errors import ConfigError, RetargetError, choices
 from retarget_framework.interrupts import stops_quietly
 from retarget_framework.pipes import quiet_on_closed_stdout
-from retarget_framework.ranges import check_ranges
 from retarget_framework.threads import no_blas_thread_pool
 
 log = logging.getLogger("retarget")
@@ -254,9 +254,6 @@ def check_appended(argv: list[str]) -> None:
         )
 
 
-_FULL_KEY = re.compile(r"full_key: (?P<key>[\w.\[\]]+)")
-
-
 def check_overrides(argv: list[str]) -> None:
     """Compose the config once before Hydra runs, so a misspelt option or a wrong type
     fails with the option's path and the valid options of its node.
@@ -268,73 +265,11 @@ def check_overrides(argv: list[str]) -> None:
         return
     if any(a.startswith("-") for a in argv):
         return
-    _compose_or_explain([a for a in argv if not _is_hydra_override(a)])
+    compose_config([a for a in argv if not _is_hydra_override(a)])
 
 
 def _is_hydra_override(arg: str) -> bool:
     return arg.lstrip("+~").startswith(("hydra.", "hydra/"))
-
-
-def _compose_or_explain(overrides: list[str]) -> Any:
-    """The composed config, or a :class:`ConfigError` naming the option that fails and the
-    valid options of its node."""
-    from hydra import compose, initialize_config_module
-    from hydra.errors import HydraException
-    from omegaconf import OmegaConf
-    from omegaconf.errors import OmegaConfBaseException
-
-    try:
-        with initialize_config_module(config_module="retarget_conf", version_base="1.3"):
-            return compose("config", overrides=overrides)
-    except (HydraException, OmegaConfBaseException) as exc:
-        cause = exc.__cause__
-        text = str(exc) + ("\n" + str(cause) if cause is not None else "")
-        m = _FULL_KEY.search(text)
-        hint = ""
-        if m:
-            parent = m.group("key").rpartition(".")[0]
-            rest = [o for o in overrides if not o.lstrip("+~").startswith(m.group("key"))]
-            try:
-                with initialize_config_module(config_module="retarget_conf", version_base="1.3"):
-                    cfg = compose("config", overrides=rest)
-                node = OmegaConf.select(cfg, parent) if parent else cfg
-                if node is not None and OmegaConf.is_dict(node):
-                    keys = [k for k in node if not str(k).startswith("_")]
-                    hint = (
-                        f"; valid options of {parent or 'the run'}: {choices(map(str, keys))}"
-                        if keys
-                        else f"; the selected {parent} takes no options"
-                    )
-                    hint += _options_with_key(parent, m.group("key").rpartition(".")[2])
-            except (HydraException, OmegaConfBaseException):
-                hint = ""
-        lines = [line.strip() for line in text.strip().splitlines()]
-        detail = " ".join(
-            line
-            for line in lines
-            if line and not line.startswith(("full_key:", "object_type=", "To append"))
-        )
-        raise ConfigError(f"invalid option: {detail}{hint}") from exc
-
-
-def _options_with_key(group: str, key: str) -> str:
-    """For an option the selected ``group`` choice lacks: the group's other choices that
-    take it (``resample.fps`` under the default ``resample=none`` belongs to
-    ``resample=resample``), as a hint, or ""."""
-    import dataclasses
-
-    from retarget_framework.plugins import registered_entries
-
-    having = [
-        r.entry.name
-        for r in registered_entries()
-        if r.entry.group == group and key in {f.name for f in dataclasses.fields(r.entry.node)}
-    ]
-    if not having:
-        return ""
-    picks = " or ".join(f"{group}={name}" for name in having)
-    example = f"{group}={having[0]} {group}.{key}=..."
-    return f"; {group}.{key} is an option of {picks}: select it, e.g. {example}"
 
 
 # Top-level keys of a swept option whose node is not a stage to build (or is built by
@@ -368,11 +303,11 @@ def check_sweep(argv: list[str]) -> None:
             fixed.append(text)
     # The fixed options once (a sweep's misspelt fixed option fails here too), then each
     # swept value.
-    _compose_or_explain([*fixed, *(f"{k}={v[0]}" for k, v in swept if v)])
+    compose_config([*fixed, *(f"{k}={v[0]}" for k, v in swept if v)])
     for i, (key, values) in enumerate(swept):
         others = [f"{k}={v[0]}" for j, (k, v) in enumerate(swept) if j != i and v]
         for value in values:
-            cfg = _compose_or_explain([*fixed, *others, f"{key}={value}"])
+            cfg = compose_config([*fixed, *others, f"{key}={value}"])
             head = key.lstrip("+~").split("@", 1)[0].replace("/", ".").split(".", 1)[0]
             if head in _UNBUILT_SWEEP_HEADS or cfg.get(head) is None:
                 continue
@@ -380,131 +315,9 @@ def check_sweep(argv: list[str]) -> None:
                 if head == "observer":
                     instantiate_observer(cfg.observer, int(cfg.get("seed", 0)))
                 else:
-                    _build(cfg[head], head)
+                    build_stage(cfg[head], head)
             except RetargetError as exc:
                 raise type(exc)(f"sweep value {key}={value}: {exc}") from exc
-
-
-def _accepts(node: Any, option: str) -> bool:
-    """Whether the class a node instantiates takes ``option`` as a constructor argument."""
-    import inspect
-
-    from hydra.utils import get_class
-
-    try:
-        return option in inspect.signature(get_class(str(node.get("_target_")))).parameters
-    except Exception:  # an unresolvable target fails with its own message when built
-        return False
-
-
-def _drop_key(node: Any, key: str) -> None:
-    """Remove ``key`` from a DictConfig and every DictConfig nested in it that does not
-    take it itself."""
-    from omegaconf import DictConfig, ListConfig
-
-    if isinstance(node, DictConfig):
-        if key in node and not _accepts(node, key):
-            del node[key]
-        for value in node.values():
-            _drop_key(value, key)
-    elif isinstance(node, ListConfig):
-        for value in node:
-            _drop_key(value, key)
-
-
-def _build(node: Any, what: str) -> Any:
-    """``hydra.utils.instantiate`` of a stage node, with the stage's own error (a
-    :class:`RetargetError` raised by its constructor) unwrapped from Hydra's, and any
-    other failure as a :class:`ConfigError` naming ``what``."""
-    from hydra.utils import instantiate
-
-    if node is None:
-        raise ConfigError(f"no {what} selected; add {what}=<name>")
-    _require_values(node, what)
-    check_ranges(node, what)
-    try:
-        return instantiate(node, _convert_="all")
-    except RetargetError:
-        raise
-    except Exception as exc:  # Hydra wraps constructor errors in InstantiationException
-        cause = exc.__cause__ if isinstance(exc.__cause__, RetargetError) else None
-        if cause is not None:
-            raise cause from exc
-        raise ConfigError(f"cannot build {what}: {exc}") from exc
-
-
-def _require_values(node: Any, what: str) -> None:
-    """A :class:`ConfigError` naming every option of ``node`` that has no default and was
-    not given (``???`` in the schema), instead of OmegaConf's MissingMandatoryValue."""
-    from omegaconf import OmegaConf
-
-    if not OmegaConf.is_config(node):
-        return
-    # Keys come relative to the root config when the node is part of one.
-    missing = sorted(str(k).removeprefix(f"{what}.") for k in OmegaConf.missing_keys(node))
-    if missing:
-        options = ", ".join(f"{what}.{key}=<value>" for key in missing)
-        raise ConfigError(f"{what} needs {options} (no default)")
-
-
-def instantiate_observer(node: Any, seed: int = 0) -> Any:
-    """The observer a composed ``observer`` node describes, wrapped in a
-    :class:`~retarget_framework.observations.NoisyObserver` when ``observer.noise_px`` > 0.
-
-    ``noise_px`` is the framework's option (every observer node has it, see
-    ``plugins.manager.register_configs``): it is removed from the node, and from any
-    observer node nested in it (the multi observer's sources), before Hydra instantiates
-    it, unless the observer class takes it itself. Build observer nodes with this, not
-    with ``hydra.utils.instantiate`` directly.
-    """
-    from omegaconf import OmegaConf
-
-    from retarget_framework.observations import NOISE_OPTION, NoisyObserver
-
-    if node is None:
-        raise ConfigError("no observer selected; add observer=<name>")
-    _require_values(node, "observer")
-    check_ranges(node, "observer")
-    node = OmegaConf.create(OmegaConf.to_container(node, resolve=True))
-    noise = 0.0 if _accepts(node, NOISE_OPTION) else node.get(NOISE_OPTION, 0.0)
-    _drop_key(node, NOISE_OPTION)
-    observer = _build(node, "observer")
-    if noise in (0, 0.0, None):
-        return observer
-    return NoisyObserver(observer, noise, seed)
-
-
-def _instantiate_all(cfg: Any) -> tuple[Any, dict[str, Any]]:
-    from omegaconf import OmegaConf
-
-    from retarget_framework.engine import Pipeline
-
-    build = _build
-    # The observer first: it validates the input (a missing, empty or undecodable file),
-    # so a bad input is refused before the robot, validators and sinks are built.
-    observer = instantiate_observer(cfg.get("observer"), int(cfg.get("seed", 0)))
-    validators = []
-    if cfg.get("validator") is not None:
-        validators.append(build(cfg.validator, "validator"))
-    sinks = {name: build(node, f"sinks.{name}") for name, node in (cfg.get("sinks") or {}).items()}
-    pipe = Pipeline(
-        observer=observer,
-        reconstructor=build(cfg.reconstruction, "reconstruction"),
-        repairer=build(cfg.repair, "repair"),
-        targets=build(cfg.targets, "targets"),
-        solver=build(cfg.solver, "solver"),
-        robot=build(cfg.robot, "robot"),
-        hands=build(cfg.hands, "hands"),
-        filter=build(cfg.filter, "filter"),
-        resample=build(cfg.resample, "resample"),
-        limits=build(cfg.limits, "limits") if cfg.get("limits") is not None else None,
-        sinks=sinks,
-        validators=validators,
-        clearance=build(cfg.clearance, "clearance") if cfg.get("clearance") is not None else None,
-    )
-    container = OmegaConf.to_container(cfg, resolve=True)
-    assert isinstance(container, dict)
-    return pipe, {str(k): v for k, v in container.items()}
 
 
 def run_config(cfg: Any, record: dict[str, str] | None = None) -> dict[str, Any]:
@@ -517,7 +330,7 @@ def run_config(cfg: Any, record: dict[str, str] | None = None) -> dict[str, Any]
     from retarget_framework.engine import run
 
     progress.set_enabled(bool(cfg.get("progress", True)))
-    pipe, settings = _instantiate_all(cfg)
+    pipe, settings = build_pipeline(cfg)
     if cfg.output.dir:
         out = Path(cfg.output.dir)
     else:

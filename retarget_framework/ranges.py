@@ -9,7 +9,7 @@ states each numeric field's range with :func:`ranges`::
 
 The ranges are stored in the fields' ``metadata`` (``RANGE_KEY``), so they travel with the
 schema to subclasses, and :func:`check_ranges` checks a composed node against them before
-its stage is built (``cli._build``): an out-of-range value fails with the option's path,
+its stage is built (``api.build_stage``): an out-of-range value fails with the option's path,
 the range and the reason, whichever plugin declared it. Ranges that depend on other
 values or on the sequence (candidates ≤ library size; a resampled length) are checked by
 the stage that knows them. ``None`` passes (an optional option left unset).

@@ -45,14 +45,14 @@ def _pipeline(*overrides: str) -> tuple[Any, dict[str, Any]]:
     from hydra import compose, initialize_config_module
 
     from retarget_framework import progress
-    from retarget_framework.cli import _instantiate_all
+    from retarget_framework.api import build_pipeline
     from retarget_framework.plugins import register_configs
 
     register_configs()
     progress.set_enabled(False)
     with initialize_config_module(config_module="retarget_conf", version_base="1.3"):
         cfg = compose("config", overrides=[*FAST, *overrides])
-    return _instantiate_all(cfg)
+    return build_pipeline(cfg)
 
 
 def _targets(pipe: Any, sequence: str = "person", start: int = 40, frames: int = 6) -> Any:

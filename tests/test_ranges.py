@@ -117,12 +117,12 @@ def test_a_range_for_a_field_that_does_not_exist_is_an_error() -> None:
 
 
 def test_the_command_line_refuses_an_out_of_range_value_before_building(tmp_path) -> None:
-    """Composed as a run composes it, through cli._build (exit 2 on the command line)."""
-    from retarget_framework.cli import _build, _compose_or_explain
+    """Composed as a run composes it, through api.build_stage (exit 2 on the command line)."""
+    from retarget_framework.api import build_stage, compose_config
 
-    cfg = _compose_or_explain(["+robot=haier_s01", "+solver=placo", "solver.weights.palm=-1"])
+    cfg = compose_config(["+robot=haier_s01", "+solver=placo", "solver.weights.palm=-1"])
     with pytest.raises(ConfigError, match=r"solver\.weights\.palm=-1.0 is out of range"):
-        _build(cfg.solver, "solver")
-    cfg = _compose_or_explain(["+robot=haier_s01", "+solver=placo", "hands.min_dwell_frames=0"])
+        build_stage(cfg.solver, "solver")
+    cfg = compose_config(["+robot=haier_s01", "+solver=placo", "hands.min_dwell_frames=0"])
     with pytest.raises(ConfigError, match=r"hands\.min_dwell_frames=0 is out of range: valid "):
-        _build(cfg.hands, "hands")
+        build_stage(cfg.hands, "hands")

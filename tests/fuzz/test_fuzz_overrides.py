@@ -4,8 +4,8 @@ For each group, cases pick one of its installed options and one of that option's
 (or a made-up key), and a value of any shape: numbers far outside sensible ranges
 (negative, zero, huge, NaN, inf), the wrong type (a string, a list, a bool, null),
 strings with the override grammar's special characters. Each case is composed and the
-group's stage built in-process, exactly as a run starts (``cli._compose_or_explain``,
-``cli._build``; no pipeline runs).
+group's stage built in-process, exactly as a run starts (``api.compose_config``,
+``api.build_stage``; no pipeline runs).
 
 The property: the case ends in a valid configuration (the stage is built) or in the
 project's :class:`RetargetError` with a message. A traceback from Hydra, OmegaConf or a
@@ -91,21 +91,21 @@ def _selection(group: str, option: str) -> list[str]:
 
 
 def _build_group(cfg: Any, group: str) -> None:
-    from retarget_framework.cli import _build, instantiate_observer
+    from retarget_framework.api import build_stage, instantiate_observer
 
     if group == "observer":
         instantiate_observer(cfg.observer, int(cfg.get("seed", 0)))
     elif group in ("sink", "sinks"):
         for name, node in (cfg.get("sinks") or {}).items():
-            _build(node, f"sinks.{name}")
+            build_stage(node, f"sinks.{name}")
     elif cfg.get(group) is not None:
-        _build(cfg[group], group)
+        build_stage(cfg[group], group)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("group", sorted(GROUPS))
 def test_any_override_of_a_group_is_a_configuration_or_a_product_error(group: str) -> None:
-    from retarget_framework.cli import _compose_or_explain
+    from retarget_framework.api import compose_config
 
     prefix = "sinks" if group == "sink" else group
 
@@ -122,7 +122,7 @@ def test_any_override_of_a_group_is_a_configuration_or_a_product_error(group: st
         selection = _selection(group, option)
         path = f"{prefix}.{option}.{key}" if prefix == "sinks" else f"{prefix}.{key}"
         try:
-            cfg = _compose_or_explain([*selection, f"{path}={value}"])
+            cfg = compose_config([*selection, f"{path}={value}"])
             _build_group(cfg, group)
         except RetargetError as exc:
             assert str(exc).strip(), "a product error carries a message"
