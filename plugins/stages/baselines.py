@@ -56,7 +56,7 @@ class VideoLevel(Unified):
             hand_init="framewise",
         )
         # Video-level body observations only: the hand tracker never enters.
-        self.weights = dataclasses.replace(self.weights, hand_2d=0.0, hand_3d=0.0)
+        self.weights: UnifiedWeights = dataclasses.replace(self.weights, hand_2d=0.0, hand_3d=0.0)
 
     def reconstruct(self, observations: Observations) -> HumanMotion:
         if observations.body_2d is None:

@@ -236,8 +236,8 @@ class RetimeLimits(Filter):
             raise ConfigError(
                 f"limits.max_slowdown must be in [1, {MAX_SLOWDOWN_BOUND:g}], got {max_slowdown}"
             )
-        self.max_slowdown = float(max_slowdown)
-        self._clamp = ClampLimits(scale, max_arm_speed_deg_s)
+        self.max_slowdown: float = float(max_slowdown)
+        self._clamp: ClampLimits = ClampLimits(scale, max_arm_speed_deg_s)
 
     def planned_frames(self, frames: int, fps: float) -> int:
         # Data-dependent; at most every interval stretched by max_slowdown.

@@ -345,7 +345,7 @@ class Unified(Reconstructor):
                 f"{choices(ROBUST_LOSSES)}"
             )
         self.human = human
-        self.weights = _options(UnifiedWeights, weights, "weights")
+        self.weights: UnifiedWeights = _options(UnifiedWeights, weights, "weights")
         self.scales = _options(UnifiedScales, scales, "scales")
         for name, value in dataclasses.asdict(self.weights).items():
             if not (np.isfinite(value) and value >= 0):
