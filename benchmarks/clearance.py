@@ -51,7 +51,7 @@ CROSSED_SAMPLES = 200_000  # rejection-sampling budget per target
 def crossed_motion(kin, geo, frames: int, seed: int) -> np.ndarray:
     """(T, C) commands: reference → crossed configuration → reference, repeated for
     :data:`CROSSED_TARGETS` seeded targets and tiled to ``frames``."""
-    from retarget_plugins.stages.clearance import _configurations
+    from retarget_plugins.clearance.bilateral import _configurations
 
     rng = np.random.default_rng(seed)
     A = kin.arm_dof
@@ -109,7 +109,7 @@ def measure(robot_name: str, frames: int, repeats: int, seed: int) -> dict:
     from omegaconf import OmegaConf
 
     from retarget_framework.types import RobotTrajectory
-    from retarget_plugins.stages.clearance import (
+    from retarget_plugins.clearance.bilateral import (
         BilateralClearance,
         _ArmGeometry,
         _configurations,

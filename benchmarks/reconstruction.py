@@ -30,8 +30,8 @@ import numpy as np
 from retarget_framework.metrics_reconstruction import reconstruction_metrics, truth_metrics
 from retarget_plugins.human.rig import RigHumanModel
 from retarget_plugins.observers.demo import DemoObserver
-from retarget_plugins.stages.repair import RoundTrip
-from retarget_plugins.stages.unified import Unified
+from retarget_plugins.reconstruction.unified import Unified
+from retarget_plugins.repair.roundtrip import RoundTrip
 
 SEQUENCE = "person"
 BASE_FRAMES = 106  # the sequence's length at 30 frames/s

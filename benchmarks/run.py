@@ -100,7 +100,7 @@ def build(overrides: list[str]) -> Any:
     from hydra import compose, initialize_config_module
     from hydra.core.global_hydra import GlobalHydra
 
-    from retarget_framework.cli import _instantiate_all
+    from retarget_framework.api import build_pipeline
     from retarget_framework.plugins import register_configs
 
     register_configs()
@@ -110,7 +110,7 @@ def build(overrides: list[str]) -> Any:
     from retarget_framework import progress
 
     progress.set_enabled(False)
-    pipe, settings = _instantiate_all(cfg)
+    pipe, settings = build_pipeline(cfg)
     # Only the default sinks: optional ones (video, rerun) are measured when selected.
     pipe.sinks = {k: v for k, v in pipe.sinks.items() if k in BASE_SINKS}
     return pipe, settings

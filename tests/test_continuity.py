@@ -198,7 +198,7 @@ def test_arms_overhead_keep_one_shoulder_branch(haier, solver_name):
     from retarget_plugins.observers.demo import DemoObserver
     from retarget_plugins.solvers.batched import BatchedSolver
     from retarget_plugins.solvers.pinocchio_solver import PinocchioSolver
-    from retarget_plugins.stages.targets import RelativeGeometry
+    from retarget_plugins.targets.geometry import RelativeGeometry
 
     truth = DemoObserver(sequence="hands_above_frame").observe("hands_above_frame").truth
     targets = RelativeGeometry().extract(truth.motion, haier)

@@ -20,7 +20,7 @@ from retarget_framework.metrics import (
     truth_retarget_metrics,
 )
 from retarget_framework.types import R_CAMERA_TO_ROBOT, GroundTruth, HumanMotion
-from retarget_plugins.stages.targets import RelativeGeometry
+from retarget_plugins.targets.geometry import RelativeGeometry
 
 HIP_DROP_M = 0.5  # hips below the shoulders [m, robot base]
 

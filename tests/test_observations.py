@@ -180,7 +180,7 @@ def test_every_observer_takes_noise_px_on_the_command_line() -> None:
     """The framework gives every observer the option (its schema need not declare it)."""
     from hydra import compose, initialize_config_module
 
-    from retarget_framework.cli import _instantiate_all
+    from retarget_framework.api import build_pipeline
     from retarget_framework.observations import NoisyObserver
     from retarget_framework.plugins import register_configs
 
@@ -197,6 +197,6 @@ def test_every_observer_takes_noise_px_on_the_command_line() -> None:
                 "observer.noise_px=2.5",
             ],
         )
-    pipe, _ = _instantiate_all(cfg)
+    pipe, _ = build_pipeline(cfg)
     assert isinstance(pipe.observer, NoisyObserver) and pipe.observer.noise_px == 2.5
     assert type(pipe.observer.inner).__name__ == "PoseFileObserver"

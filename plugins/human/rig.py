@@ -97,7 +97,7 @@ from retarget_plugins.human.rotations import (
     rot_z,
     rotation_between,
 )
-from retarget_plugins.stages.reconstruction import RELAXED_ARM_BODY
+from retarget_plugins.reconstruction.framewise import RELAXED_ARM_BODY
 
 ARM_DOF_NAMES: tuple[str, ...] = (
     "clavicle_rx",
@@ -543,7 +543,7 @@ def hand_only_landmarks(obs: Observations) -> tuple[FloatArray, FloatArray]:
     hands but no body in any frame (a hand close-up).
 
     The body is the ``framewise`` reconstruction's relaxed one
-    (:data:`~retarget_plugins.stages.reconstruction.RELAXED_ARM_BODY`, its segment lengths
+    (:data:`~retarget_plugins.reconstruction.framewise.RELAXED_ARM_BODY`, its segment lengths
     too), placed, as there, at the hands' median depth. An arm whose hand is never seen
     hangs relaxed. An arm whose hand is seen holds it where the image shows it: the wrist
     on its 2D wrist's ray, the forearm continuing the hand's distal axis (wrist → middle

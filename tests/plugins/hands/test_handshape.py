@@ -17,7 +17,7 @@ from retarget_framework.metrics_hands import (
 from retarget_framework.types import HumanMotion, Observations
 from retarget_plugins.hands.handshape import Handshape
 from retarget_plugins.observers.demo import SEQUENCES, DemoObserver
-from retarget_plugins.stages.reconstruction import Framewise
+from retarget_plugins.reconstruction.framewise import Framewise
 
 MIN_ACCURACY = 0.95  # decoded state accuracy per demo sequence
 MAX_ONSET_ERROR_FRAMES = 3

@@ -18,10 +18,10 @@ from retarget_plugins.human.rig import (
     hand_only_landmarks,
 )
 from retarget_plugins.observers.demo import DemoObserver
+from retarget_plugins.reconstruction.framewise import RELAXED_ARM_BODY
+from retarget_plugins.reconstruction.unified import Unified
 from retarget_plugins.robots.haier_s01 import ROBOT_FILE
-from retarget_plugins.stages.reconstruction import RELAXED_ARM_BODY
-from retarget_plugins.stages.targets import RelativeGeometry
-from retarget_plugins.stages.unified import Unified
+from retarget_plugins.targets.geometry import RelativeGeometry
 
 KP = {name: i for i, name in enumerate(BODY_KEYPOINTS)}
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from hydra import compose, initialize_config_module
 
-from retarget_framework.cli import instantiate_observer
+from retarget_framework.api import instantiate_observer
 from retarget_framework.errors import ConfigError, InputError
 from retarget_framework.plugins import register_configs
 from retarget_framework.types import LEFT, RIGHT

@@ -264,8 +264,8 @@ def test_agrees_with_pinocchio_on_round_trip_configurations(haier):
 @pytest.fixture(scope="module")
 def demo_targets(haier):
     from retarget_plugins.observers.demo import DemoObserver
-    from retarget_plugins.stages.reconstruction import Framewise
-    from retarget_plugins.stages.targets import RelativeGeometry
+    from retarget_plugins.reconstruction.framewise import Framewise
+    from retarget_plugins.targets.geometry import RelativeGeometry
 
     observer, extractor = DemoObserver(), RelativeGeometry()
     return {
