@@ -157,7 +157,7 @@ def build_stage(node: Any, what: str) -> Any:
     _require_values(node, what)
     check_ranges(node, what)
     try:
-        return instantiate(node, _convert_="all")
+        built = instantiate(node, _convert_="all")
     except RetargetError:
         raise
     except Exception as exc:  # Hydra wraps constructor errors in InstantiationException
@@ -165,6 +165,25 @@ def build_stage(node: Any, what: str) -> Any:
         if cause is not None:
             raise cause from exc
         raise ConfigError(f"cannot build {what}: {exc}") from exc
+    return _checked(built, what)
+
+
+def _checked(built: Any, what: str) -> Any:
+    """``built`` if it is what its group's options must build (the stage table's ABC), else
+    a :class:`ConfigError` naming the option's class and the ABC. Checked when built, not
+    when the plugins register: that would import every option's module (torch for the
+    reconstruction) for ``retarget --help``."""
+    from retarget_framework.stages.table import GROUPS
+
+    head = what.split(".", 1)[0]
+    group = "sink" if head == "sinks" else head
+    abc = GROUPS.get(group)
+    if abc is not None and not isinstance(built, abc):
+        raise ConfigError(
+            f"{what}: the selected option builds {type(built).__name__}, which is not a "
+            f"{abc.__name__} (what every option of the {group!r} group must build)"
+        )
+    return built
 
 
 def _require_values(node: Any, what: str) -> None:
@@ -214,31 +233,27 @@ def build_pipeline(cfg: Any) -> tuple[Pipeline, dict[str, Any]]:
     from omegaconf import OmegaConf
 
     from retarget_framework.engine import Pipeline
+    from retarget_framework.stages.table import STAGES
 
-    observer = instantiate_observer(cfg.get("observer"), int(cfg.get("seed", 0)))
-    validators = []
-    if cfg.get("validator") is not None:
-        validators.append(build_stage(cfg.validator, "validator"))
-    sinks = {
-        name: build_stage(node, f"sinks.{name}") for name, node in (cfg.get("sinks") or {}).items()
-    }
-    pipe = Pipeline(
-        observer=observer,
-        reconstructor=build_stage(cfg.reconstruction, "reconstruction"),
-        repairer=build_stage(cfg.repair, "repair"),
-        targets=build_stage(cfg.targets, "targets"),
-        solver=build_stage(cfg.solver, "solver"),
-        robot=build_stage(cfg.robot, "robot"),
-        hands=build_stage(cfg.hands, "hands"),
-        filter=build_stage(cfg.filter, "filter"),
-        resample=build_stage(cfg.resample, "resample"),
-        limits=build_stage(cfg.limits, "limits") if cfg.get("limits") is not None else None,
-        sinks=sinks,
-        validators=validators,
-        clearance=build_stage(cfg.clearance, "clearance")
-        if cfg.get("clearance") is not None
-        else None,
-    )
+    built: dict[str, Any] = {}
+    for s in STAGES:  # in pipeline order: the observer first
+        node = cfg.get(s.config_key)
+        if s.cardinality == "component":
+            continue  # built inside the stages that name it (reconstruction.human: ${human})
+        if s.group == "observer":
+            built[s.attribute] = instantiate_observer(node, int(cfg.get("seed", 0)))
+        elif s.cardinality == "many":
+            nodes = node or {}
+            built[s.attribute] = {
+                name: build_stage(n, f"{s.config_key}.{name}") for name, n in nodes.items()
+            }
+        elif s.cardinality == "optional" and node is None:
+            built[s.attribute] = [] if s.attribute == "validators" else None
+        elif s.attribute == "validators":  # one validator per run, held as a list
+            built[s.attribute] = [build_stage(node, s.config_key)]
+        else:
+            built[s.attribute] = build_stage(node, s.config_key)
+    pipe = Pipeline(**built)
     container = OmegaConf.to_container(cfg, resolve=True)
     assert isinstance(container, dict)
     return pipe, {str(k): v for k, v in container.items()}

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import functools
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, make_dataclass
 from typing import Any
 
 
@@ -28,31 +28,32 @@ class OutputConfig:
 
 
 @dataclass
-class RunConfig:
-    """The primary config. Stage groups are selected in ``conf/config.yaml``'s defaults;
-    ``robot`` and ``solver`` are appended by the user (``+robot=... +solver=...``)."""
-
+class _RunSettings:
     seed: int = 0
     progress: bool = True
     # Third-party libraries' log lines below WARNING (OpenGL, matplotlib, absl, ...) are
     # silenced unless verbose; the product's own INFO lines stay.
     verbose: bool = False
     output: OutputConfig = field(default_factory=OutputConfig)
-    observer: Any = None
-    reconstruction: Any = None
-    repair: Any = None
-    targets: Any = None
-    solver: Any = None
-    robot: Any = None
-    hands: Any = None
-    clearance: Any = None
-    filter: Any = None
-    resample: Any = None
-    limits: Any = None
-    validator: Any = None
-    human: Any = None
-    experiment: Any = None
-    sinks: Any = None
+    experiment: Any = None  # an experiment preset's declarations (experiment.comparisons)
+
+
+def _run_config() -> type:
+    """The primary config's schema: the run's own settings, then one field per stage of
+    the stage table (its config key, selected in ``conf/config.yaml``'s defaults; ``robot``
+    and ``solver`` are appended by the user, ``+robot=... +solver=...``)."""
+    from retarget_framework.stages.table import STAGES
+
+    stage_fields = [(s.config_key, Any, field(default=None)) for s in STAGES]
+    return make_dataclass(
+        "RunConfig",
+        stage_fields,
+        bases=(_RunSettings,),
+        namespace={"__module__": __name__, "__doc__": _run_config.__doc__},
+    )
+
+
+RunConfig = _run_config()
 
 
 @functools.cache

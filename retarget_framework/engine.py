@@ -63,6 +63,7 @@ from retarget_framework.stages import (
     TargetExtractor,
     Validator,
 )
+from retarget_framework.stages.table import STAGES, TIMED_STAGES
 from retarget_framework.temporal import frame_ranges
 from retarget_framework.threads import single_threaded
 from retarget_framework.types import (
@@ -73,19 +74,6 @@ from retarget_framework.types import (
 
 log = logging.getLogger(__name__)
 
-TIMED_STAGES = (
-    "observe",
-    "reconstruct",
-    "repair",
-    "targets",
-    "ik",
-    "hands",
-    "clearance",
-    "filter",
-    "limits",
-    "validate",
-    "sinks",
-)
 # A directory holding any of these holds an earlier run's results and is never reused.
 RESULT_PATTERNS = ("summary.json", "*/trajectory.npz")
 
@@ -111,25 +99,18 @@ class Pipeline:
     warm_up: BackgroundWarmUp | None = field(default=None, repr=False)
 
     def describe(self) -> dict[str, str]:
-        stages: dict[str, Any] = {
-            "observer": self.observer,
-            "reconstruction": self.reconstructor,
-            "repair": self.repairer,
-            "targets": self.targets,
-            "solver": self.solver,
-            "robot": self.robot,
-            "hands": self.hands,
-            "filter": self.filter,
-            "resample": self.resample,
-        }
-        if self.clearance is not None:
-            stages["clearance"] = self.clearance
-        if self.limits is not None:
-            stages["limits"] = self.limits
-        for i, v in enumerate(self.validators):
-            stages[f"validator[{i}]"] = v
-        for name, sink in self.sinks.items():
-            stages[f"sink.{name}"] = sink
+        """Stage -> repr of its plugin, in the stage table's order (report.md, "What ran")."""
+        stages: dict[str, Any] = {}
+        for s in STAGES:
+            if s.cardinality == "component":
+                continue
+            value = getattr(self, s.attribute)
+            if s.attribute == "validators":
+                stages.update({f"validator[{i}]": v for i, v in enumerate(value)})
+            elif s.cardinality == "many":
+                stages.update({f"{s.group}.{name}": v for name, v in value.items()})
+            elif value is not None:
+                stages[s.group] = value
         return {k: repr(v) for k, v in stages.items()}
 
 

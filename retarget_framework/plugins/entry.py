@@ -6,24 +6,10 @@ from dataclasses import dataclass, is_dataclass
 from typing import Any
 
 from retarget_framework.errors import PluginError
+from retarget_framework.stages.table import GROUPS as STAGE_GROUPS
 
-# Config groups a plugin may register into, and the stage each one builds.
-GROUPS: dict[str, str] = {
-    "observer": "Observer",
-    "reconstruction": "Reconstructor",
-    "repair": "Repairer",
-    "targets": "TargetExtractor",
-    "solver": "IKSolver",
-    "robot": "Robot",
-    "hands": "HandAdapter",
-    "clearance": "ClearanceAdjuster",
-    "filter": "Filter",
-    "resample": "Filter",
-    "limits": "Filter",
-    "validator": "Validator",
-    "human": "HumanModel",
-    "sink": "Sink",
-}
+# Config groups a plugin may register into, and the ABC each one builds: the stage table's.
+GROUPS: dict[str, str] = {group: abc.__name__ for group, abc in STAGE_GROUPS.items()}
 
 
 @dataclass(frozen=True)
