@@ -426,3 +426,25 @@ def test_robot_files_register_and_a_missing_one_is_a_broken_plugin(
     finally:
         for name in ("lab_arms_pkg", "no_file_pkg"):
             sys.modules.pop(name, None)
+
+
+def test_one_installation_seen_twice_registers_its_robot_once(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, fresh_plugins: None
+) -> None:
+    """An editable install's metadata and the source tree's egg-info both on sys.path list
+    one distribution twice: its robot file registers once. Two distributions that register
+    one name remain an error."""
+    monkeypatch.syspath_prepend(str(_robot_file_distribution(tmp_path / "a", "twice", True)))
+    monkeypatch.syspath_prepend(str(_robot_file_distribution(tmp_path / "b", "twice", True)))
+    try:
+        assert options("robot").count("twice") == 1
+        other = _robot_file_distribution(tmp_path / "c", "twice", True)
+        info = next(other.glob("*.dist-info"))
+        (info / "METADATA").write_text("Metadata-Version: 2.1\nName: other-dist\nVersion: 0.1\n")
+        monkeypatch.syspath_prepend(str(other))
+        manager_module._plugins.cache_clear()
+        registered_entries.cache_clear()
+        with pytest.raises(PluginError, match="robot/twice is registered by both"):
+            registered_entries()
+    finally:
+        sys.modules.pop("twice_pkg", None)

@@ -110,10 +110,17 @@ def _plugins() -> _Plugins:
     pm.add_hookspecs(hookspecs)
     entries: list[RegisteredEntry] = []
     broken: list[BrokenPlugin] = []
+    robot_files: set[tuple[str, str]] = set()
     for dist in list(importlib.metadata.distributions()):
         distribution = dist.metadata["Name"] or "(unknown)"
         for ep in dist.entry_points:
             if ep.group == ROBOT_FILES:  # a package shipping <name>.yaml beside a URDF
+                # One installation can be listed twice (an editable install's metadata and
+                # the source tree's egg-info on sys.path); two distributions registering one
+                # name stay an error (registered_entries).
+                if (distribution, ep.name) in robot_files:
+                    continue
+                robot_files.add((distribution, ep.name))
                 try:
                     entries.append(RegisteredEntry(robot_file_entry(ep), ep.name, distribution))
                 except Exception as exc:
