@@ -13,6 +13,15 @@ defaults:
   - resample: none
   - limits: clamp
   - validator: mujoco_playback
+  # The metric families, in the order metrics.json lists them (`~metrics.<name>` drops one).
+  - metric@metrics.retarget: retarget
+  - metric@metrics.truth_retarget: truth_retarget
+  - metric@metrics.task: task
+  - metric@metrics.temporal: temporal
+  - metric@metrics.hands: hands
+  - metric@metrics.reconstruction: reconstruction
+  - metric@metrics.truth_reconstruction: truth_reconstruction
+  - metric@metrics.roundtrip: roundtrip
   # The trajectory first (a later sink that fails cannot lose it); the plots, recording
   # and video before the report, which embeds and links them; metrics.json and report.md
   # last, so their timing.sinks_s covers every other sink and both show the same value.
@@ -26,6 +35,10 @@ defaults:
   - _self_
 
 seed: 0
+# The IK commands become the written trajectory through these command stages, in order; a
+# nested list repeats until a round in which the clearance changes no frame (at most 8
+# rounds, ending on its first step: the velocity limits). A stage set to none is skipped.
+conditioning: [clearance, filter, [limits, clearance], resample, [limits, clearance]]
 progress: true
 output:
   dir: null

@@ -173,11 +173,11 @@ def _checked(built: Any, what: str) -> Any:
     a :class:`ConfigError` naming the option's class and the ABC. Checked when built, not
     when the plugins register: that would import every option's module (torch for the
     reconstruction) for ``retarget --help``."""
-    from retarget_framework.stages.table import GROUPS
+    from retarget_framework.stages.table import STAGES
 
     head = what.split(".", 1)[0]
-    group = "sink" if head == "sinks" else head
-    abc = GROUPS.get(group)
+    row = next((s for s in STAGES if s.config_key == head), None)
+    group, abc = (row.group, row.abc) if row is not None else (head, None)
     if abc is not None and not isinstance(built, abc):
         raise ConfigError(
             f"{what}: the selected option builds {type(built).__name__}, which is not a "
@@ -232,6 +232,7 @@ def build_pipeline(cfg: Any) -> tuple[Pipeline, dict[str, Any]]:
     input before anything else is built), and the resolved settings the report records."""
     from omegaconf import OmegaConf
 
+    from retarget_framework.conditioning import parse_conditioning
     from retarget_framework.engine import Pipeline
     from retarget_framework.stages.table import STAGES
 
@@ -253,7 +254,7 @@ def build_pipeline(cfg: Any) -> tuple[Pipeline, dict[str, Any]]:
             built[s.attribute] = [build_stage(node, s.config_key)]
         else:
             built[s.attribute] = build_stage(node, s.config_key)
-    pipe = Pipeline(**built)
+    pipe = Pipeline(**built, conditioning=parse_conditioning(cfg.get("conditioning")))
     container = OmegaConf.to_container(cfg, resolve=True)
     assert isinstance(container, dict)
     return pipe, {str(k): v for k, v in container.items()}

@@ -36,6 +36,9 @@ class _RunSettings:
     verbose: bool = False
     output: OutputConfig = field(default_factory=OutputConfig)
     experiment: Any = None  # an experiment preset's declarations (experiment.comparisons)
+    # The IK commands -> the written trajectory: steps and repeated groups of the command
+    # stages (retarget_framework.conditioning; conf/config.yaml sets the default).
+    conditioning: Any = None
 
 
 def _run_config() -> type:

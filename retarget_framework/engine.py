@@ -3,15 +3,14 @@
 It knows the stage ABCs only; every stage object comes from ``hydra.utils.instantiate``
 of the selected config entry. Per sequence, with per-stage timing:
 
-observe → reconstruct → repair → targets → ik → hands → clearance → filter → (limits →
-clearance, repeated until both hold: a clearance change can make a step too fast, the
-limits can pull a frame back toward its neighbours) → (metrics) → resample → (limits →
-clearance again: a faster playback can re-create a violation) → validate → sinks
+observe → reconstruct → repair → targets → ik → hands → conditioning (the run's ordered
+list of command stages, :mod:`retarget_framework.conditioning`) → metrics (every
+configured family, on the finished result) → validate → sinks
 
-Retargeting metrics are taken on the conditioned trajectory before resampling (the
-paper's common output stage), so their frames align with the human motion; a retimed
-trajectory (``limits=retime``) is measured on the path it follows, and its ``temporal.*``
-step statistics on the retimed commands themselves (what a robot is sent).
+Metrics are taken on the conditioned commands on the motion's frames (the paper's common
+output stage, before any resampling), so their frames align with the human motion; a
+retimed trajectory (``limits=retime``) is measured on the path it follows, and its
+``temporal.*`` step statistics on the retimed commands themselves (what a robot is sent).
 """
 
 from __future__ import annotations
@@ -26,6 +25,13 @@ from typing import Any
 
 import numpy as np
 
+from retarget_framework.conditioning import (
+    DEFAULT_CONDITIONING,
+    STEPS,
+    Conditioning,
+    Step,
+    describe_steps,
+)
 from retarget_framework.errors import ConfigError, InputError, RetargetError
 from retarget_framework.ik import BackgroundWarmUp, start_warm_up
 from retarget_framework.interrupts import signal_of
@@ -38,13 +44,7 @@ from retarget_framework.io import (
     sequence_folder,
     sequence_folders,
 )
-from retarget_framework.metrics import retarget_errors, retarget_metrics, truth_retarget_metrics
-from retarget_framework.metrics_hands import hand_metrics
-from retarget_framework.metrics_reconstruction import reconstruction_metrics, truth_metrics
-from retarget_framework.metrics_task import task_metrics
 from retarget_framework.metrics_temporal import (
-    temporal_metrics,
-    temporal_nan_reasons,
     validation_basic,
     validation_limits,
 )
@@ -54,6 +54,7 @@ from retarget_framework.stages import (
     Filter,
     HandAdapter,
     IKSolver,
+    Metric,
     Observer,
     Reconstructor,
     Repairer,
@@ -63,11 +64,13 @@ from retarget_framework.stages import (
     TargetExtractor,
     Validator,
 )
-from retarget_framework.stages.table import STAGES, TIMED_STAGES
+from retarget_framework.stages.table import STAGES, TIMED_STAGES, stage
 from retarget_framework.temporal import frame_ranges
 from retarget_framework.threads import single_threaded
 from retarget_framework.types import (
+    BoolArray,
     HandCommands,
+    IKResult,
     Observations,
     RobotTrajectory,
 )
@@ -95,6 +98,9 @@ class Pipeline:
     validators: list[Validator] = field(default_factory=list)
     clearance: ClearanceAdjuster | None = None
     limits: Filter | None = None
+    metrics: dict[str, Metric] = field(default_factory=dict)
+    # The IK commands → the written trajectory (retarget_framework.conditioning).
+    conditioning: tuple[Step, ...] = DEFAULT_CONDITIONING
     # The solver's warm-up helper (ik.start_warm_up), waited for before the first solve.
     warm_up: BackgroundWarmUp | None = field(default=None, repr=False)
 
@@ -111,7 +117,17 @@ class Pipeline:
                 stages.update({f"{s.group}.{name}": v for name, v in value.items()})
             elif value is not None:
                 stages[s.group] = value
-        return {k: repr(v) for k, v in stages.items()}
+        described = {k: repr(v) for k, v in stages.items()}
+        described["conditioning"] = describe_steps(self.conditioning)
+        return described
+
+    def conditioner(self, clock: _Clock) -> Conditioning:
+        """The conditioning list over this pipeline's command stages, timed by ``clock``."""
+        stages: dict[str, Filter | ClearanceAdjuster | None] = {
+            name: getattr(self, stage(name).attribute) for name in STEPS
+        }
+        timing = {name: str(stage(name).timing) for name in STEPS}
+        return Conditioning(self.conditioning, stages, clock.stage, timing)
 
 
 class _Clock:
@@ -149,51 +165,6 @@ def _trajectory(
         residual=residual,
         hand_states=hands.states,
     )
-
-
-# Rounds of limits → clearance before the run says which frames still violate one of them.
-CONDITIONING_ROUNDS = 8
-
-
-@dataclass(frozen=True)
-class _Conditioned:
-    adjusted: np.ndarray  # (T,) frames the clearance stage changed in any round
-    infeasible: np.ndarray | None  # (T,) frames still closer than the margin (None: unmeasured)
-    notes: tuple[str, ...]
-
-
-def _condition(
-    pipe: Pipeline, trajectory: RobotTrajectory, robot: RobotKinematics, clock: _Clock
-) -> tuple[RobotTrajectory, _Conditioned]:
-    """Velocity limits, then clearance under them, repeated until both hold (a clearance
-    change can make a step too fast; the limits can pull a frame back toward its
-    neighbours). Ends on the limits when the rounds run out: the velocity limits are the
-    hard guarantee, a remaining clearance violation is counted and reported."""
-    adjusted: np.ndarray = np.zeros(0, dtype=bool)
-    infeasible: np.ndarray | None = None
-    notes: tuple[str, ...] = ()
-    for _ in range(CONDITIONING_ROUNDS):
-        if pipe.limits is not None:
-            with clock.stage("limits"):
-                trajectory = pipe.limits.apply(trajectory, robot)
-        if pipe.clearance is None:
-            break
-        with clock.stage("clearance"):
-            result = pipe.clearance.adjust(trajectory, robot)
-        adjusted = result.adjusted | (
-            adjusted if adjusted.shape == result.adjusted.shape else False
-        )
-        notes = result.notes or notes  # the last round that changed frames says how many
-        if np.all(np.isfinite(result.min_distance_m)):
-            infeasible = result.infeasible
-        trajectory = result.trajectory
-        if not result.adjusted.any():
-            break
-    else:
-        if pipe.limits is not None:
-            with clock.stage("limits"):
-                trajectory = pipe.limits.apply(trajectory, robot)
-    return trajectory, _Conditioned(adjusted, infeasible, notes)
 
 
 def run_sequence(
@@ -234,6 +205,7 @@ def _run_sequence(
     with clock.stage("reconstruct"):
         motion = pipe.reconstructor.reconstruct(observations)
     with clock.stage("repair"):
+        reconstructed = motion
         repaired = pipe.repairer.repair(motion)
         motion = repaired.motion
     with clock.stage("targets"):
@@ -245,94 +217,65 @@ def _run_sequence(
         ik = pipe.solver.solve(targets, robot)
     with clock.stage("hands"):
         hands = pipe.hands.adapt(motion, robot)
-    raw = _trajectory(seq, robot, ik.q_arms, hands, motion.fps, ik.residual)
-    clearance_notes: list[str] = []
-    adjusted_mask = np.zeros(raw.frames, dtype=bool)
-    if pipe.clearance is not None:
-        with clock.stage("clearance"):
-            before = pipe.clearance.adjust(raw, robot)
-        raw = before.trajectory
-        adjusted_mask |= before.adjusted
-        clearance_notes.extend(before.notes)
-    with clock.stage("filter"):
-        filtered = pipe.filter.apply(raw, robot)
-    conditioned, first = _condition(pipe, filtered, robot, clock)
-    clearance_notes.extend(f"after filtering, {n}" for n in first.notes)
-    if conditioned.frames == raw.frames:
-        aligned = conditioned  # the metrics' frames are the human motion's
-        if pipe.clearance is not None:
-            adjusted_mask |= first.adjusted
-    else:
-        # A retimed trajectory has more frames than the motion: its fidelity is that of
-        # the path it follows, the filtered commands under clearance.
-        aligned = filtered
-        if pipe.clearance is not None:
-            with clock.stage("clearance"):
-                path = pipe.clearance.adjust(filtered, robot)
-            aligned = path.trajectory
-            adjusted_mask |= path.adjusted
-    adjusted = int(adjusted_mask.sum()) if pipe.clearance is not None else None
-    infeasible = int(first.infeasible.sum()) if first.infeasible is not None else None
-    last = first
-    with clock.stage("filter"):
-        resampled = pipe.resample.apply(conditioned, robot)
-    final = conditioned
-    if resampled is not conditioned:  # resampling can speed a motion up again
-        final, last = _condition(pipe, resampled, robot, clock)
-        clearance_notes.extend(f"after resampling, {n}" for n in last.notes)
-    # The commands as conditioned at the source rate, in their own timing (retimed: the
-    # slower clock), which the temporal metrics describe; fidelity is of the path.
-    timed, conditioned = conditioned, aligned
+    commands = _trajectory(seq, robot, ik.q_arms, hands, motion.fps, ik.residual)
+    conditioned = pipe.conditioner(clock).run(commands, robot)
+    final = conditioned.final
     metrics: dict[str, Any] = {"sequence": seq, "frames": observations.frames}
-    nan_reasons: dict[str, str] = {}
-    q_arms = conditioned.q[:, : robot.arm_dof]
-    errors = retarget_errors(motion, q_arms, robot, targets)
-    for m, reasons in (
-        retarget_metrics(errors, targets.active, motion.valid),
-        truth_retarget_metrics(observations.truth, motion, q_arms, robot, targets),
-    ):
-        metrics.update(m)
-        nan_reasons.update(reasons)
-    m, reasons = task_metrics(
-        observations.truth, conditioned.q[:, : robot.arm_dof], robot, conditioned.fps
+    metrics.update(repaired.metrics)
+    result = SequenceResult(
+        observations=observations,
+        motion=motion,
+        targets=targets,
+        ik=ik,
+        hands=hands,
+        trajectory_before_filter=conditioned.before_filter,
+        trajectory=final,
+        robot=robot,
+        metrics=metrics,
+        trajectory_at_motion=conditioned.at_motion,
+        trajectory_timed=conditioned.timed,
+        clearance=conditioned.clearance,
+        motion_before_repair=reconstructed,
     )
-    metrics.update(m)
-    nan_reasons.update(reasons)
-    series = {
-        "retarget.upper_arm_deg": errors.upper_arm_deg,
-        "retarget.forearm_deg": errors.forearm_deg,
-        "retarget.elbow_bend_dir_deg": errors.bend_deg,
-        "retarget.elbow_flexion_deg": errors.flexion_deg,
-        "retarget.palm_deg": errors.palm_deg,
-        "retarget.relation_human": errors.relation_human,
-        "retarget.relation_robot": errors.relation_robot,
-    }
-    arm = slice(0, robot.arm_dof)
-    metrics.update(temporal_metrics(raw.q, timed.q, arm))
-    nan_reasons.update(temporal_nan_reasons(raw.frames, timed.frames, robot.arm_dof))
-    m, reasons = hand_metrics(hands, observations.truth, motion.fps, adjusted, infeasible)
-    metrics.update(m)
-    nan_reasons.update(reasons)
-    metrics["reconstruction.roundtrip_outliers_before"] = repaired.outliers_before
-    metrics["reconstruction.roundtrip_outliers_after"] = repaired.outliers_after
-    for m, reasons in (
-        reconstruction_metrics(motion, observations),
-        truth_metrics(motion, observations.truth),
-    ):
-        metrics.update(m)
-        nan_reasons.update(reasons)
+    for name, family in pipe.metrics.items():
+        try:
+            measured = family.measure(result)
+        except RetargetError:
+            raise
+        except Exception as exc:
+            raise RetargetError(f"metrics.{name} failed on sequence {seq!r}: {exc}") from exc
+        metrics.update(measured.values)
+        result.nan_reasons.update(measured.nan_reasons)
+        result.series.update(measured.series)
     with clock.stage("validate"):
         metrics.update(validation_basic(final.q, robot.lower, robot.upper))
         m, reasons = validation_limits(
             final.q, final.t, robot.velocity_limit, robot.acceleration_limit
         )
         metrics.update(m)
-        nan_reasons.update(reasons)
+        result.nan_reasons.update(reasons)
         for validator in pipe.validators:
             metrics.update(validator.validate(final, robot))
     metrics["limits.retimed_duration_s"] = float(final.t[-1] - final.t[0]) if final.frames else 0.0
-    warnings = [*robot.notes, *motion.notes, *targets.notes, *hands.notes, *clearance_notes]
-    warnings.extend(_safety_warnings(metrics, last))
+    result.warnings.extend(
+        [*robot.notes, *motion.notes, *targets.notes, *hands.notes, *conditioned.notes]
+    )
+    result.warnings.extend(_safety_warnings(metrics, conditioned.last_infeasible))
+    result.warnings.extend(_ik_warnings(ik, metrics))
+    seq_dir = safe_child(out_dir, folder if folder is not None else sequence_folder(seq))
+    seq_dir.mkdir(parents=True, exist_ok=True)
+    for key in TIMED_STAGES:
+        metrics[f"timing.{key}_s"] = clock.seconds[key]
+    total = sum(clock.seconds.values())
+    metrics["timing.frames_per_second"] = observations.frames / total if total > 0 else float("nan")
+    context = RunContext(sequence_dir=seq_dir, stages=pipe.describe(), settings=settings)
+    _write(pipe.sinks, result, context, clock)
+    return metrics
+
+
+def _ik_warnings(ik: IKResult, metrics: dict[str, Any]) -> list[str]:
+    """The IK's frame counts into ``metrics``; what its fallbacks and budgets mean, said."""
+    warnings = []
     unconverged = int((~ik.converged).sum())
     fallback = ik.fallback if ik.fallback is not None else np.zeros(ik.converged.shape, bool)
     metrics["ik.unconverged_frames"] = unconverged
@@ -348,34 +291,20 @@ def _run_sequence(
             f"IK stopped at its iteration budget on {int(late.sum())} frame(s) (frames "
             f"{frame_ranges(late)}); the best candidate found is used"
         )
-    seq_dir = safe_child(out_dir, folder if folder is not None else sequence_folder(seq))
-    seq_dir.mkdir(parents=True, exist_ok=True)
-    for key in TIMED_STAGES:
-        metrics[f"timing.{key}_s"] = clock.seconds[key]
-    total = sum(clock.seconds.values())
-    metrics["timing.frames_per_second"] = observations.frames / total if total > 0 else float("nan")
-    result = SequenceResult(
-        observations=observations,
-        motion=motion,
-        targets=targets,
-        ik=ik,
-        hands=hands,
-        trajectory_before_filter=raw,
-        trajectory=final,
-        robot=robot,
-        metrics=metrics,
-        warnings=warnings,
-        nan_reasons=nan_reasons,
-        series=series,
-    )
-    context = RunContext(sequence_dir=seq_dir, stages=pipe.describe(), settings=settings)
+    return warnings
+
+
+def _write(
+    sinks: Mapping[str, Sink], result: SequenceResult, context: RunContext, clock: _Clock
+) -> None:
+    """Every sink, in configuration order (the trajectory first), so a failing later sink
+    cannot lose the trajectory. ``timing.sinks_s`` is the time of the sinks before the
+    first one that publishes the metrics, the same in every file that shows them."""
+    metrics = result.metrics
     sinks_start = time.perf_counter()
     published = False
     with clock.stage("sinks"):
-        # Sinks run in configuration order (the trajectory first), so a failing later sink
-        # cannot lose the trajectory. timing.sinks_s is the time of the sinks before the
-        # first one that publishes the metrics, the same in every file that shows them.
-        for name, sink in pipe.sinks.items():
+        for name, sink in sinks.items():
             if not published:
                 metrics["timing.sinks_s"] = time.perf_counter() - sinks_start
                 published = sink.publishes_metrics
@@ -384,21 +313,22 @@ def _run_sequence(
             except RetargetError:
                 raise
             except Exception as exc:
-                raise RetargetError(f"sink {name!r} failed on sequence {seq!r}: {exc}") from exc
+                raise RetargetError(
+                    f"sink {name!r} failed on sequence {result.observations.sequence!r}: {exc}"
+                ) from exc
     if not published:
         metrics["timing.sinks_s"] = clock.seconds["sinks"]
-    return metrics
 
 
-def _safety_warnings(metrics: Mapping[str, Any], last: _Conditioned | None = None) -> list[str]:
+def _safety_warnings(metrics: Mapping[str, Any], infeasible: BoolArray | None = None) -> list[str]:
     """What makes the written commands unsafe to send as they are: said in the report and
     at the end of the run (``validator.strict=true`` makes the run exit non-zero)."""
     out = []
     clear = metrics.get("validation.clearance_violations")
     if isinstance(clear, int) and clear > 0:
         where = (
-            f" (clearance stage: frames {frame_ranges(last.infeasible)})"
-            if last is not None and last.infeasible is not None and last.infeasible.any()
+            f" (clearance stage: frames {frame_ranges(infeasible)})"
+            if infeasible is not None and infeasible.any()
             else ""
         )
         out.append(

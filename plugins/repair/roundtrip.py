@@ -1,8 +1,11 @@
 """Hand repairers: ``roundtrip`` (the paper's model-space repair, section IV-A) and ``none``.
 
-Both count round-trip outliers with :func:`~retarget_framework.temporal.roundtrip_outliers`
-(departure from both neighbours while they agree, motion reversal, hand confidence,
-finite-depth validity); the counts are the run's ``reconstruction.roundtrip_outliers_*``.
+Round-trip outliers are found by :func:`detect`
+(:func:`~retarget_framework.temporal.roundtrip_outliers`: departure from both neighbours
+while they agree, motion reversal, hand confidence, finite-depth validity). The
+``roundtrip`` metric family counts them before and after the repair, whichever repairer
+ran (``reconstruction.roundtrip_outliers_before/after``); the repairer reports what it
+did (``repair.interpolated_hand_frames``).
 
 ``roundtrip`` replaces each detected frame's hand-pose block — the hand's 54-dim block
 and the arm parameters that orient the hand on the arm (upper-arm and forearm twist and
@@ -85,7 +88,9 @@ class DetectorConfig:
     max_span: int = ROUNDTRIP_MAX_SPAN
 
 
-def _detector(options: Any) -> DetectorConfig:
+def detector_config(options: Any, option: str = "repair.detector") -> DetectorConfig:
+    """The detector thresholds of a config node (None: the defaults), checked; errors name
+    ``option``."""
     if options is None:
         return DetectorConfig()
     if isinstance(options, DetectorConfig):
@@ -93,13 +98,11 @@ def _detector(options: Any) -> DetectorConfig:
     valid = {f.name for f in dataclasses.fields(DetectorConfig)}
     unknown = set(options) - valid
     if unknown:
-        raise ConfigError(
-            f"repair.detector has unknown keys {sorted(unknown)}; valid: {sorted(valid)}"
-        )
+        raise ConfigError(f"{option} has unknown keys {sorted(unknown)}; valid: {sorted(valid)}")
     d = DetectorConfig(**options)
     if d.jump <= 0 or not 0 < d.agree <= 1 or d.max_span < 1 or not -1 <= d.reversal_cos <= 1:
         raise ConfigError(
-            f"repair.detector needs jump > 0, 0 < agree <= 1, -1 <= reversal_cos <= 1 and "
+            f"{option} needs jump > 0, 0 < agree <= 1, -1 <= reversal_cos <= 1 and "
             f"max_span >= 1; got {d}"
         )
     return d
@@ -153,45 +156,16 @@ def dependence_radius(max_span: int) -> int:
     return max_span * (max_span + 1) // 2
 
 
-def outliers_near(
-    motion: HumanMotion, flagged: BoolArray, detector: DetectorConfig | None = None
-) -> int:
-    """How many outliers :func:`detect` finds in ``motion`` when it differs from a motion
-    whose outliers were ``flagged`` (T, H) only at those frames (a repair).
-
-    A frame further than :func:`dependence_radius` from every changed frame keeps its
-    status, which was "no outlier" (every outlier was changed), so only the frames near a
-    change are re-detected: each run of them with that many frames of context on either
-    side, which gives their exact whole-sequence result at any length.
-    """
-    d = detector or DetectorConfig()
-    r = dependence_radius(d.max_span)
-    changed = flagged.any(axis=1)
-    T = changed.shape[0]
-    near = np.convolve(changed.astype(np.int64), np.ones(2 * r + 1, dtype=np.int64), "same") > 0
-    edges = np.flatnonzero(np.diff(np.concatenate([[0], near.astype(np.int8), [0]])))
-    count = 0
-    for start, stop in zip(edges[::2], edges[1::2], strict=True):
-        a, b = max(0, start - r), min(T, stop + r)
-        count += int(detect(motion, d, slice(a, b))[start - a : stop - a].sum())
-    return count
-
-
 @dataclass
 class NoRepairConfig:
     _target_: str = "retarget_plugins.repair.roundtrip.NoRepair"
-    detector: DetectorConfig = field(default_factory=DetectorConfig)
 
 
 class NoRepair(Repairer):
-    """Passes the motion through; still counts round-trip outliers for the metrics."""
-
-    def __init__(self, detector: Any = None) -> None:
-        self.detector = _detector(detector)
+    """Passes the motion through (the ``roundtrip`` metric still counts its outliers)."""
 
     def repair(self, motion: HumanMotion) -> RepairResult:
-        count = int(detect(motion, self.detector).sum())
-        return RepairResult(motion, count, count)
+        return RepairResult(motion)
 
 
 @dataclass
@@ -249,20 +223,19 @@ class RoundTrip(Repairer):
                 f"{type(human).__name__}"
             )
         self.human = human
-        self.detector = _detector(detector)
+        self.detector = detector_config(detector)
         self.distal_arm_dofs = tuple(int(i) for i in distal_arm_dofs)
 
     def repair(self, motion: HumanMotion) -> RepairResult:
         flagged = detect(motion, self.detector)
-        before = int(flagged.sum())
-        if before == 0:
-            return RepairResult(motion, 0, 0)
+        stats: dict[str, float | int] = {INTERPOLATED: int(flagged.sum())}
+        if not flagged.any():
+            return RepairResult(motion, stats)
         if "hands" in motion.params and "arms" in motion.params:
             repaired = self._in_parameter_space(motion, flagged)
         else:
             repaired = self._in_landmark_space(motion, flagged)
-        after = outliers_near(repaired, flagged, self.detector)
-        return RepairResult(repaired, before, after)
+        return RepairResult(repaired, stats)
 
     def _in_parameter_space(self, motion: HumanMotion, flagged: BoolArray) -> HumanMotion:
         # Only the two blocks that change are copied; the rest is shared with the input.
@@ -351,6 +324,11 @@ class RoundTrip(Repairer):
         return f"RoundTrip(human={self.human!r}, detector={self.detector})"
 
 
+OUTLIERS_BEFORE = "reconstruction.roundtrip_outliers_before"  # in the reconstruction
+OUTLIERS_AFTER = "reconstruction.roundtrip_outliers_after"  # in the motion the robot follows
+INTERPOLATED = "repair.interpolated_hand_frames"  # the repair's own statistic
+
+
 def _note(flagged: BoolArray, where: str) -> str:
     return (
         f"roundtrip repair: {int(flagged[:, 0].sum())} left and {int(flagged[:, 1].sum())} "
@@ -360,7 +338,7 @@ def _note(flagged: BoolArray, where: str) -> str:
 
 def config_entries() -> list[ConfigEntry]:
     return [
-        ConfigEntry("repair", "none", NoRepairConfig, "no hand repair (outliers still counted)"),
+        ConfigEntry("repair", "none", NoRepairConfig, "no hand repair"),
         ConfigEntry(
             "repair",
             "roundtrip",

@@ -6,6 +6,7 @@ from retarget_framework.stages.filter import Filter
 from retarget_framework.stages.hand_adapter import HandAdapter
 from retarget_framework.stages.human_model import HumanModel
 from retarget_framework.stages.ik_solver import IKSolver
+from retarget_framework.stages.metric import Measurement, Metric
 from retarget_framework.stages.observer import Observer
 from retarget_framework.stages.reconstructor import Reconstructor
 from retarget_framework.stages.repairer import Repairer
@@ -20,6 +21,8 @@ __all__ = [
     "HandAdapter",
     "HumanModel",
     "IKSolver",
+    "Measurement",
+    "Metric",
     "Observer",
     "Reconstructor",
     "Repairer",

@@ -9,6 +9,7 @@ changed, so the report and metrics can say how often the retargeted pose was edi
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from dataclasses import dataclass
 from typing import NamedTuple
 
 from retarget_framework.robot import RobotKinematics
@@ -23,6 +24,17 @@ class ClearanceResult(NamedTuple):
     # margin; a stage may report a lower bound of at least the margin elsewhere.
     min_distance_m: FloatArray
     notes: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class ClearanceSummary:
+    """What the clearance stage did over one sequence's conditioning, before resampling
+    (:class:`~retarget_framework.conditioning.Conditioned`)."""
+
+    adjusted: BoolArray  # (T,) motion frames the stage changed in any of its steps
+    # (T,) frames still closer than the margin after the last repeated group that measured
+    # distances (None: none did).
+    infeasible: BoolArray | None
 
 
 class ClearanceAdjuster(ABC):

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from retarget_framework.robot import RobotKinematics
+from retarget_framework.stages.clearance import ClearanceSummary
 from retarget_framework.types import (
     GeometricTargets,
     HandCommands,
@@ -45,6 +46,24 @@ class SequenceResult:
     # Per-frame evaluation series (name -> array with frames first) behind the metrics,
     # frame-aligned with ``motion`` (e.g. "retarget.forearm_deg": (T, H) [deg]).
     series: dict[str, Any] = field(default_factory=dict)
+    # The conditioned commands on the motion's frames, which fidelity is measured on (a
+    # retimed trajectory's path), and at the source rate in their own timing (what
+    # ``temporal.*`` describe); both are ``trajectory`` when not given.
+    trajectory_at_motion: RobotTrajectory | None = None
+    trajectory_timed: RobotTrajectory | None = None
+    clearance: ClearanceSummary | None = None  # what the clearance stage did (None: no stage)
+    motion_before_repair: HumanMotion | None = None  # the reconstruction (None: ``motion``)
+
+    @property
+    def at_motion(self) -> RobotTrajectory:
+        """The conditioned commands on the motion's frames (``trajectory_at_motion``)."""
+        at_motion = self.trajectory_at_motion
+        return at_motion if at_motion is not None else self.trajectory
+
+    @property
+    def timed(self) -> RobotTrajectory:
+        """The commands at the source rate in their own timing (``trajectory_timed``)."""
+        return self.trajectory_timed if self.trajectory_timed is not None else self.trajectory
 
 
 class Sink(ABC):

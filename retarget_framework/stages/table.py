@@ -15,6 +15,7 @@ from retarget_framework.stages.filter import Filter
 from retarget_framework.stages.hand_adapter import HandAdapter
 from retarget_framework.stages.human_model import HumanModel
 from retarget_framework.stages.ik_solver import IKSolver
+from retarget_framework.stages.metric import Metric
 from retarget_framework.stages.observer import Observer
 from retarget_framework.stages.reconstructor import Reconstructor
 from retarget_framework.stages.repairer import Repairer
@@ -65,6 +66,7 @@ STAGES: tuple[Stage, ...] = (
     Stage("filter", Filter, "one", "filter", "filter"),
     Stage("resample", Filter, "one", "resample", "filter"),
     Stage("limits", Filter, "optional", "limits", "limits"),
+    Stage("metric", Metric, "many", "metrics", None, key="metrics"),
     Stage("validator", Validator, "optional", "validators", "validate"),
     Stage("sink", Sink, "many", "sinks", "sinks", key="sinks"),
 )

@@ -17,11 +17,11 @@ from retarget_plugins.reconstruction.framewise import Framewise
 from retarget_plugins.reconstruction.unified import Unified, regenerate
 from retarget_plugins.repair.roundtrip import (
     DISTAL_ARM_DOFS,
+    INTERPOLATED,
     NoRepair,
     RoundTrip,
     detect,
     interpolation_anchors,
-    outliers_near,
 )
 
 SEQUENCE = "thank_you"
@@ -68,7 +68,8 @@ def test_parameter_space_artifacts_are_found_and_undone(clean: HumanMotion) -> N
         expected[t, side] = True
     np.testing.assert_array_equal(detect(broken), expected)
     result = RoundTrip(RigHumanModel()).repair(broken)
-    assert (result.outliers_before, result.outliers_after) == (len(ARTIFACTS), 0)
+    assert result.metrics == {INTERPOLATED: len(ARTIFACTS)}
+    assert not detect(result.motion).any()
     repaired = result.motion
     # Parameters: the interpolation of the trusted neighbours, in parameter space.
     t, side = ARTIFACTS[0]
@@ -90,28 +91,6 @@ def test_parameter_space_artifacts_are_found_and_undone(clean: HumanMotion) -> N
     )
     untouched = ~expected
     np.testing.assert_array_equal(repaired.hands[untouched], broken.hands[untouched])
-
-
-@pytest.mark.parametrize("seed", range(6))
-def test_recheck_near_changes_equals_whole_sequence_detection(clean: HumanMotion, seed) -> None:
-    # Hands turned at random frames (single, adjacent, at the ends): the local re-detection
-    # around them must count exactly what detecting the whole sequence counts.
-    rng = np.random.default_rng(seed)
-    T = clean.frames
-    changed = np.zeros((T, 2), dtype=bool)
-    hands = clean.hands.copy()
-    # Departures of 1-3 frames (one rotation each), some next to each other, and the ends.
-    starts = [0, T - 2, *rng.choice(np.arange(2, T - 4), size=10, replace=False)]
-    for start in starts:
-        side, span = int(rng.integers(0, 2)), int(rng.integers(1, 4))
-        R = Rotation.from_rotvec(rng.normal(scale=rng.choice([0.3, 1.5]), size=3)).as_matrix()
-        for t in range(start, min(start + span, T)):
-            changed[t, side] = True
-            hands[t, side] = hands[t, side, :1] + (hands[t, side] - hands[t, side, :1]) @ R.T
-    motion = dataclasses.replace(clean, hands=hands)
-    whole = int(detect(motion).sum())
-    assert whole > 0
-    assert outliers_near(motion, changed) == whole
 
 
 def test_blocked_detection_equals_one_pass(clean: HumanMotion, monkeypatch) -> None:
@@ -144,22 +123,23 @@ def test_landmark_space_repair_without_parameters() -> None:
     hands[t, side] = hands[t, side, :1] + (hands[t, side] - hands[t, side, :1]) @ R.T
     broken = dataclasses.replace(clean, hands=hands)
     result = RoundTrip(RigHumanModel()).repair(broken)
-    assert (result.outliers_before, result.outliers_after) == (1, 0)
+    assert result.metrics == {INTERPOLATED: 1}
+    assert not detect(result.motion).any()
     local = clean.hands - clean.wrists[:, :, None]
     expected = clean.wrists[t, side] + 0.5 * (local[t - 1, side] + local[t + 1, side])
     np.testing.assert_allclose(result.motion.hands[t, side], expected)
     assert "landmark space" in result.motion.notes[-1]
 
 
-def test_no_repair_counts_but_keeps(clean: HumanMotion) -> None:
+def test_no_repair_keeps_the_motion_and_reports_nothing(clean: HumanMotion) -> None:
     broken = _with_artifacts(clean)
     result = NoRepair().repair(broken)
     assert result.motion is broken
-    assert result.outliers_before == result.outliers_after == len(ARTIFACTS)
+    assert result.metrics == {}  # the roundtrip metric family counts the outliers
 
 
 def test_bad_detector_options_are_named() -> None:
     with pytest.raises(ConfigError, match="unknown keys"):
         RoundTrip(RigHumanModel(), detector={"threshold": 1.0})
     with pytest.raises(ConfigError, match="max_span"):
-        NoRepair(detector={"max_span": 0})
+        RoundTrip(RigHumanModel(), detector={"max_span": 0})
