@@ -105,6 +105,34 @@ def robots() -> dict[str, type]:
 
 
 def measure(robot_name: str, frames: int, repeats: int, seed: int) -> dict:
+    """One robot's setup, check, exact-distance and stage costs (the module docstring).
+
+    Measured (2-core machine; the figures ``plugins/clearance/bilateral.py`` refers to,
+    from this script's workloads as they were at the date, or an A/B of the two versions
+    when the design choice was made; ``results/clearance.json`` holds the latest run):
+
+    - the check (2026-12-22): a collision query with the margin as security margin,
+      ~5 µs a frame on the Haier S01's 9 pairs of primitives, 5–11 µs on the G1's 25 pairs
+      of mesh hulls (``check_ms``); every pair's exact distance 14 µs on the S01, 58 µs on
+      the G1 (``exact_ms``).
+    - ``MAX_PAIRS_PER_FRAME`` (2026-12-22): the G1's ``crossed`` workload solved with the
+      three nearest pairs of a frame alone (no every-pair fallback) took 2.4 s instead of
+      12.4 s with every pair, and left 62 instead of 74 frames closer than the margin.
+    - the arms-only URDF (2026-12-22): loading all 52 of the G1's collision meshes took
+      2.2 s, the arms' 10 take 0.6 s (``setup_s``, empty model cache).
+    - the model cache keyed by the meshes' identity (2026-12-22): hashing the G1's 7.9 MB
+      of meshes on every run cost a third of a cached read (``cached_setup_s``: 25 →
+      20 ms).
+    - proxies into Pinocchio's vectors (2026-12-22): each index into one from Python cost
+      ~1 µs, the largest cost of the repair's loops; fetched once, 1,000 frames,
+      interleaved A/B: S01 crossed 199.5 → 173.9 ms, G1 crossed 493.2 → 450.7 ms, G1
+      approach 190.0 → 172.4 ms.
+    - convex hulls for meshes (2026-12-22): GJK ~15x faster than on the triangle meshes;
+      the G1's 25 arm pairs 0.11 ms a frame instead of 38 ms.
+    - the distance gradients (2026-12-14): ~50× the cost of a frame's distances, so only
+      the active pairs of the frames in a window get them.
+    - ``np.cross`` on two 3-vectors (2026-12-22): ~10x the written-out products.
+    """
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
 

@@ -52,6 +52,15 @@ def run_once(overrides: list[str], kernel_cache: Path) -> float:
 
 
 def main() -> None:
+    """Alternate cold and warm passes; print and write both and their difference.
+
+    Measured (2-core machine, 2026-12-22; the figure
+    ``retarget_framework/batch_objective.py`` refers to): with ``_frame_residuals`` inlined
+    into its two callers, compiling them took 31 s of the first run (on the IK warm-up)
+    and the main job ran cold − warm +33.5 / +41.4 s, over the bound; compiled on its own,
+    the helper takes 23 s next to the reconstruction's 21 s on the other core, and cold
+    73.9 / 74.0 s against warm 48.4 / 47.6 s, +25.5 / +26.4 s.
+    """
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--overrides", nargs="*", default=MAIN_JOB)
     parser.add_argument("--repeats", type=int, default=2)

@@ -38,6 +38,24 @@ BASE_FRAMES = 106  # the sequence's length at 30 frames/s
 
 
 def measure(frames: int, warmup: int, repeats: int) -> dict[str, float]:
+    """Seconds of ``unified`` and of the ``roundtrip`` repair on ``person`` stretched to
+    about ``frames`` frames (medians over ``repeats``).
+
+    Measured (2-core machine, 2026-12-14; the figures ``plugins/reconstruction/unified.py``
+    refers to, each an A/B of the two versions when the choice was made):
+
+    - the landmark terms and the rig's forward as torch operations, before their compiled
+      kernels: about 10 ms of per-operation overhead per evaluation of the objective,
+      whatever the length;
+    - ``retarget_framework.lbfgs`` on numpy instead of ``torch.optim.LBFGS`` with torch's
+      autograd: the autograd and per-tensor overhead was about half of the
+      reconstruction's time (``asl_house``: 0.49–0.56 → 0.23 s, the same result);
+    - one L-BFGS over every frame (``window_frames`` above the length) instead of
+      windows: final stage-2 objective per frame 90.0 at 992 frames, 94.5 at 9,907;
+    - ``regenerate`` (the repair's forward through the rig) on 10,000 frames: 0.14 s on
+      one torch thread, 1.1–1.5 s on two (~8x; it had made the repair 4.6x super-linear
+      in ``benchmarks/run.py``'s scaling run).
+    """
     scale = (frames - 1) / (BASE_FRAMES - 1)
     obs = DemoObserver(sequence=SEQUENCE, frames_scale=scale).observe(SEQUENCE)
     seconds, repair_seconds = [], []

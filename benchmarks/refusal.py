@@ -53,6 +53,22 @@ def run_once(path: Path, kernel_cache: Path, out: Path) -> tuple[float, int]:
 
 
 def main() -> None:
+    """Every case cold and warm, ``--repeats`` times; print and write the medians.
+
+    Measured (2-core machine, 2026-12-22; the figures ``retarget_framework/cli.py``,
+    ``retarget_framework/stages/human_model.py`` and ``plugins/filters/smoothing.py``
+    refer to):
+
+    - plugin registration imports torch, MuJoCo and Pinocchio: ~4 s. A missing or empty
+      input, refused before it, took 0.45 s cold (5.7 s when it was refused after
+      registration); the garbage video, refused by the observer after it, 5.34 / 5.33 s
+      cold / warm.
+    - the stage ABCs importing torch only for type checking saved ~1.3 s of registration
+      and of every input refused after it.
+    - a setting refused before any work instead of run (``plugins/filters/smoothing.py``'s
+      bounds, not a case here): ``resample.fps=1e6`` had run 284 s to 2.9 GB, not finished,
+      when stopped; ``filter.sigma_frames=1e9`` raised a bare MemoryError.
+    """
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--out", type=Path, default=None)

@@ -20,6 +20,11 @@ file and a markdown table beside it::
 
     python benchmarks/run.py --out benchmarks/results/latest.json
     python benchmarks/run.py --workloads demo --solvers batched,pinocchio --repeats 5
+
+The figures behind design choices in the code (threading policy, the batched solver's
+split and kernels, the repair's blocks, the compiled Viterbi) are in the "Measured"
+sections of :func:`demo_workload` and :func:`scaling_workload`; :func:`threadpool_scan_s`
+measures the scan for thread pools that the threading policy does once.
 """
 
 from __future__ import annotations
@@ -207,6 +212,23 @@ def cpu_probe() -> float:
     return float(np.median(times))
 
 
+def threadpool_scan_s() -> float:
+    """Seconds of one scan for this process's BLAS and OpenMP pools (median of 5), with
+    whatever libraries the workloads loaded (torch, Pinocchio): the cost
+    ``retarget_framework.threads`` avoids repeating around every stage.
+
+    Measured (2-core machine, 2026-12-14): ~2 ms with torch and Pinocchio loaded.
+    """
+    from threadpoolctl import ThreadpoolController
+
+    times = []
+    for _ in range(5):
+        start = time.perf_counter()
+        ThreadpoolController()
+        times.append(time.perf_counter() - start)
+    return float(np.median(times))
+
+
 def machine() -> dict:
     cpu = platform.processor() or ""
     with contextlib.suppress(OSError):
@@ -240,7 +262,37 @@ def _try(out: dict, key: str, overrides: list[str], args: argparse.Namespace) ->
 
 
 def demo_workload(args: argparse.Namespace) -> dict:
-    """Every solver on a fixed upstream; every option of the other stages with ``batched``."""
+    """Every solver on a fixed upstream; every option of the other stages with ``batched``.
+
+    Measured (2-core machine, 2026-12-14 unless dated otherwise; the figures the code's
+    comments refer to, each taken when its design choice was made, as an A/B of the two
+    versions on this workload or on the sequences named; re-measure before relying on one,
+    the shared machine's speed varies, see :func:`cpu_probe`):
+
+    - ``retarget_framework.threads``: the default pipeline's ``batched`` IK, two workers,
+      ran 1,137 frames/s with the main process's BLAS threads left spinning after each
+      parallel call and 2,113 frames/s with them held to one thread (one worker: 1,420 and
+      1,750).
+    - ``BatchedSolver.min_frames_per_worker`` (the split over workers): the 16 demo
+      sequences (~97 frames each) took 2.01 s of IK in one process (a bound of 256, which
+      split none of them) and 1.57 s split over the two workers (32).
+    - ``retarget_framework.batch_kinematics.chain_row``: numba's slice assignment cost ~10×
+      the element-wise 3×3 loop it uses (a timing inside the kernel; its harness is not
+      recorded).
+    - ``retarget_framework.jit.jit_inline``: a call between compiled functions passed a
+      helper's dozen arrays with reference counting, ~0.5 µs a call, most of the batched
+      objective's per-row cost (4.3–11.8 µs a row called, 2.0–6.4 µs inlined); batched IK
+      on the 1,552 demo frames, solver alone: 2,400 → 3,700 frames/s.
+    - ``retarget_framework.batch_objective._frame_residuals`` called instead of inlined
+      (2026-12-22): the batched solver ~10% slower per frame with one worker (7–14%:
+      2,112 → 1,824–1,958 frames/s on six demo sequences' targets from their true motion),
+      the price of the cold-start bound (``benchmarks/cold_start.py``).
+    - ``FrameObjective.cost`` on the compiled row kernel instead of Pinocchio's
+      ``evaluate``: ~4x faster a call (a per-call timing; its harness is not recorded);
+      the per-frame solvers call it ~70 times a frame (placo's step acceptance ~48, every
+      solver's candidate ranking ~20); ``placo`` on six demo sequences, one process, A/B
+      in the same process: 65–69 → 77–83 frames/s.
+    """
     robot = [f"+robot={args.robot}"]
     upstream = args.solver_upstream.split()
     out: dict[str, Any] = {"solvers": {}, "options": {}, "skipped": [], "upstream": upstream}
@@ -266,7 +318,25 @@ def scaling_workload(args: argparse.Namespace) -> dict:
     short. Each long pass is compared with the two short passes around it (their mean),
     so a drift of the shared machine's speed over the minutes the long passes take
     affects both sides of a ratio alike; the reported ratio is the median over the long
-    passes, with its range. Peak memory comes from one more traced pass of each."""
+    passes, with its range. Peak memory comes from one more traced pass of each.
+
+    Measured (2-core machine, 2026-12-14; ``batched``, ``person`` at about 1,000 and
+    10,000 frames unless said otherwise; the figures the code's comments refer to, each an
+    A/B of the two versions when the choice was made):
+
+    - ``retarget_framework.threads`` (OpenMP, torch's intra-op pool, left unlimited): the
+      long run's IK took 3.48 s instead of 2.81 s, and the hands stage used 0.43 CPU-s in
+      0.30 s of wall time (0.22 s with the policy).
+    - ``threads.no_blas_thread_pool``: OpenBLAS's pool threads, re-created in the parent
+      after every fork of the solver pool, took 2 × 60 ms of CPU from the stage after the
+      IK, which then ran 1.2× slower per frame on the long run than on the short one.
+    - ``retarget_plugins.repair.roundtrip.detect``: one pass over the long run's 10,000
+      frames of 2 × 21 × 3 landmarks allocated arrays beyond the CPU caches and cost 30%
+      more per frame than blocks of ``DETECT_BLOCK_FRAMES``.
+    - ``retarget_plugins.hands.viterbi``: on 9,907 frames the recursion as numpy
+      operations per frame took 0.95 s, growing faster than the length; compiled, the
+      hands stage's time-per-frame ratio went from 1.34 to 0.95 (21 µs a frame).
+    """
     from retarget_plugins.observers.demo import DemoObserver
 
     base = DemoObserver(sequence=SCALING_SEQUENCE).observe(SCALING_SEQUENCE).frames
@@ -373,7 +443,8 @@ def markdown(results: dict) -> str:
         f"{m['python']}, numpy {m['numpy']}; load average at start "
         f"{', '.join(f'{x:.1f}' for x in m['load_average_at_start'])}; CPU probe "
         f"(`cpu_probe`, lower = faster) {m['cpu_probe_s_at_start']:.3f} s at the start, "
-        f"{m.get('cpu_probe_s_at_end', float('nan')):.3f} s at the end.",
+        f"{m.get('cpu_probe_s_at_end', float('nan')):.3f} s at the end; one scan for the "
+        f"thread pools {1e3 * m.get('threadpool_scan_s_at_end', float('nan')):.1f} ms.",
         "",
     ]
     for name in ("demo", "scaling"):
@@ -525,6 +596,7 @@ def main(argv: list[str] | None = None) -> None:
         except Exception as exc:
             results[w] = {"skipped": f"{type(exc).__name__}: {exc}"}
         results["machine"]["cpu_probe_s_at_end"] = cpu_probe()
+        results["machine"]["threadpool_scan_s_at_end"] = threadpool_scan_s()
         # Written after every workload, so a late failure keeps the earlier numbers.
         args.out.write_text(json.dumps(results, indent=2, sort_keys=True))
         table = markdown(results)

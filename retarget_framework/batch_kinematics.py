@@ -278,7 +278,8 @@ def chain_row(
     left as they are). ``work`` is :func:`chain_work`'s scratch, allocated once by the
     caller. Shared by :meth:`BatchKinematics.poses` and the solvers' compiled objectives."""
     Rw, pw, local, lp = work
-    # Element-wise loops only: numba's slice assignment costs ~10× a 3×3 loop here.
+    # Element-wise loops only: numba's slice assignment costs far more than a 3×3 loop
+    # here (benchmarks/run.py, "Measured").
     for k in range(chain.node_parent.size):
         a = chain.node_arm[k]
         revolute = a >= 0 and chain.node_revolute[k]

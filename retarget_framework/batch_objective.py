@@ -329,9 +329,10 @@ def term_switches(terms: tuple[str, ...]) -> FloatArray:
 
 # Compiled on its own, not inlined (jit_inline) into its two callers: numba inlines by
 # deep-copying the callee's IR per call site, and this one holds the inlined chain and arm
-# rows; inlined, _normal_equations and _residuals took 31 s of the first run's compile
-# (the cold-start bound is +30 s over a warm run), called it costs ~10% of the batched
-# solver's throughput (one call per row, its scratch passed as tuples of arrays).
+# rows; inlined, compiling _normal_equations and _residuals alone took longer than the
+# cold-start bound allows a whole first run (+30 s over a warm run, measured by
+# benchmarks/cold_start.py), while called it costs the batched solver a small part of its
+# throughput (one call per row, its scratch passed as tuples of arrays; benchmarks/run.py).
 @jit
 def _frame_residuals(
     chain: Chain, q: FloatArray, rt: RowTargets, i: int, on: FloatArray, want: np.ndarray,

@@ -141,9 +141,10 @@ INPUT_PATH_OPTION = "observer.path"  # every file-reading observer's input (DESI
 
 def check_input_path(argv: list[str]) -> None:
     """A missing or empty ``observer.path`` is refused before any plugin is imported
-    (registration imports torch, MuJoCo, Pinocchio: ~4 s); the observer's own reader
-    checks everything else (format, content, devices and FIFOs). Sweeps (``-m`` with a
-    comma list) are left to the observers.
+    (registration imports torch, MuJoCo and Pinocchio, which takes seconds:
+    ``benchmarks/refusal.py``); the observer's own reader checks everything else (format,
+    content, devices and FIFOs). Sweeps (``-m`` with a comma list) are left to the
+    observers.
     """
     from retarget_framework.errors import InputError
 

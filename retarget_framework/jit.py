@@ -65,8 +65,9 @@ def jit_inline(fn: F) -> F:
 
     For small helpers called per row of a kernel: a call between compiled functions
     passes every array argument (and each array in a tuple argument) with reference
-    counting, ~0.5 µs for a helper taking a dozen arrays, which was most of the batched
-    solver's per-row cost. Inlined, those counts are gone. Still callable from Python.
+    counting, which for a helper taking a dozen arrays was most of the batched solver's
+    per-row cost (``benchmarks/run.py``, "Measured"). Inlined, those counts are gone.
+    Still callable from Python.
     """
     return _compile(fn, inline="always")
 

@@ -6,7 +6,7 @@ the iterates are the same up to floating-point summation order (the test runs bo
 the same problems). The objective is a function ``x -> (value, gradient)``, so a caller
 whose value and gradient come from compiled kernels pays no autograd or per-tensor
 overhead: at ~130 evaluations of a few-thousand-variable objective, that overhead was
-about half of the reconstruction's time.
+much of the reconstruction's time (``benchmarks/reconstruction.py``, "Measured").
 """
 
 from __future__ import annotations

@@ -3,10 +3,10 @@
 A pool worker waits on its task queue. When its parent dies without shutting the pool
 down (SIGKILL, the OOM killer, a crash in native code, a signal whose default action
 ends the process) nothing ever wakes it: the workers hold the queue's write end
-themselves, so no end-of-file arrives. Measured before this module, on a ``retarget``
-run with ``solver.workers=2`` killed after its first sequence: both workers (280 MB
-and 750 MB resident) were alive minutes later, reparented to PID 1, and still held the
-run's stdout and stderr, so a caller waiting for those pipes to close hung as well.
+themselves, so no end-of-file arrives. Before this module, a ``retarget`` run with
+``solver.workers=2`` killed after its first sequence left both workers alive minutes
+later, reparented to PID 1, holding their memory and the run's stdout and stderr, so a
+caller waiting for those pipes to close hung as well.
 
 A :class:`Lifeline` is made in the parent before the pool forks and attached in each
 worker (the pool's initializer). Two watches, because neither covers every case:

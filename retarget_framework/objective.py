@@ -243,8 +243,8 @@ class FrameObjective:
 
         Computed by the compiled row kernel of :mod:`retarget_framework.batch_objective`
         (the same terms, on the robot's chains instead of Pinocchio: equal to rounding,
-        ~4x faster): the per-frame solvers evaluate it ~70 times per frame, for step
-        acceptance and candidate ranking.
+        and faster: ``benchmarks/run.py``, "Measured"): the per-frame solvers evaluate it
+        dozens of times per frame, for step acceptance and candidate ranking.
         """
         return self._compiled_cost(q_arms, ft, terms, free, anchor)
 

@@ -5,10 +5,8 @@ few thousand entries), where BLAS or OpenMP threads buy nothing; the cores go to
 solvers' worker processes instead. Library threads also cost those workers directly:
 after each parallel call, OpenBLAS and OpenMP (torch's intra-op pool) keep their idle
 threads spinning for a while, and on a 2-core machine a spinning thread next to two IK
-workers takes a core. Measured: the ``batched`` solver's two workers ran the demo at
-1,137 frames/s with the main process's BLAS threads spinning, 2,113 without; on the
-10,000-frame scaling run OpenMP threads took 2.81 → 3.48 s of IK and made the hands stage
-use 0.43 CPU-s in 0.30 s (0.22 s alone).
+workers takes a core: the solver's throughput and the next stage's time suffer
+(``benchmarks/run.py``, "Measured", holds the figures).
 
 Perception runs outside this policy (its models use their threads); a stage that wants
 threads sets them inside (``reconstruction.threads``).
@@ -27,10 +25,11 @@ _found: tuple[int, ThreadpoolController] | None = None  # (modules imported, con
 
 
 def _controller() -> ThreadpoolController:
-    """The process's BLAS and OpenMP thread pools. Finding them scans the loaded
-    libraries (~2 ms with torch and Pinocchio loaded), so the result is kept until a new
-    module is imported: the libraries arrive with extension modules (numpy, scipy,
-    torch), and one loaded after the scan would otherwise keep its threads."""
+    """The process's BLAS and OpenMP thread pools. Finding them scans every loaded
+    library, too slow to repeat around every stage (``benchmarks/run.py``), so the result
+    is kept until a new module is imported: the libraries arrive with extension modules
+    (numpy, scipy, torch), and one loaded after the scan would otherwise keep its
+    threads."""
     global _found
     imported = len(sys.modules)
     if _found is None or _found[0] != imported:
@@ -49,9 +48,9 @@ def no_blas_thread_pool() -> bool:
 
     :func:`single_threaded` already keeps the stages' BLAS on one thread, but the pool
     threads themselves are re-created by OpenBLAS in the parent after every fork (the
-    solver's worker pool) and spin at birth: on the 10,000-frame run they took 2 × 60 ms
-    of CPU from the stage after the IK, which then ran 1.2× slower per frame than on 1,000
-    frames. Without the pool there is nothing to re-create.
+    solver's worker pool) and spin at birth, taking CPU from the stage after the IK, which
+    then runs slower per frame on a long sequence than on a short one (the scaling
+    workload of ``benchmarks/run.py``). Without the pool there is nothing to re-create.
     """
     if "numpy" in sys.modules or "OPENBLAS_NUM_THREADS" in os.environ:
         return False

@@ -23,12 +23,11 @@ while this correction rises and decays over ``ramp_s`` so the velocity limits th
 barely touch it. Frames outside the windows keep their pose exactly.
 
 Cost: a frame that clears the margin costs one C++ call (placements, an AABB test per
-pair and, behind it, coal's collision query with the margin as its security margin:
-~5 µs on the Haier S01's 9 pairs of primitives, 5–11 µs on the G1's 25 pairs of mesh
-hulls), and reports the margin as its closest distance, a lower bound; the exact
-distances (14 and 58 µs for every pair) are queried only for frames nearer than the
-margin, and the distance gradients (Jacobians and witness points) only for the active
-pairs of the frames in a window.
+pair and, behind it, coal's collision query with the margin as its security margin),
+and reports the margin as its closest distance, a lower bound; the exact distances,
+several times dearer, are queried only for frames nearer than the margin, and the
+distance gradients (Jacobians and witness points) only for the active pairs of the
+frames in a window. ``benchmarks/clearance.py`` measures each cost per robot.
 """
 
 from __future__ import annotations
@@ -57,11 +56,12 @@ SLACK_M = 2e-3  # aim this far beyond the margin so one linearised step clears i
 ACTIVE_BAND_M = 0.01  # pairs this close to the margin enter the linearisation [m]
 # ... but at most this many of a frame, the nearest: neighbouring links' hulls near one
 # contact give nearly parallel rows, which make the dual ill-conditioned and its NNLS
-# slow (on the G1's crossing benchmark, solved this way alone: 2.4 s instead of 12.4 s,
-# 62 instead of 74 frames left closer than the margin). A pair left out and still too
-# close enters at the next re-linearisation, where it is among the nearest; a window
-# this does not clear is solved again with every pair (as the demo's high_camera_work
-# needs on the G1), so the saving is where the nearest pairs suffice.
+# slow (on the G1's ``crossed`` workload of benchmarks/clearance.py, solved this way
+# alone, the capped dual is several times faster and leaves fewer frames closer than the
+# margin; "Measured" there). A pair left out and still too close enters at the next
+# re-linearisation, where it is among the nearest; a window this does not clear is
+# solved again with every pair (as the demo's high_camera_work needs on the G1), so the
+# saving is where the nearest pairs suffice.
 MAX_PAIRS_PER_FRAME = 3
 MAX_STEP_RAD = 0.15  # trust region: largest joint change of a first SQP step [rad]
 MAX_RADIUS_RAD = 0.3  # ... which grows up to this after steps that worked [rad]
@@ -111,10 +111,10 @@ class NoClearanceConfig:
 
 def _arm_collision_urdf(urdf_path: Path, links: set[str]) -> str | None:
     """The URDF's text with the collision geometry of every link but ``links`` removed, so
-    only the arms' meshes are loaded (the G1's URDF holds 52 collision meshes; loading all
-    took 2.2 s, the arms' 10 take 0.6 s). ``None`` (load the file as it is) where a kept
-    mesh has a path relative to the URDF's directory, which a URDF read from text cannot
-    resolve."""
+    only the arms' meshes are loaded (the G1's URDF holds 52 collision meshes, the arms
+    10: loading them all was most of the setup time; ``benchmarks/clearance.py``,
+    "Measured"). ``None`` (load the file as it is) where a kept mesh has a path relative
+    to the URDF's directory, which a URDF read from text cannot resolve."""
     root = ET.parse(urdf_path).getroot()
     for link in root.findall("link"):
         keep = link.get("name") in links
@@ -179,7 +179,8 @@ def _model_cache_path(desc: Any, links: set[str], text: str) -> Path | None:
         digest.update(part.encode() + b"\0")
     for mesh in meshes:
         # The file's identity (path, size, modification time), as build tools key their
-        # outputs: hashing the G1's 7.9 MB of meshes on every run cost a third of a read.
+        # outputs: hashing the G1's meshes on every run cost a sizeable part of a cached
+        # read (benchmarks/clearance.py, "Measured").
         stat = mesh.stat()
         digest.update(f"{mesh.resolve()}|{stat.st_size}|{stat.st_mtime_ns}".encode() + b"\0")
     try:
@@ -243,8 +244,8 @@ class _ArmGeometry:
         self.pairs = [(p.first, p.second) for p in self.model.collisionPairs]
         # The check of a frame that clears a distance: coal collision queries with it as
         # their security margin behind an AABB test per pair, in one C++ call that stops at
-        # the first pair nearer (5–11 µs a frame; every pair's distance costs 14 µs on the
-        # S01 and 58 µs on the G1). Its own GeometryData, so the distance queries'
+        # the first pair nearer (benchmarks/clearance.py: check_ms, against exact_ms for
+        # every pair's distance). Its own GeometryData, so the distance queries'
         # witness points, which the gradients read, stay those of the last distance query.
         self._check_data = pin.GeometryData(self.model)
         for request in self._check_data.collisionRequests:
@@ -271,9 +272,10 @@ class _ArmGeometry:
         self.radius = np.array(radius)  # (G,) [m]
         slot = {g: i for i, g in enumerate(used)}
         self.pair_slots = np.array([(slot[a], slot[b]) for a, b in self.pairs], dtype=np.intp)
-        # Proxies into the model and data, fetched once: each index into one of
-        # Pinocchio's vectors from Python costs ~1 µs, the largest cost of the repair's
-        # loops. They stay valid (the vectors are never resized) and see every update.
+        # Proxies into the model and data, fetched once: indexing one of Pinocchio's
+        # vectors from Python was the largest cost of the repair's loops
+        # (benchmarks/clearance.py, "Measured"). They stay valid (the vectors are never
+        # resized) and see every update.
         self.results = list(self.data.distanceResults)  # (P,) per pair
         self.placements = [self.data.oMg[g] for g in used]  # (G,) per used geometry
         self.parent_joints = [int(o.parentJoint) for o in self.model.geometryObjects]
@@ -321,8 +323,8 @@ class _ArmGeometry:
         for a in sides[0]:
             for b in sides[1]:
                 model.addCollisionPair(pin.CollisionPair(a, b))
-        # Meshes as their convex hulls: GJK on a hull is ~15x faster than on the triangle
-        # mesh (the G1's 25 arm pairs: 0.11 instead of 38 ms a frame), the hull contains
+        # Meshes as their convex hulls: GJK on a hull is much faster than on the triangle
+        # mesh (benchmarks/clearance.py, "Measured"), the hull contains
         # the mesh (its distance is the conservative one), and it is what MuJoCo, the
         # validator, measures a mesh by.
         for i in sorted({g for side in sides for g in side}):
@@ -406,9 +408,10 @@ class BilateralClearance(ClearanceAdjuster):
         self, robot: RobotKinematics, commands: FloatArray, below: float = np.inf
     ) -> FloatArray:
         """Per-pair distances (P,) [m] of one frame's commands, without gradients (the
-        check every frame needs, where the gradients cost ~50× more): exact below
-        ``below`` and for the nearest pair, a lower bound elsewhere
-        (:meth:`_ArmGeometry.distances`; the default ``inf``: every pair exact)."""
+        check every frame needs, where the gradients cost far more; see
+        ``benchmarks/clearance.py``, "Measured"): exact below ``below`` and for the
+        nearest pair, a lower bound elsewhere (:meth:`_ArmGeometry.distances`; the default
+        ``inf``: every pair exact)."""
         return self._geometry(robot).distances(robot, robot.configuration(commands), below)
 
     def distances(
@@ -462,7 +465,7 @@ class BilateralClearance(ClearanceAdjuster):
                 J, origin = jacobians[joint]
                 # n · v_p with v_p = v_o + ω × r (r = p − origin): n · (ω × r) = ω · (r × n).
                 r = p - origin
-                r_cross_n = np.array(  # np.cross costs ~10x more on two 3-vectors
+                r_cross_n = np.array(  # np.cross's overhead dwarfs two 3-vectors
                     [
                         r[1] * n[2] - r[2] * n[1],
                         r[2] * n[0] - r[0] * n[2],

@@ -36,7 +36,8 @@ EDGE_MODES = ("nearest", "reflect")
 # Bounds of the options, with why: a Gaussian of 10,000 frames (5.5 min at 30 fps) flattens
 # any motion already, and beyond it the kernel alone exhausts memory (sigma_frames=1e9 raised
 # a MemoryError); 10 kHz is ten times the fastest joint controllers' rate (1 kHz); 2 million
-# output frames are 33 min at 1 kHz (resample.fps=1e6 had run 284 s to 2.9 GB and counting).
+# output frames are 33 min at 1 kHz (resample.fps=1e6 ran for minutes into gigabytes without
+# finishing; benchmarks/refusal.py, "Measured").
 MAX_SIGMA_FRAMES = 10_000.0
 MAX_TRUNCATE = 10.0  # the Gaussian's tail beyond 10 sigma is below 1e-22
 MAX_FPS = 10_000.0

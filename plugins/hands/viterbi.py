@@ -76,8 +76,9 @@ def _decode(L: Any, penalty: float, D: int, path: Any, score: Any) -> None:
     in it (d = D − 1 means "at least D"). A run may end only from its "at least D" node,
     entering another state's first node at the cost ``penalty``; the best such
     predecessor of state s is the best other state (the highest index among equals, the
-    order a stable sort gives). Compiled: the recursion is a loop over frames (9,907
-    frames: 0.95 s as numpy operations per frame, growing faster than the length).
+    order a stable sort gives). Compiled: the recursion is a loop over frames, which as
+    numpy operations per frame grew faster than the length (``benchmarks/run.py``,
+    "Measured").
     """
     B, T, S = L.shape
     delta = np.full((B, S, D), -np.inf)

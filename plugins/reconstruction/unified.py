@@ -41,15 +41,15 @@ once: one evaluation is one batched forward/backward of the model, and the tempo
 terms couple only neighbouring frames. The landmark terms are one compiled kernel with
 their closed-form gradient (:mod:`.unified_terms`), and the rig's forward is compiled the
 same way (:mod:`~retarget_plugins.human.rig_kinematics`): as torch operations both were
-per-operation overhead (about 10 ms per evaluation at any length). A sequence longer than
-:attr:`UnifiedConfig.window_frames` is solved in overlapping temporal windows blended at
-the seams (:func:`windows`, :func:`blend_weights`): one L-BFGS over every frame shares
-one step length among them all, so in the fixed budget it converges less the longer the
-sequence (final stage-2 objective per frame of ``person`` stretched: 90.0 at 992 frames,
-94.5 at 9,907), and its memory grows with the whole sequence; windows cost the same per
-frame at any length and converge like a short sequence. Torch runs single-threaded
-(:attr:`UnifiedConfig.threads`): the model's many small batched ops are faster on one
-thread than on two here.
+per-operation overhead, a fixed cost per evaluation whatever the sequence's length. A
+sequence longer than :attr:`UnifiedConfig.window_frames` is solved in overlapping temporal
+windows blended at the seams (:func:`windows`, :func:`blend_weights`): one L-BFGS over
+every frame shares one step length among them all, so in the fixed budget it converges
+less the longer the sequence, and its memory grows with the whole sequence; windows cost
+the same per frame at any length and converge like a short sequence. Torch runs
+single-threaded (:attr:`UnifiedConfig.threads`): the model's many small batched ops are
+faster on one thread than on two here. ``benchmarks/reconstruction.py`` ("Measured")
+holds the figures.
 
 ``HumanMotion.params`` of the result carries the model inputs (``arms``, ``hands``,
 ``cam_increments`` and the fixed ones, e.g. ``root_rotation``, ``root_translation``),
@@ -805,8 +805,8 @@ def regenerate(
         k: torch.as_tensor(v, dtype=dtype) for k, v in params.items() if k not in NON_MODEL_KEYS
     }
     # One thread, as in the optimisation: a long sequence's ops are big enough for torch
-    # to split them over two, which is ~8x slower here (10,000 rig frames: 0.14 s on one
-    # thread, 1.1-1.5 s on two, on this 2-core machine).
+    # to split them over two, which is several times slower on a 2-core machine
+    # (benchmarks/reconstruction.py, "Measured").
     with torch.no_grad(), _torch_threads(1):
         lm = model.forward(inputs)
     cam = torch.as_tensor(params.get(CAM_INCREMENTS, np.zeros((lm.body.shape[0], 3))), dtype=dtype)

@@ -119,8 +119,9 @@ def detect(
 
     More than :data:`DETECT_BLOCK_FRAMES` frames are detected block by block, each with
     :func:`dependence_radius` frames of context on either side: the whole-sequence result
-    exactly, with temporaries of a fixed size (one pass over 10,000 frames of 2 × 21 × 3
-    landmarks allocates arrays beyond the CPU caches and cost 30% more per frame).
+    exactly, with temporaries of a fixed size that stay in the CPU caches, where one pass
+    over a long sequence's landmarks would not (the scaling workload of
+    ``benchmarks/run.py``, "Measured").
     """
     d = detector or DetectorConfig()
     hands, conf = motion.hands[frames], motion_confidence(motion)[frames]

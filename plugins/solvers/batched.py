@@ -87,8 +87,7 @@ class BatchedSolver(ChunkedIKSolver):
     """
 
     # A split repeats the per-iteration overhead in each process, yet halves pay already at
-    # demo lengths: the 16 demo sequences (~97 frames) took 1.57 s in two processes vs
-    # 2.01 s in one (2 cores).
+    # demo lengths (~97 frames a sequence; benchmarks/run.py, "Measured").
     min_frames_per_worker = 32
     chunks_per_worker = 1  # whole halves: per-iteration overhead is per batch, not per row
 

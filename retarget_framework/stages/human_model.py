@@ -12,7 +12,7 @@ from retarget_framework.errors import InputError
 from retarget_framework.types import Observations
 
 if TYPE_CHECKING:  # torch is imported where a model runs, not by every plugin that imports
-    import torch  # the stage ABCs (registration, a refused input: ~1.3 s saved)
+    import torch  # the stage ABCs: it would slow registration (benchmarks/refusal.py)
 
 # Rows of HumanLandmarks.body.
 BODY_LANDMARKS: tuple[str, ...] = (
