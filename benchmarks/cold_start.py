@@ -11,6 +11,10 @@ Each pass is a fresh ``retarget`` process (the README's main job by default) in 
 temporary output directory; ``--repeats`` alternates cold (a new, empty kernel cache) and
 warm (the cache the cold pass filled) passes, so a drift of the machine's speed hits
 both. The acceptance bound (issue 19) is cold ≤ warm + 30 s on a 2-core machine.
+
+Measured so (2026-12-22, 2 workers): before the IK's parent process solved one frame
+before forking its pool (``ChunkedIKSolver._solve_frames``), every worker compiled the
+kernels again at once, and a cold start took 27 s more.
 """
 
 from __future__ import annotations

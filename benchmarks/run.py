@@ -71,6 +71,10 @@ class StageClock:
     machine runs (its wall time on a shared 2-core machine also counts waiting for a
     core); a stage working in child processes (the solver pool) shows only its
     coordination there.
+
+    Measured so (2026-12-14, the ik stage alone on the 16 demo sequences' targets): with
+    two BLAS threads on its 14×14 systems a solver used 1.9× the CPU of one thread for
+    the same result, which is why ``ChunkedIKSolver.solve`` runs BLAS on one thread.
     """
 
     def __init__(self, trace_memory: bool = False) -> None:

@@ -33,7 +33,7 @@ from retarget_framework.conditioning import (
     describe_steps,
 )
 from retarget_framework.errors import ConfigError, InputError, RetargetError
-from retarget_framework.ik import BackgroundWarmUp, start_warm_up
+from retarget_framework.ik.warm_up import BackgroundWarmUp, start_warm_up
 from retarget_framework.interrupts import signal_of
 from retarget_framework.io import (
     INCOMPLETE_MARKER,
@@ -101,7 +101,7 @@ class Pipeline:
     metrics: dict[str, Metric] = field(default_factory=dict)
     # The IK commands → the written trajectory (retarget_framework.conditioning).
     conditioning: tuple[Step, ...] = DEFAULT_CONDITIONING
-    # The solver's warm-up helper (ik.start_warm_up), waited for before the first solve.
+    # The solver's warm-up helper (ik.warm_up.start_warm_up), waited for before the first solve.
     warm_up: BackgroundWarmUp | None = field(default=None, repr=False)
 
     def describe(self) -> dict[str, str]:

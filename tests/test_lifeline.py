@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from retarget_framework.ik import ChunkedIKSolver
+from retarget_framework.ik.parallel import ChunkedIKSolver
 from retarget_framework.lifeline import PARENT_POLL_S
 
 linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")

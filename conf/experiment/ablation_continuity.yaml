@@ -8,6 +8,10 @@
 # temporal.max_joint_step_deg moves little (demo, S01, batched, 2026-12-22: before
 # 23.9 -> 11.0 deg/frame, after 6.64 -> 6.64; only the 3 of 28 sequences whose per-frame
 # choice flips branches differ, so the interval reaches 0).
+# The default solver.continuity_tolerance (4.0) comes from the demo's overhead sequence
+# (2026-12-22), where no configuration reaches the targets:
+#   retarget +robot=haier_s01 +solver=placo observer.sequence=hands_above_frame solver.continuity_tolerance=4.0
+# truth upper arm 5.27 deg at 4.0, 7.04 at 1.0, 11.56 with solver.continuity=none.
 # What retarget-report compares in this sweep (its named rows and table); a sweep of the
 # same override without the preset gets the same rows.
 experiment:

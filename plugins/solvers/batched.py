@@ -15,7 +15,8 @@ is a map over rows ``(frame, candidate)``. This solver runs that map as array op
   normal equations, so their step is exactly zero and the free block solves the same
   system as the per-frame solver;
 - candidates, the palm start, the "per-arm best" combined start and the tie-break toward
-  the reference follow :class:`~retarget_framework.ik.FrameIKSolver` exactly.
+  the reference follow :class:`~retarget_framework.ik.frame_solver.FrameIKSolver`
+  exactly.
 
 Results agree with ``pinocchio`` frame by frame up to floating-point summation order.
 """
@@ -29,21 +30,18 @@ import numpy as np
 from retarget_framework.batch_kinematics import frame_index
 from retarget_framework.batch_objective import BatchObjective, RowTargets, finite_targets
 from retarget_framework.continuity import keep_candidates
-from retarget_framework.ik import (
+from retarget_framework.ik.config import SolverConfig
+from retarget_framework.ik.parallel import ChunkedIKSolver, concatenate_candidates
+from retarget_framework.ik.schedule import (
     BRANCH_DISTINCT_RAD,
     COST_TIE,
-    DISTAL_DISTINCT_RAD,
     STAGE_NAMES,
     TIE_BREAK_PER_RAD2,
-    ChunkedIKSolver,
-    SolverConfig,
-    StartLibrary,
     branch_starts,
-    concatenate_candidates,
-    nearest_entries,
     stage_tolerance,
     within_limits,
 )
+from retarget_framework.ik.starts import DISTAL_DISTINCT_RAD, StartLibrary, nearest_entries
 from retarget_framework.objective import FrameObjective
 from retarget_framework.objective_terms import ALL_TERMS, ARM_TERMS
 from retarget_framework.robot import RobotKinematics
@@ -166,7 +164,7 @@ class BatchedSolver(ChunkedIKSolver):
         q_ref = robot.reference_commands[:A]
 
         # Stage 1 from every candidate, then the arm branches worth refining
-        # (FrameIKSolver.solve_frame and ik.branch_starts).
+        # (FrameIKSolver.solve_frame and ik.schedule.branch_starts).
         starts = library.proximal_starts_batch(targets, c.candidates, start, stop)
         C = starts.shape[1]
         rows_frame = np.repeat(np.arange(T), C)

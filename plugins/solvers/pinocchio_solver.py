@@ -7,7 +7,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from retarget_framework.ik import FrameIKSolver, SolverConfig, Stage, stage_tolerance
+from retarget_framework.ik.config import SolverConfig
+from retarget_framework.ik.frame_solver import FrameIKSolver
+from retarget_framework.ik.schedule import Stage, stage_tolerance
 from retarget_framework.objective import FrameObjective
 from retarget_framework.objective_terms import FrameTargets
 from retarget_framework.types import FloatArray

@@ -55,7 +55,9 @@ import numpy as np
 
 from retarget_framework.errors import ConfigError, RobotDescriptionError
 from retarget_framework.geometry import EPS_LENGTH
-from retarget_framework.ik import FrameIKSolver, SolverConfig, Stage, stage_tolerance
+from retarget_framework.ik.config import SolverConfig
+from retarget_framework.ik.frame_solver import FrameIKSolver
+from retarget_framework.ik.schedule import Stage, stage_tolerance
 from retarget_framework.objective import FrameObjective
 from retarget_framework.objective_terms import FrameTargets, ObjectiveWeights
 from retarget_framework.ranges import at_least, greater, ranges

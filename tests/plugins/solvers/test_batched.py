@@ -19,7 +19,7 @@ from test_pinocchio_solver import random_frame_targets, well_conditioned
 from retarget_framework.batch_kinematics import frame_index
 from retarget_framework.batch_objective import BatchObjective, RowTargets, jlog3, log3
 from retarget_framework.geometry import angle_between_deg, arm_geometry, rotation_angle_deg
-from retarget_framework.ik import ChunkedIKSolver
+from retarget_framework.ik.parallel import ChunkedIKSolver
 from retarget_framework.objective import FrameObjective
 from retarget_framework.objective_terms import ALL_TERMS, ObjectiveWeights
 from retarget_framework.types import FRAME_ROLES, N_HANDS, RIGHT, GeometricTargets

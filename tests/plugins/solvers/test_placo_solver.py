@@ -14,6 +14,7 @@ from solver_cases import (
 )
 
 from retarget_framework.errors import ConfigError
+from retarget_framework.ik.schedule import plan_stages
 from retarget_framework.objective import FrameObjective
 from retarget_framework.objective_terms import frame_targets
 from retarget_framework.types import RIGHT
@@ -63,8 +64,6 @@ def test_same_input_gives_identical_output(haier):
 
 def test_each_stage_lowers_the_shared_objective(haier):
     """Placo's task weights mirror the objective: a stage never raises the objective."""
-    from retarget_framework.ik import plan_stages
-
     case = round_trip_targets(haier, 5, ROUND_TRIP_SEED + 3)
     solver = PlacoSolver()
     solver.prepare(haier)

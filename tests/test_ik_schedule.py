@@ -1,12 +1,10 @@
-"""The shared IK schedule: branch selection after stage 1, the persistent worker pool."""
+"""The shared IK schedule: branch selection after stage 1."""
 
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
-from retarget_framework.errors import ConfigError
-from retarget_framework.ik import BRANCH_DISTINCT_RAD, branch_starts
+from retarget_framework.ik.schedule import BRANCH_DISTINCT_RAD, branch_starts
 from retarget_framework.robot_check import round_trip_targets
 from retarget_plugins.solvers.pinocchio_solver import PinocchioSolver
 
@@ -71,62 +69,3 @@ def test_more_branches_never_give_a_worse_final_cost(haier):
         targets, haier
     )
     assert np.all(three.residual <= one.residual + 1e-9)
-
-
-def test_the_worker_pool_is_reused_and_replaced_when_the_settings_change(haier):
-    _, targets = round_trip_targets(haier, 8, SEED + 12)
-    solver = PinocchioSolver(workers=2, candidates=2)
-    try:
-        first = solver.solve(targets, haier)
-        pool = solver._pool
-        assert pool is not None
-        again = solver.solve(targets, haier)
-        assert solver._pool is pool, "a second sequence must reuse the forked workers"
-        assert np.array_equal(first.q_arms, again.q_arms)
-        solver.config.candidates = 3
-        solver.solve(targets, haier)
-        assert solver._pool is not pool, "workers forked with other settings are not reused"
-        assert solver.__getstate__()["_pool"] is None, "copies must not share the workers"
-    finally:
-        solver.close()
-    assert solver._pool is None
-
-
-@pytest.mark.parametrize(
-    ("option", "value", "message"),
-    [
-        ("branches", 0, "solver.branches must be >= 1"),
-        ("branch_tolerance", -1.0, "solver.branch_tolerance must be >= 0"),
-        ("screen_tolerance", float("nan"), "solver.screen_tolerance must be >= 0"),
-    ],
-)
-def test_schedule_options_are_validated(option, value, message):
-    with pytest.raises(ConfigError, match=message):
-        PinocchioSolver(**{option: value})
-
-
-def test_distal_starts_keep_the_arm_and_spread_the_wrist(haier):
-    from retarget_framework.ik import DISTAL_DISTINCT_RAD
-    from retarget_framework.objective_terms import frame_targets
-
-    solver = PinocchioSolver(workers=1)
-    objective, library = solver._objective_and_library(haier)
-    q_true, targets = round_trip_targets(haier, 4, SEED + 13)
-    for t in range(targets.frames):
-        ft = frame_targets(targets, t)
-        q = q_true[t].copy()
-        q[~objective.proximal] = haier.reference_commands[: haier.arm_dof][~objective.proximal]
-        starts = library.distal_starts(q, ft, 3)
-        assert 1 <= len(starts) <= 3
-        np.testing.assert_array_equal(starts[0], library.best_distal(q, ft))
-        for start in starts:
-            np.testing.assert_array_equal(start[objective.proximal], q[objective.proximal])
-        for side in range(2):
-            cols = objective.side_mask[side] & ~objective.proximal
-            for a in range(1, len(starts)):
-                for b in range(a):
-                    gap = np.max(np.abs(starts[a][cols] - starts[b][cols]))
-                    # a side either moved to a distinct entry or kept the first's wrist
-                    assert gap > DISTAL_DISTINCT_RAD or np.array_equal(
-                        starts[a][cols], starts[0][cols]
-                    )
