@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from retarget_framework.metrics_reconstruction import reconstruction_metrics, truth_metrics
-from retarget_plugins.human.rig import RigHumanModel
+from retarget_plugins.human.rig.model import RigHumanModel
 from retarget_plugins.observers.demo import DemoObserver
 from retarget_plugins.reconstruction.unified import Unified
 from retarget_plugins.repair.roundtrip import RoundTrip

@@ -258,7 +258,8 @@ def rig_forward(angles: FloatArray, rng: np.random.Generator) -> FloatArray:
     import torch
 
     from retarget_plugins.human import hand_block
-    from retarget_plugins.human.rig import RigHumanModel, RigShape
+    from retarget_plugins.human.rig.model import RigHumanModel
+    from retarget_plugins.human.rig.shape import RigShape
 
     angles = np.atleast_2d(np.asarray(angles, dtype=np.float64))
     N = angles.shape[0]

@@ -47,7 +47,7 @@ class RigConfig:
             memory (LBFGS keeps 100 steps of every variable) grow linearly with it.
     """
 
-    _target_: str = "retarget_plugins.human.rig.RigHumanModel"
+    _target_: str = "retarget_plugins.human.rig.model.RigHumanModel"
     dtype: str = "float64"
     fit_iterations: int = FIT_POLISH_ITERATIONS
     fit_chunk_frames: int = FIT_POLISH_CHUNK_FRAMES

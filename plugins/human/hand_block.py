@@ -120,7 +120,7 @@ _DOF_PERM = np.argsort(np.array(_DOF3 + _DOF1))
 
 
 def kernel_layout() -> dict[str, np.ndarray | float]:
-    """What a compiled decoder needs (:class:`~.rig_kinematics.JointAngles`): the limits
+    """What a compiled decoder needs (:class:`~.rig.joint_angles.JointAngles`): the limits
     (27, 2) and margins (27,) [rad], the block and DoF starts of the 3-DoF joints
     (``block3``, ``dof3``) and of the hinges (``block1``, ``dof1``), and the 6-D norm
     floor ``eps``."""
@@ -162,7 +162,8 @@ def euler_to_block(euler: torch.Tensor) -> torch.Tensor:
     return torch.cat([six, sincos], dim=-1)[..., _index(_BLOCK_PERM, euler)]
 
 
-def _limit_tensors(like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def limit_tensors(like: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The DoF limits ``lo``, ``hi`` (27,) [rad] and their margins, in ``like``'s dtype."""
     lo, hi = (torch.as_tensor(HAND_DOF_LIMITS[:, i], dtype=like.dtype) for i in (0, 1))
     return lo, hi, limit_margin(lo, hi)
 
@@ -203,12 +204,12 @@ def soft_limit_inverse(
 
 def limit_dofs(euler: torch.Tensor) -> torch.Tensor:
     """(..., 27) DoFs inside :data:`HAND_DOF_LIMITS` from raw (..., 27) Euler angles."""
-    return soft_limit(euler, *_limit_tensors(euler))
+    return soft_limit(euler, *limit_tensors(euler))
 
 
 def unlimit_dofs(dofs: torch.Tensor) -> torch.Tensor:
     """Raw Euler angles whose :func:`limit_dofs` is ``dofs`` (clipped into the limits)."""
-    return soft_limit_inverse(dofs, *_limit_tensors(dofs))
+    return soft_limit_inverse(dofs, *limit_tensors(dofs))
 
 
 def decode(block: torch.Tensor) -> torch.Tensor:

@@ -36,7 +36,7 @@ from retarget_plugins.human.configs import (
     DEFAULT_SHOULDER_JOINTS,
     DEFAULT_WRIST_JOINTS,
 )
-from retarget_plugins.human.rig import ARM_MODEL_INDEX, N_ARM
+from retarget_plugins.human.rig.chain import ARM_MODEL_INDEX, N_ARM
 
 N_IDENTITY = 45
 N_MODEL_PARAMS = 204

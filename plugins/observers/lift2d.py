@@ -103,7 +103,7 @@ from retarget_framework.types import (
     BoolArray,
     FloatArray,
 )
-from retarget_plugins.human.rig_shape import (
+from retarget_plugins.human.rig.shape import (
     THUMB1_FLEXION_DIRECTION,
     THUMB1_REST_DIRECTION,
     RigShape,

@@ -27,8 +27,8 @@ invents no torso). By default the observer then stops with a message naming what
 missing; with ``require_body=false`` the reconstructions take over: ``framewise`` holds
 the arms relaxed and grafts the hands on them, the rig (``reconstruction=unified``)
 starts from the same relaxed body with the arm of a seen hand holding it where the image
-shows it (:func:`~retarget_plugins.human.rig.hand_only_landmarks`). MediaPipe Pose does
-hallucinate a tiny "person" inside a large hand, so a pose whose shoulders are narrower
+shows it (:func:`~retarget_plugins.human.rig.hand_only.hand_only_landmarks`). MediaPipe
+Pose does hallucinate a tiny "person" inside a large hand, so a pose whose shoulders are narrower
 than the detected hand's palm is rejected (:data:`MAX_PALM_TO_SHOULDER`).
 
 Perception is cached (``.npz``, no pickle) under ``cache_dir`` keyed by the video's

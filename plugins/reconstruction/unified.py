@@ -40,7 +40,7 @@ Each stage is L-BFGS with a fixed iteration budget over all frames of a sequence
 once: one evaluation is one batched forward/backward of the model, and the temporal
 terms couple only neighbouring frames. The landmark terms are one compiled kernel with
 their closed-form gradient (:mod:`.unified_terms`), and the rig's forward is compiled the
-same way (:mod:`~retarget_plugins.human.rig_kinematics`): as torch operations both were
+same way (:mod:`~retarget_plugins.human.rig.kinematics`): as torch operations both were
 per-operation overhead, a fixed cost per evaluation whatever the sequence's length. A
 sequence longer than :attr:`UnifiedConfig.window_frames` is solved in overlapping temporal
 windows blended at the seams (:func:`windows`, :func:`blend_weights`): one L-BFGS over

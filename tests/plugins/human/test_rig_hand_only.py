@@ -12,11 +12,8 @@ from retarget_framework.errors import InputError
 from retarget_framework.geometry import project
 from retarget_framework.robot_yaml import UrdfRobot
 from retarget_framework.types import BODY_KEYPOINTS, LEFT, RIGHT, Observations
-from retarget_plugins.human.rig import (
-    HAND_ONLY_UPPER_ARM_CAMERA,
-    RigHumanModel,
-    hand_only_landmarks,
-)
+from retarget_plugins.human.rig.hand_only import HAND_ONLY_UPPER_ARM_CAMERA, hand_only_landmarks
+from retarget_plugins.human.rig.model import RigHumanModel
 from retarget_plugins.observers.demo import DemoObserver
 from retarget_plugins.reconstruction.framewise import RELAXED_ARM_BODY
 from retarget_plugins.reconstruction.unified import Unified

@@ -391,7 +391,7 @@ def test_retarget_signing_videos(video: str, min_both: int, tmp_path: Path) -> N
 def test_retarget_hand_close_up_with_the_default_reconstruction(tmp_path: Path) -> None:
     """``observer.require_body=false`` on the hand close-up, default settings
     (``reconstruction=unified``): the hand-only initialisation of the rig
-    (:func:`~retarget_plugins.human.rig.hand_only_landmarks`). The decoded right hand
+    (:func:`~retarget_plugins.human.rig.hand_only.hand_only_landmarks`). The decoded right hand
     closes twice, around frames 255-280 and 605-620 (as ``reconstruction=framewise``
     decodes it: fist 259-280, 606-620), and is open over the long open stretches; both
     arms stay at the robot's reference (no body is observed in any frame)."""

@@ -10,7 +10,7 @@ import torch
 from retarget_framework.errors import InputError
 from retarget_framework.metrics_reconstruction import reconstruction_metrics
 from retarget_framework.types import Observations
-from retarget_plugins.human.rig import RigHumanModel
+from retarget_plugins.human.rig.model import RigHumanModel
 from retarget_plugins.observers.demo import DemoObserver
 from retarget_plugins.reconstruction.baselines import LateFusion, VideoLevel
 from retarget_plugins.reconstruction.framewise import Framewise

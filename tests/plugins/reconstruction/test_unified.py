@@ -14,7 +14,7 @@ import torch
 from retarget_framework.errors import ConfigError, InputError
 from retarget_framework.metrics_reconstruction import reconstruction_metrics, truth_metrics
 from retarget_framework.types import HumanMotion, Observations
-from retarget_plugins.human.rig import RigHumanModel
+from retarget_plugins.human.rig.model import RigHumanModel
 from retarget_plugins.observers.demo import DemoObserver
 from retarget_plugins.reconstruction.framewise import Framewise
 from retarget_plugins.reconstruction.unified import (

@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 
 from retarget_framework.errors import ConfigError
 from retarget_framework.types import HumanMotion
-from retarget_plugins.human.rig import RigHumanModel
+from retarget_plugins.human.rig.model import RigHumanModel
 from retarget_plugins.observers.demo import DemoObserver
 from retarget_plugins.reconstruction.framewise import Framewise
 from retarget_plugins.reconstruction.unified import Unified, regenerate

@@ -1,7 +1,7 @@
 """The rig's per-sequence dimensions (:class:`RigShape`), measured from a frame-wise 3D
 estimate, and the torso frames they are measured in -- numpy only.
 
-Apart from the torch rig (:mod:`.rig`) so that what needs only the dimensions (the 2D
+Apart from the torch rig (:mod:`.model`) so that what needs only the dimensions (the 2D
 lift of :mod:`retarget_plugins.observers.lift2d`, which the pose-file observer imports
 when plugins register) does not import torch.
 """
