@@ -166,7 +166,7 @@ def _fifo(path: Path) -> Path:
 
 
 def _video(path: Path | str, **options: object) -> Callable[[], object]:
-    from retarget_plugins.observers.video import VideoObserver
+    from retarget_plugins.observers.video.observer import VideoObserver
 
     return lambda: VideoObserver(path=str(path), cache=False, **options)  # type: ignore[arg-type]
 

@@ -306,7 +306,7 @@ def test_json_that_cannot_be_written_names_the_file_and_leaves_none(tmp_path: Pa
 # json.dumps calls allowed outside io.json_text, and why: nothing else may write JSON.
 JSON_DUMPS_ALLOWED = {
     "retarget_framework/io.py": "json_text itself",
-    "plugins/observers/video.py": "the perception cache key: hashed, never written",
+    "plugins/observers/video/cache.py": "the perception cache key: hashed, never written",
 }
 
 

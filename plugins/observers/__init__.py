@@ -18,8 +18,8 @@ def retarget_framework_register() -> list[ConfigEntry]:
         pose_file,
         sam3d_body,
         sam_body4d,
-        video,
     )
+    from retarget_plugins.observers.video import observer as video
 
     return [
         *demo.config_entries(),

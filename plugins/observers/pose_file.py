@@ -29,7 +29,7 @@ confidences near 0); its 2D confidences are the file's. Wrist-local 3D hands: wh
 layout has MediaPipe's relative depth (Holistic, full or reduced), each landmark is
 back-projected along its pixel's ray to the wrist's depth plus its relative depth (x
 scale, converted to metres at the wrist's depth); XYC layouts lift the hand from its 2D
-with the rig's average hand (:func:`.lift2d.lift_hands`).
+with the rig's average hand (:func:`.lift2d.hands.lift_hands`).
 """
 
 from __future__ import annotations
@@ -54,13 +54,9 @@ from retarget_framework.types import (
     FloatArray,
     Observations,
 )
-from retarget_plugins.observers.lift2d import (
-    MIN_KEYPOINT_CONF,
-    back_project,
-    hand_size_depth,
-    lift_body,
-    lift_hands,
-)
+from retarget_plugins.observers.lift2d.body import lift_body
+from retarget_plugins.observers.lift2d.geometry import MIN_KEYPOINT_CONF, back_project
+from retarget_plugins.observers.lift2d.hands import hand_size_depth, lift_hands
 from retarget_plugins.observers.mediapipe_layout import body_index_map, map_body
 from retarget_plugins.observers.upright import (
     ROTATED_AXIS_DEG,
@@ -71,7 +67,7 @@ from retarget_plugins.observers.upright import (
     turned_size,
     upright_quarter_turns,
 )
-from retarget_plugins.observers.video import (
+from retarget_plugins.observers.video.geometry import (
     HAND_GATE_FOREARMS,
     MIN_GATE_PX,
     MIN_PLACE_VISIBILITY,

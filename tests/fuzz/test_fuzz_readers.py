@@ -488,7 +488,7 @@ def clip(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def cached_observer(clip: Path, tmp_path_factory: pytest.TempPathFactory) -> Any:
     """A video observer whose MediaPipe output sits in its cache (run once)."""
-    from retarget_plugins.observers.video import VideoObserver
+    from retarget_plugins.observers.video.observer import VideoObserver
 
     cache = tmp_path_factory.mktemp("cache")
     observer = VideoObserver(path=str(clip), cache_dir=str(cache), require_body=False)
@@ -500,7 +500,7 @@ def cached_observer(clip: Path, tmp_path_factory: pytest.TempPathFactory) -> Any
 def test_video_reader_survives_mutated_clips(clip: Path) -> None:
     """Bytes of a real clip mutated: OpenCV's probe or MediaPipe's output, never a crash.
     (An inner ``@given`` so the module-scoped clip is built once.)"""
-    from retarget_plugins.observers.video import VideoObserver
+    from retarget_plugins.observers.video.observer import VideoObserver
 
     original = clip.read_bytes()
 
@@ -523,7 +523,8 @@ def test_video_cache_reader_survives_mutated_cache(cached_observer: Any) -> None
     """A damaged perception cache is either ignored (recomputed) or gives valid
     observations; MediaPipe is not re-run here: the cache reader and the conversion of
     MediaPipe's arrays are the targets."""
-    from retarget_plugins.observers.video import default_intrinsics, observations_from_perception
+    from retarget_plugins.observers.video.geometry import default_intrinsics
+    from retarget_plugins.observers.video.observations import observations_from_perception
 
     observer = cached_observer
     with np.load(observer.cache_file, allow_pickle=False) as f:
@@ -534,7 +535,7 @@ def test_video_cache_reader_survives_mutated_cache(cached_observer: Any) -> None
     @given(content=mutated_npz(arrays))
     def case(content: bytes) -> None:
         observer.cache_file.write_bytes(content)
-        perception = observer._cached()
+        perception = observer.cached()
         if perception is None:
             return  # unreadable: the observer recomputes it
         K = default_intrinsics(perception.width, perception.height, None)
@@ -625,8 +626,8 @@ def test_a_cache_whose_mask_is_not_boolean_is_recomputed(cached_observer: Any) -
             buffer = io.BytesIO()
             np.savez(buffer, **damaged)
             observer.cache_file.write_bytes(buffer.getvalue())
-            assert observer._cached() is None
+            assert observer.cached() is None
         observer.cache_file.write_bytes(original)
-        assert observer._cached() is not None
+        assert observer.cached() is not None
     finally:
         observer.cache_file.write_bytes(original)

@@ -258,7 +258,7 @@ def test_hand_open_close_video_decodes_two_fists(haier) -> None:
         pytest.skip("the video observer (observer=video) is not installed")
     if not VIDEO.is_file():
         pytest.skip(f"{VIDEO} is not available")
-    from retarget_plugins.observers.video import VideoObserver
+    from retarget_plugins.observers.video.observer import VideoObserver
 
     observer = VideoObserver(path=str(VIDEO), require_body=False)
     obs = observer.observe(observer.sequences()[0])

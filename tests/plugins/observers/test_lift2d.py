@@ -1,5 +1,5 @@
-"""The 2D lift: its geometry on analytic cases, and lifted arms and hands against the demo's
-true 3D motion projected through its camera."""
+"""The 2D lift: lifted arms and hands against the demo's true 3D motion projected through
+its camera, missing keypoints, bad input."""
 
 from __future__ import annotations
 
@@ -10,16 +10,9 @@ from retarget_framework.errors import InputError
 from retarget_framework.geometry import project
 from retarget_framework.types import BODY_KEYPOINTS, N_BODY
 from retarget_plugins.observers.demo import SEQUENCES, DemoObserver
-from retarget_plugins.observers.lift2d import (
-    MIN_KEYPOINT_CONF,
-    hand_size_depth,
-    lift_body,
-    lift_hands,
-    ray_sphere,
-    rays,
-    segment_candidates,
-    viterbi,
-)
+from retarget_plugins.observers.lift2d.body import lift_body
+from retarget_plugins.observers.lift2d.geometry import MIN_KEYPOINT_CONF
+from retarget_plugins.observers.lift2d.hands import hand_size_depth, lift_hands
 
 KP = {name: i for i, name in enumerate(BODY_KEYPOINTS)}
 # Exact 2D of the demo's true motion, the rig's average proportions (the demo's): what is
@@ -88,57 +81,7 @@ def demo_lifts() -> dict[str, dict[str, np.ndarray]]:
     return {name: _lift_demo(observer, name) for name in SEQUENCES}
 
 
-# ------------------------------------------------------------------------ geometry
-
-
-def test_ray_sphere_known_roots_and_the_touching_case() -> None:
-    parent = np.array([0.3, 0.0, 2.0])
-    roots, touching = ray_sphere(parent, np.array([0.0, 0.0, 1.0]), np.array(0.5))
-    np.testing.assert_allclose(roots, [[0.0, 0.0, 1.6], [0.0, 0.0, 2.4]], atol=1e-12)
-    assert not touching
-    # A segment shorter than the ray's distance: the nearest point, both roots.
-    roots, touching = ray_sphere(parent, np.array([0.0, 0.0, 2.0]), np.array(0.2))
-    np.testing.assert_allclose(roots, [[0.0, 0.0, 2.0]] * 2, atol=1e-12)
-    assert touching
-
-
-def test_segment_candidates_with_an_exact_length_are_the_ray_sphere_roots(
-    rng: np.random.Generator,
-) -> None:
-    parent = rng.uniform([-0.3, -0.3, 1.8], [0.3, 0.3, 2.6], (50, 3))
-    child = parent + 0.3 * rng.normal(size=(50, 3)) / np.sqrt(3)
-    length = np.linalg.norm(child - parent, axis=-1)
-    ray = child / child[:, 2:3]
-    exact, _ = ray_sphere(parent, ray, length)
-    found, cost = segment_candidates(
-        parent, ray, length, 0.01 * length, lambda c: np.zeros(c.shape[:-1])
-    )
-    # A grid of 2.5 % of the length refined by a parabola through its best three points:
-    # the candidates' directions are the roots' within 1° (worst where the two roots
-    # nearly meet and the cost is not a parabola), typically far closer.
-    angle = _angle_deg(found - parent[:, None], exact - parent[:, None])
-    assert angle.max() < 1.0 and np.median(angle) < 0.05
-    # The cost reported is the best grid point's (within half a step of the root: at most
-    # ~1.25 % of the length off, 1.6 units at σ = 1 %), equal on both branches (the
-    # length is symmetric about the ray's nearest point and the prior is flat).
-    assert cost.max() < 2.0
-    np.testing.assert_allclose(cost[:, 0], cost[:, 1], rtol=1e-9, atol=1e-12)
-
-
-def test_viterbi_trades_priors_against_switching() -> None:
-    T = 6
-    points = np.zeros((1, T, 2, 1, 3))
-    points[0, :, 1, 0, 0] = 1.0  # state 1 sits 1 m from state 0
-    cost = np.zeros((1, T, 2))
-    cost[0, :3, 1] = 5.0  # state 0 preferred first, state 1 later
-    cost[0, 3:, 0] = 5.0
-    # Switching once (1 / 0.5² = 4) beats staying (3 × 5 = 15)...
-    np.testing.assert_array_equal(viterbi(cost, points, 0.5)[0], [0, 0, 0, 1, 1, 1])
-    # ...unless switching costs more than the priors (1 / 0.2² = 25).
-    assert len(set(viterbi(cost, points, 0.2)[0])) == 1
-    # NaN points add no transition cost.
-    points[0, 3] = np.nan
-    np.testing.assert_array_equal(viterbi(cost, points, 0.2)[0], [0, 0, 0, 1, 1, 1])
+# ------------------------------------------------------------------------ bad input
 
 
 def test_bad_shapes_and_rates_raise_input_errors() -> None:
@@ -240,9 +183,3 @@ def test_hand_size_depth_of_an_average_hand_is_its_depth() -> None:
         hand_2d, np.zeros(hand_2d.shape[:3]), np.ones((T, 2), bool), obs.intrinsics
     )
     assert np.isnan(absent).all()
-
-
-def test_rays_have_unit_depth() -> None:
-    K = np.array([[500.0, 0, 320], [0, 400.0, 240], [0, 0, 1]])
-    r = rays(np.array([[320.0, 240.0], [820.0, 640.0]]), K)
-    np.testing.assert_allclose(r, [[0.0, 0.0, 1.0], [1.0, 1.0, 1.0]])
