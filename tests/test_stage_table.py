@@ -4,6 +4,7 @@ derived from it."""
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import pytest
 from hydra.utils import get_class
@@ -44,3 +45,20 @@ def test_an_option_that_builds_another_stage_is_refused() -> None:
     with pytest.raises(ConfigError, match=r"builds IdentityFilter, which is not a Reconstructor"):
         build_stage(node, "reconstruction")
     assert build_stage(node, "filter").__class__.__name__ == "IdentityFilter"
+
+
+CONF = Path(__file__).parents[1] / "conf"
+
+
+def test_every_group_has_a_conf_folder_with_a_preset_of_every_built_in_option() -> None:
+    """conf/<group>/<name>.yaml for each option this project ships: where its options
+    are read and copied from; each preset extends its schema (``base_<name>``)."""
+    for s in STAGES:
+        assert (CONF / s.group).is_dir(), s.group
+    built_in = [r for r in registered_entries() if r.plugin.startswith("builtin_")]
+    assert built_in
+    for r in built_in:
+        preset = CONF / r.entry.group / f"{r.entry.name}.yaml"
+        assert preset.is_file(), preset
+        defaults = OmegaConf.load(preset).get("defaults", [])
+        assert f"base_{r.entry.name}" in defaults, (preset, defaults)

@@ -1,0 +1,5 @@
+# clearance=none: no cross-arm clearance check. No options (the NoClearanceConfig schema,
+# base_none).
+defaults:
+  - base_none
+  - _self_
