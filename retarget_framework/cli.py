@@ -9,9 +9,11 @@ from pathlib import Path
 from typing import Any
 
 from retarget_framework.api import build_pipeline, build_stage, compose_config, instantiate_observer
+from retarget_framework.conditioning import parse_conditioning
 from retarget_framework.errors import ConfigError, RetargetError, choices
 from retarget_framework.interrupts import stops_quietly
 from retarget_framework.pipes import quiet_on_closed_stdout
+from retarget_framework.stages.table import STAGES
 from retarget_framework.threads import no_blas_thread_pool
 
 log = logging.getLogger("retarget")
@@ -274,8 +276,10 @@ def _is_hydra_override(arg: str) -> bool:
 
 
 # Top-level keys of a swept option whose node is not a stage to build (or is built by
-# the job anyway at no risk): a sweep over them is checked by composition alone.
-_UNBUILT_SWEEP_HEADS = frozenset({"experiment", "output", "seed", "progress", "verbose", "sinks"})
+# the job anyway at no risk): a sweep over them is checked by composition alone; so are
+# the groups of named instances (sinks, metrics: the stage table's "many").
+_UNBUILT_SWEEP_HEADS = frozenset({"experiment", "output", "seed", "progress", "verbose"})
+_MANY_KEYS = frozenset(s.config_key for s in STAGES if s.cardinality == "many")
 
 
 def check_sweep(argv: list[str]) -> None:
@@ -310,10 +314,12 @@ def check_sweep(argv: list[str]) -> None:
         for value in values:
             cfg = compose_config([*fixed, *others, f"{key}={value}"])
             head = key.lstrip("+~").split("@", 1)[0].replace("/", ".").split(".", 1)[0]
-            if head in _UNBUILT_SWEEP_HEADS or cfg.get(head) is None:
+            if head in _UNBUILT_SWEEP_HEADS or head in _MANY_KEYS or cfg.get(head) is None:
                 continue
             try:
-                if head == "observer":
+                if head == "conditioning":
+                    parse_conditioning(cfg.conditioning)
+                elif head == "observer":
                     instantiate_observer(cfg.observer, int(cfg.get("seed", 0)))
                 else:
                     build_stage(cfg[head], head)

@@ -327,3 +327,16 @@ def test_a_valid_sweep_passes_the_check_without_running() -> None:
     with pytest.raises(ConfigError, match="sigma_frames"):
         check_sweep(["-m", "+robot=haier_s01", "+solver=placo", "filter=gaussian,none",
                      "filter.sigma_frames=1.0"])  # fmt: skip
+
+
+def test_a_sweep_over_conditioning_lists_and_metric_families_is_checked() -> None:
+    from retarget_framework.cli import check_sweep
+    from retarget_framework.plugins import register_configs
+
+    register_configs()
+    check_sweep(["-m", "+robot=haier_s01", "+solver=batched",
+                 "conditioning=[clearance,filter],[filter,[limits,clearance]]",
+                 "metrics.roundtrip.detector.jump=0.3,0.4"])  # fmt: skip
+    with pytest.raises(ConfigError, match=r"conditioning=\[filter,smooth\].*'smooth' is not"):
+        check_sweep(["-m", "+robot=haier_s01", "+solver=batched",
+                     "conditioning=[filter],[filter,smooth]"])  # fmt: skip
