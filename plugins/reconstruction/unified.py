@@ -20,8 +20,8 @@ Objective (per frame, averaged over the sequence so weights do not depend on its
       + λ_t (|D²arm joints|²/σ_a² + |D²hand|²/σ_ah² + |D²cam|²/σ_ac²    temporal
              + |D²arms|²/σ_aθ²)
 
-with ρ a robust loss on the normalised squared residual (Cauchy ``log(1 + s)`` by
-default) and D² the second difference ``P_{t+1} − 2 P_t + P_{t−1}``, of the arm
+with ρ a robust loss on the normalised squared residual (:mod:`.robust`; Cauchy
+``log(1 + s)`` by default) and D² the second difference ``P_{t+1} − 2 P_t + P_{t−1}``, of the arm
 landmarks and of the arm parameters themselves (the forearm twist and wrist angles move
 no arm landmark: without their own term the palm orientation follows per-frame noise).
 Every σ is the residual's expected size, so ``s = 1`` is "one typical error" and the λ are relative
@@ -63,7 +63,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Iterator, Mapping
 from contextlib import contextmanager
 from typing import Any, NamedTuple, TypeVar
 
@@ -92,10 +92,10 @@ from retarget_plugins.reconstruction.configs import (
     UnifiedWeights,
 )
 from retarget_plugins.reconstruction.framewise import observed_hips
+from retarget_plugins.reconstruction.robust import ROBUST_CODES, rho_array
 from retarget_plugins.reconstruction.unified_terms import (
     MIN_DEPTH_M,
     PALM_SCALE_EPS_M,
-    ROBUST_CODES,
     TermEvidence,
     TermSettings,
     landmark_terms,
@@ -107,51 +107,10 @@ MIN_WINDOW_FRAMES = 16  # shorter windows leave the temporal terms too little co
 # Model rows of BODY_LANDMARKS -> the observers' BODY_KEYPOINTS columns.
 _BODY_OBS = tuple(BODY_KEYPOINTS.index(name) for name in BODY_LANDMARKS)
 _KP = {name: i for i, name in enumerate(BODY_KEYPOINTS)}
-_ARM_ROWS = tuple(range(1, len(BODY_LANDMARKS)))  # shoulders, elbows, wrists (not the neck)
+ARM_ROWS = tuple(range(1, len(BODY_LANDMARKS)))  # shoulders, elbows, wrists (not the neck)
 
 
-def _cauchy(s: torch.Tensor) -> torch.Tensor:
-    return torch.log1p(s)
-
-
-def _huber(s: torch.Tensor) -> torch.Tensor:
-    # Huber on the residual norm r = sqrt(s) with threshold 1, written in s.
-    return torch.where(s <= 1.0, s, 2.0 * torch.sqrt(s.clamp_min(1.0)) - 1.0)
-
-
-def _l2(s: torch.Tensor) -> torch.Tensor:
-    return s
-
-
-ROBUST_LOSSES: dict[str, Callable[[torch.Tensor], torch.Tensor]] = {
-    "cauchy": _cauchy,
-    "huber": _huber,
-    "l2": _l2,
-}
-
-
-def _cauchy_np(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return np.log1p(s), 1.0 / (1.0 + s)
-
-
-def _huber_np(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    root = np.sqrt(np.maximum(s, 1.0))
-    return np.where(s <= 1.0, s, 2.0 * root - 1.0), np.where(s <= 1.0, 1.0, 1.0 / root)
-
-
-def _l2_np(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return s, np.ones_like(s)
-
-
-# ρ(s) and dρ/ds on arrays, for the terms outside the compiled kernel (same losses).
-ROBUST_NUMPY: dict[str, Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]] = {
-    "cauchy": _cauchy_np,
-    "huber": _huber_np,
-    "l2": _l2_np,
-}
-
-
-class _Evidence(NamedTuple):
+class Evidence(NamedTuple):
     """Observations as tensors; missing entries have zero weight (and zero values)."""
 
     K: torch.Tensor  # (3, 3) intrinsics [px]
@@ -217,7 +176,7 @@ def second_difference(x: ArrayOrTensor) -> ArrayOrTensor:
     return x[2:] - 2.0 * x[1:-1] + x[:-2]
 
 
-def evidence(obs: Observations, dtype: torch.dtype) -> _Evidence:
+def evidence(obs: Observations, dtype: torch.dtype) -> Evidence:
     """The observations' tensors and weights (zero where absent, invalid or non-finite)."""
     T = obs.frames
     valid = obs.valid.astype(np.float64)
@@ -250,7 +209,7 @@ def evidence(obs: Observations, dtype: torch.dtype) -> _Evidence:
     # One confidence per hand and frame for the repairer: the tracker's best evidence.
     hand_conf = np.maximum(hw.mean(axis=-1), lw)
     body_3d, body_3d_w = _body_3d_evidence(obs)
-    return _Evidence(
+    return Evidence(
         K=t(obs.intrinsics),
         body_2d=t(_finite_or_zero(b2)),
         body_w=t(bw),
@@ -270,7 +229,7 @@ def _body_3d_evidence(obs: Observations) -> tuple[np.ndarray, np.ndarray]:
     the point and of the neck, zero where either is not finite or the frame is invalid."""
     T, rows = obs.frames, list(_BODY_OBS)
     if obs.init_body_3d is None:
-        return np.zeros((T, len(_ARM_ROWS), 3)), np.zeros((T, len(_ARM_ROWS)))
+        return np.zeros((T, len(ARM_ROWS), 3)), np.zeros((T, len(ARM_ROWS)))
     points = np.asarray(obs.init_body_3d, dtype=np.float64)[:, rows]  # (T, 7, 3)
     conf = (
         np.ones((T, len(rows)))
@@ -284,7 +243,7 @@ def _body_3d_evidence(obs: Observations) -> tuple[np.ndarray, np.ndarray]:
 
 
 def body_3d_term(
-    body: np.ndarray, ev: _Evidence, weight: float, sigma_m: float, robust: str
+    body: np.ndarray, ev: Evidence, weight: float, sigma_m: float, robust: str
 ) -> tuple[float, np.ndarray]:
     """λ_3D^b Σ c ρ(|(J_j − J_neck) − (X_j − X_neck)|² / σ²) over the arm landmarks and
     frames, and its gradient with respect to the model's body landmarks ``body``
@@ -297,7 +256,7 @@ def body_3d_term(
         return 0.0, grad
     r = (body[:, 1:] - body[:, :1]) - ev.body_3d  # (T, 6, 3)
     s = np.sum(r * r, axis=-1) / sigma_m**2
-    rho, drho = ROBUST_NUMPY[robust](s)
+    rho, drho = rho_array(s, ROBUST_CODES[robust])
     value = weight * float(np.sum(ev.body_3d_w * rho))
     g = (weight * ev.body_3d_w * drho * 2.0 / sigma_m**2)[..., None] * r
     grad[:, 1:] = g
@@ -339,10 +298,10 @@ class Unified(Reconstructor):
                 f"reconstruction.human must be a human model (human=rig or human=mhr), got "
                 f"{type(human).__name__}; add `- human: rig` to the defaults or human=rig"
             )
-        if robust not in ROBUST_LOSSES:
+        if robust not in ROBUST_CODES:
             raise ConfigError(
                 f"reconstruction.robust={robust!r} is not a robust loss; valid: "
-                f"{choices(ROBUST_LOSSES)}"
+                f"{choices(ROBUST_CODES)}"
             )
         self.human = human
         self.weights: UnifiedWeights = _options(UnifiedWeights, weights, "weights")
@@ -385,7 +344,6 @@ class Unified(Reconstructor):
             )
         self.root_smoothing_frames = float(root_smoothing_frames)
         self.hand_init = hand_init
-        self.rho = ROBUST_LOSSES[robust]
         self.robust = robust
         self.arm_iterations = int(arm_iterations)
         self.hand_iterations = int(hand_iterations)
@@ -475,7 +433,7 @@ class Unified(Reconstructor):
         return out, cam, summary
 
     def _solve(
-        self, ev: _Evidence, init: dict[str, torch.Tensor]
+        self, ev: Evidence, init: dict[str, torch.Tensor]
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, list[tuple[float, float]]]:
         """One window's optimised arms (T, 2, A), hands (T, 2, H), camera increments
         (T, 3) [m] and each stage's (start, end) objective."""
@@ -663,7 +621,7 @@ def _blend(
     return out
 
 
-def _observed_sides(ev: _Evidence) -> np.ndarray:
+def _observed_sides(ev: Evidence) -> np.ndarray:
     """(2,) whether any frame has evidence of each side's arm or hand: body 2D or 3D of
     its shoulder, elbow or wrist, or its hand tracked."""
     body_w = np.asarray(ev.body_w)  # (T, 7): neck, L/R shoulder, L/R elbow, L/R wrist
@@ -680,9 +638,9 @@ def _observed_sides(ev: _Evidence) -> np.ndarray:
     )
 
 
-def _slice_evidence(ev: _Evidence, a: int, b: int) -> _Evidence:
+def _slice_evidence(ev: Evidence, a: int, b: int) -> Evidence:
     """Frames ``a:b`` of every per-frame field (the intrinsics are shared)."""
-    return _Evidence(
+    return Evidence(
         K=ev.K,
         body_2d=ev.body_2d[a:b],
         body_w=ev.body_w[a:b],

@@ -22,8 +22,8 @@ import torch
 
 from retarget_framework.jit import jit
 from retarget_framework.types import HAND_MCP, HAND_WRIST
+from retarget_plugins.reconstruction.robust import rho
 
-ROBUST_CODES = {"cauchy": 0, "huber": 1, "l2": 2}
 MIN_DEPTH_M = 0.05  # projection clamps depths below this [m]: a point at or behind the
 # camera must not produce an infinite residual (the robust loss then caps it)
 PALM_SCALE_EPS_M = 1e-4  # palm scale floor [m] of the eq. 3 normalisation
@@ -43,7 +43,7 @@ class TermEvidence(NamedTuple):
 
     @classmethod
     def of(cls, evidence: Any) -> TermEvidence:
-        """From anything with these fields (tensors or arrays), e.g. ``unified._Evidence``."""
+        """From anything with these fields (tensors or arrays), e.g. ``unified.Evidence``."""
         return cls(
             *(
                 np.ascontiguousarray(np.asarray(getattr(evidence, f), dtype=np.float64))
@@ -67,23 +67,10 @@ class TermSettings(NamedTuple):
     accel_arm_m: float
     accel_hand_m: float
     accel_cam_m: float
-    robust: int  # ROBUST_CODES
+    robust: int  # :data:`.robust.ROBUST_CODES`
     hand_points: int
     local_term: bool
     hand_temporal: bool
-
-
-@jit
-def _rho(s: float, code: int) -> tuple[float, float]:
-    """Robust loss of a normalised squared residual and its derivative."""
-    if code == 0:
-        return np.log1p(s), 1.0 / (1.0 + s)
-    if code == 1:
-        if s <= 1.0:
-            return s, 1.0
-        r = np.sqrt(s)
-        return 2.0 * r - 1.0, 1.0 / r
-    return s, 1.0
 
 
 @jit
@@ -98,7 +85,7 @@ def _reprojection(
         z = MIN_DEPTH_M
     du = fx * x / z + cx - obs[0]
     dv = fy * y / z + cy - obs[1]
-    value, slope = _rho((du * du + dv * dv) * inv_var, code)
+    value, slope = rho((du * du + dv * dv) * inv_var, code)
     k = weight * slope * 2.0 * inv_var
     gx, gy = k * du * fx / z, k * dv * fy / z
     gz = 0.0 if clamped else -(gx * x + gy * y) / z
@@ -182,7 +169,7 @@ def _terms(
                         e = rel[k, i] / S - local[t, s, k, i]
                         r2 += e * e
                         g_rel[k, i] = e  # provisional: the residual
-                    value, slope = _rho(r2 * il, code)
+                    value, slope = rho(r2 * il, code)
                     total += w * value
                     for i in range(3):
                         g_rel[k, i] *= w * slope * 2.0 * il / S  # ∂/∂rel through rel / S

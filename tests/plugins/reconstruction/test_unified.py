@@ -248,7 +248,7 @@ def test_root_smoothing_option_is_validated():
 
 def _body_3d_evidence(seed: int, T: int = 5) -> tuple[np.ndarray, Any]:
     """A body (T, 7, 3) and evidence of it: its arm landmarks relative to its neck, moved."""
-    from retarget_plugins.reconstruction.unified import _Evidence
+    from retarget_plugins.reconstruction.unified import Evidence
 
     rng = np.random.default_rng(seed)
     body = rng.normal(size=(T, 7, 3)) * 0.2 + [0.0, 0.0, 2.5]
@@ -256,7 +256,7 @@ def _body_3d_evidence(seed: int, T: int = 5) -> tuple[np.ndarray, Any]:
     w = rng.uniform(0.2, 1.0, size=(T, 6))
     w[0, 2] = 0.0
     z = torch.zeros(1)
-    ev = _Evidence(z, z, z, z, z, z, z, np.zeros((T, 2)), rel, w)
+    ev = Evidence(z, z, z, z, z, z, z, np.zeros((T, 2)), rel, w)
     return body, ev
 
 

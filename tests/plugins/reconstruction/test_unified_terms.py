@@ -1,21 +1,23 @@
 """The compiled landmark terms of ``unified`` equal eq. 4's terms written as torch
-operations, value and gradient, for every robust loss and both stages."""
+operations (around the one robust loss, :mod:`.robust`), value and gradient, for every
+robust loss and both stages."""
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 import pytest
 import torch
 
+from retarget_plugins.reconstruction.robust import ROBUST_CODES, rho_array
 from retarget_plugins.reconstruction.unified import (
-    _ARM_ROWS,
-    ROBUST_LOSSES,
+    ARM_ROWS,
     normalise_local,
     project,
     second_difference,
 )
 from retarget_plugins.reconstruction.unified_terms import (
-    ROBUST_CODES,
     LandmarkTerms,
     TermEvidence,
     TermSettings,
@@ -35,12 +37,31 @@ def _settings(robust: str, hand_stage: bool) -> TermSettings:
     )  # fmt: skip
 
 
+class Rho(torch.autograd.Function):
+    """``apply(s, code)``: the robust loss of :mod:`.robust` as a torch operation, its
+    closed-form slope as the gradient (the loss itself is tested in ``test_robust.py``)."""
+
+    @staticmethod
+    def forward(ctx: Any, s: torch.Tensor, code: int) -> torch.Tensor:
+        value, slope = rho_array(s.detach().numpy(), code)
+        ctx.save_for_backward(torch.from_numpy(slope))
+        return torch.from_numpy(value)
+
+    @staticmethod
+    def backward(ctx: Any, g_value: torch.Tensor) -> tuple[Any, ...]:
+        (slope,) = ctx.saved_tensors
+        return g_value * slope, None
+
+
 def reference(
     body: torch.Tensor, hands: torch.Tensor, cam: torch.Tensor, ev: TermEvidence,
-    s: TermSettings, robust: str,
+    s: TermSettings,
 ) -> torch.Tensor:  # fmt: skip
     """The terms as unified's objective wrote them before they were compiled."""
-    rho = ROBUST_LOSSES[robust]
+
+    def rho(r: torch.Tensor) -> torch.Tensor:
+        return Rho.apply(r, s.robust)
+
     e = {k: torch.as_tensor(v) for k, v in ev._asdict().items()}
     body_c = body + cam[:, None]
     hand_c = hands + cam[:, None, None]
@@ -52,7 +73,7 @@ def reference(
     if s.local_term:
         r = ((normalise_local(hands) - e["local"]) ** 2).sum(-1) / s.local_3d**2
         total = total + s.w_hand_3d * (e["local_w"][..., None] * rho(r)).sum()
-    temporal = (second_difference(body_c[:, _ARM_ROWS]) ** 2).sum() / s.accel_arm_m**2
+    temporal = (second_difference(body_c[:, ARM_ROWS]) ** 2).sum() / s.accel_arm_m**2
     temporal = temporal + (second_difference(cam) ** 2).sum() / s.accel_cam_m**2
     if s.hand_temporal:
         temporal = temporal + (second_difference(hand_c) ** 2).sum() / s.accel_hand_m**2
@@ -86,7 +107,7 @@ def test_value_and_gradient_equal_the_torch_terms(case, robust: str, hand_stage:
     s = _settings(robust, hand_stage)
     grads, values = [], []
     for fn in (
-        lambda b, h, c: reference(b, h, c, ev, s, robust),
+        lambda b, h, c: reference(b, h, c, ev, s),
         lambda b, h, c: LandmarkTerms.apply(b, h, c, ev, s),
     ):
         xs = [x.clone().requires_grad_(True) for x in inputs]
