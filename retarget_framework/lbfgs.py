@@ -7,6 +7,17 @@ the same problems). The objective is a function ``x -> (value, gradient)``, so a
 whose value and gradient come from compiled kernels pays no autograd or per-tensor
 overhead: at ~130 evaluations of a few-thousand-variable objective, that overhead was
 much of the reconstruction's time (``benchmarks/reconstruction.py``, "Measured").
+
+Why a port and not ``scipy.optimize.minimize(method="L-BFGS-B", jac=True)``, which takes
+the same callable: ``benchmarks/lbfgs.py`` runs the unified reconstruction with each under
+the same iteration and evaluation budget. They reach the same objective (on the demo,
+14.590 and 49.37 per frame after the two stages with the port, 14.590 and 49.36 with
+scipy) and the same reconstruction errors, but L-BFGS-B's own work per iteration, which
+carries its machinery for bounds when there are none, is about twice this port's: the
+demo's reconstruction was about a fifth slower in CPU time (8.8 s against 7.4 s; that
+script's "Measured" holds the figures). And the port takes torch's iterates, so the
+results made with ``torch.optim.LBFGS`` stay as they were; scipy's iterates differ, so
+every reconstruction would move slightly with it.
 """
 
 from __future__ import annotations
