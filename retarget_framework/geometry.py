@@ -43,8 +43,8 @@ def project(
     """(..., 2) pixels of (..., 3) camera points [m] through the pinhole intrinsics K (3, 3);
     NaN where a point is not in front of the camera (depth <= ``min_depth_m``) or not finite.
 
-    The one projection of the product's numpy code (observers, metrics, sinks); the unified
-    reconstruction's differentiable camera is its torch counterpart."""
+    The product's one camera projection (observers, metrics, sinks); the unified
+    reconstruction's compiled terms differentiate the same pinhole in closed form."""
     points = np.asarray(points_camera)
     uvw = points @ np.asarray(K).T
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -94,7 +94,6 @@ from retarget_plugins.reconstruction.configs import (
 from retarget_plugins.reconstruction.framewise import observed_hips
 from retarget_plugins.reconstruction.robust import ROBUST_CODES, rho_array
 from retarget_plugins.reconstruction.unified_terms import (
-    MIN_DEPTH_M,
     PALM_SCALE_EPS_M,
     TermEvidence,
     TermSettings,
@@ -134,13 +133,6 @@ def normalise_local(hands: torch.Tensor) -> torch.Tensor:
     local = hands - hands[..., HAND_WRIST : HAND_WRIST + 1, :]
     scale = torch.linalg.vector_norm(local[..., list(HAND_MCP), :], dim=-1).mean(-1)
     return local / scale.clamp_min(PALM_SCALE_EPS_M)[..., None, None]
-
-
-def project(points: torch.Tensor, K: torch.Tensor) -> torch.Tensor:
-    """(..., 2) pixels of (..., 3) camera points [m]; depth clamped at :data:`MIN_DEPTH_M`."""
-    z = points[..., 2:3].clamp_min(MIN_DEPTH_M)
-    xy = points[..., :2] / z
-    return xy * torch.stack([K[0, 0], K[1, 1]]) + torch.stack([K[0, 2], K[1, 2]])
 
 
 def smooth_root(init: dict[str, torch.Tensor], sigma_frames: float) -> dict[str, torch.Tensor]:

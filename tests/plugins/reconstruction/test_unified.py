@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+from torch_camera import project
 
 from retarget_framework.errors import ConfigError, InputError
 from retarget_framework.metrics_reconstruction import reconstruction_metrics, truth_metrics
@@ -23,7 +24,6 @@ from retarget_plugins.reconstruction.unified import (
     Unified,
     blend_weights,
     normalise_local,
-    project,
     regenerate,
     second_difference,
     smooth_root,

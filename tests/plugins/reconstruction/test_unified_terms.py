@@ -9,12 +9,12 @@ from typing import Any
 import numpy as np
 import pytest
 import torch
+from torch_camera import project
 
 from retarget_plugins.reconstruction.robust import ROBUST_CODES, rho_array
 from retarget_plugins.reconstruction.unified import (
     ARM_ROWS,
     normalise_local,
-    project,
     second_difference,
 )
 from retarget_plugins.reconstruction.unified_terms import (
