@@ -51,7 +51,7 @@ CROSSED_SAMPLES = 200_000  # rejection-sampling budget per target
 def crossed_motion(kin, geo, frames: int, seed: int) -> np.ndarray:
     """(T, C) commands: reference → crossed configuration → reference, repeated for
     :data:`CROSSED_TARGETS` seeded targets and tiled to ``frames``."""
-    from retarget_plugins.clearance.bilateral import _configurations
+    from retarget_plugins.clearance.bilateral import frame_configurations
 
     rng = np.random.default_rng(seed)
     A = kin.arm_dof
@@ -60,7 +60,7 @@ def crossed_motion(kin, geo, frames: int, seed: int) -> np.ndarray:
     for _ in range(CROSSED_SAMPLES):
         q = kin.reference_commands.copy()
         q[:A] = rng.uniform(kin.arm_lower, kin.arm_upper)
-        d = geo.distances(kin, _configurations(kin, q[None])[0], np.inf).min()
+        d = geo.distances(kin, frame_configurations(kin, q[None])[0], np.inf).min()
         if -deep < d < -shallow:
             targets.append(q)
             if len(targets) == CROSSED_TARGETS:
@@ -138,9 +138,9 @@ def measure(robot_name: str, frames: int, repeats: int, seed: int) -> dict:
 
     from retarget_framework.types import RobotTrajectory
     from retarget_plugins.clearance.bilateral import (
+        ArmGeometry,
         BilateralClearance,
-        _ArmGeometry,
-        _configurations,
+        frame_configurations,
     )
 
     kin = instantiate(OmegaConf.structured(robots()[robot_name])).kinematics
@@ -150,10 +150,10 @@ def measure(robot_name: str, frames: int, repeats: int, seed: int) -> dict:
         os.environ["XDG_CACHE_HOME"] = empty
         try:
             start = time.perf_counter()
-            _ArmGeometry(kin)
+            ArmGeometry(kin)
             setup = time.perf_counter() - start
             start = time.perf_counter()
-            geo = _ArmGeometry(kin)
+            geo = ArmGeometry(kin)
             cached_setup = time.perf_counter() - start
         finally:
             if previous is None:
@@ -176,7 +176,7 @@ def measure(robot_name: str, frames: int, repeats: int, seed: int) -> dict:
             if workload == "crossed"
             else motion(kin, workload, frames, seed)
         )
-        configurations = _configurations(kin, q)
+        configurations = frame_configurations(kin, q)
         trajectory = RobotTrajectory(
             sequence="bench",
             q=q,

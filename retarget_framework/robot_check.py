@@ -114,7 +114,7 @@ def load_robot(name: str) -> Robot:
         if not Path(name).is_file():
             raise PluginError(f"robot file {name}: no such file")
         return UrdfRobot(name)
-    return _instantiate_entry("robot", name, {})
+    return instantiate_entry("robot", name, {})
 
 
 def installed_plugins_load() -> list[CheckResult]:
@@ -131,7 +131,11 @@ def installed_plugins_load() -> list[CheckResult]:
     ]
 
 
-def _instantiate_entry(group: str, name: str, overrides: dict[str, Any]) -> Any:
+def instantiate_entry(group: str, name: str, overrides: dict[str, Any]) -> Any:
+    """The plugin the installed config entry ``group/name`` builds, with ``overrides`` of
+    its options: :class:`PluginError` naming the installed alternatives if there is no
+    such entry, or the options it still needs; a constructor's own
+    :class:`RetargetError` as it is."""
     from hydra.utils import instantiate
     from omegaconf import OmegaConf
 
@@ -537,7 +541,7 @@ def _check_round_trip(
 ) -> None:
     name = f"round trip {solver_name}"
     try:
-        solver = _instantiate_entry("solver", solver_name, {"candidates": ROUND_TRIP_CANDIDATES})
+        solver = instantiate_entry("solver", solver_name, {"candidates": ROUND_TRIP_CANDIDATES})
         q_true, targets = round_trip_targets(kin, frames, seed)
         start = time.perf_counter()
         result = solver.solve(targets, kin)

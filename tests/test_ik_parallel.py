@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 from retarget_framework.robot_check import round_trip_targets
@@ -15,15 +17,15 @@ def test_the_worker_pool_is_reused_and_replaced_when_the_settings_change(haier):
     solver = PinocchioSolver(workers=2, candidates=2)
     try:
         first = solver.solve(targets, haier)
-        pool = solver._pool
+        pool = solver.pool
         assert pool is not None
         again = solver.solve(targets, haier)
-        assert solver._pool is pool, "a second sequence must reuse the forked workers"
+        assert solver.pool is pool, "a second sequence must reuse the forked workers"
         assert np.array_equal(first.q_arms, again.q_arms)
         solver.config.candidates = 3
         solver.solve(targets, haier)
-        assert solver._pool is not pool, "workers forked with other settings are not reused"
-        assert solver.__getstate__()["_pool"] is None, "copies must not share the workers"
+        assert solver.pool is not pool, "workers forked with other settings are not reused"
+        assert copy.copy(solver).pool is None, "copies must not share the workers"
     finally:
         solver.close()
-    assert solver._pool is None
+    assert solver.pool is None

@@ -156,5 +156,5 @@ def test_an_interrupted_solve_stops_its_workers_at_once() -> None:
         solver.close(at_once=True)
         signal.signal(signal.SIGINT, before)
     assert elapsed < 2.0 + GONE_TIMEOUT_S, f"the interrupted solve took {elapsed:.1f} s"
-    assert solver._pool is None
+    assert solver.pool is None
     assert not multiprocessing.active_children(), "a worker outlived the interrupted solve"

@@ -31,13 +31,13 @@ from retarget_framework.plugins import (
     GROUPS,
     ConfigEntry,
     broken_plugins,
+    forget_plugins,
     hookimpl,
     hookspecs,
     options,
     register_configs,
     registered_entries,
 )
-from retarget_framework.plugins import manager as manager_module
 from retarget_framework.plugins.manager import plugin_manager
 
 FIXTURE_DIST = Path(__file__).parent / "fixtures" / "plugin_dist"
@@ -306,8 +306,7 @@ def fresh_plugins() -> Iterator[None]:
     """Plugins loaded anew in this test, and again for the tests after it."""
 
     def clear() -> None:
-        manager_module._plugins.cache_clear()
-        registered_entries.cache_clear()
+        forget_plugins()
         sys.modules.pop(BROKEN_MODULE, None)
         importlib.invalidate_caches()
 
@@ -442,8 +441,7 @@ def test_one_installation_seen_twice_registers_its_robot_once(
         info = next(other.glob("*.dist-info"))
         (info / "METADATA").write_text("Metadata-Version: 2.1\nName: other-dist\nVersion: 0.1\n")
         monkeypatch.syspath_prepend(str(other))
-        manager_module._plugins.cache_clear()
-        registered_entries.cache_clear()
+        forget_plugins()
         with pytest.raises(PluginError, match="robot/twice is registered by both"):
             registered_entries()
     finally:

@@ -18,9 +18,9 @@ from retarget_framework.robot_check import (
     ROUND_TRIP_CANDIDATES,
     load_robot,
     round_trip_errors_deg,
+    instantiate_entry,
     round_trip_targets,
 )
-from retarget_framework.robot_check import _instantiate_entry as instantiate_entry
 
 FRAMES = 12  # per robot and solver: the G1 with Placo costs ~1 s per frame here
 SEED = 20261215

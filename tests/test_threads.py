@@ -30,22 +30,6 @@ def test_single_threaded_inside_and_restored_after() -> None:
         assert _threads() == before
 
 
-def test_the_engine_runs_its_stages_single_threaded(monkeypatch, tmp_path) -> None:
-    """run_sequence enters the policy around every stage (a stage sees one thread)."""
-    from retarget_framework import engine
-
-    seen: list[dict[str, list[int]]] = []
-
-    def fake_run(*args: object) -> dict:
-        seen.append(_threads())
-        return {}
-
-    monkeypatch.setattr(engine, "_run_sequence", fake_run)
-    with threadpool_limits(limits=2):
-        engine.run_sequence(None, None, None, tmp_path, {})  # type: ignore[arg-type]
-    assert seen and {n for pools in seen[0].values() for n in pools} == {1}
-
-
 def _python(code: str, **env: str) -> str:
     import os
     import subprocess

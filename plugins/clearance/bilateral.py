@@ -75,7 +75,7 @@ DUAL_REGULARISATION = 1e-10  # relative ridge on the dual's Hessian (redundant p
 GJK_TOLERANCE = 1e-10
 GJK_MAX_ITERATIONS = 1000
 CHECK_TOLERANCE_M = 1e-5  # a frame this near a checked distance gets its exact one [m]
-# Bump when what _ArmGeometry._build stores changes: older cache files are then ignored.
+# Bump when what ArmGeometry._build stores changes: older cache files are then ignored.
 MODEL_CACHE_VERSION = 1
 
 log = logging.getLogger(__name__)
@@ -109,7 +109,7 @@ class NoClearanceConfig:
     _target_: str = "retarget_plugins.clearance.bilateral.NoClearance"
 
 
-def _arm_collision_urdf(urdf_path: Path, links: set[str]) -> str | None:
+def arm_collision_urdf(urdf_path: Path, links: set[str]) -> str | None:
     """The URDF's text with the collision geometry of every link but ``links`` removed, so
     only the arms' meshes are loaded (the G1's URDF holds 52 collision meshes, the arms
     10: loading them all was most of the setup time; ``benchmarks/clearance.py``,
@@ -220,7 +220,7 @@ def _store_cached_model(model: Any, path: Path) -> None:
         log.debug("collision model not cached at %s: %s", path, exc)
 
 
-class _ArmGeometry:
+class ArmGeometry:
     """The robot's cross-arm collision pairs in a Pinocchio geometry model."""
 
     def __init__(self, robot: RobotKinematics) -> None:
@@ -234,7 +234,7 @@ class _ArmGeometry:
         cache = _model_cache_path(desc, arm_links, urdf_path.read_text())
         self.model = _load_cached_model(cache) if cache is not None else None
         if self.model is None:
-            self.model = self._build(robot, arm_links, _arm_collision_urdf(urdf_path, arm_links))
+            self.model = self._build(robot, arm_links, arm_collision_urdf(urdf_path, arm_links))
             if cache is not None:
                 _store_cached_model(self.model, cache)
         self.data = pin.GeometryData(self.model)
@@ -401,8 +401,9 @@ class BilateralClearance(ClearanceAdjuster):
 
     @staticmethod
     @functools.lru_cache(maxsize=4)
-    def _geometry(robot: RobotKinematics) -> _ArmGeometry:
-        return _ArmGeometry(robot)
+    def geometry(robot: RobotKinematics) -> ArmGeometry:
+        """The arms' collision model of ``robot``, built once per robot and kept."""
+        return ArmGeometry(robot)
 
     def pair_distances(
         self, robot: RobotKinematics, commands: FloatArray, below: float = np.inf
@@ -410,16 +411,16 @@ class BilateralClearance(ClearanceAdjuster):
         """Per-pair distances (P,) [m] of one frame's commands, without gradients (the
         check every frame needs, where the gradients cost far more; see
         ``benchmarks/clearance.py``, "Measured"): exact below ``below`` and for the
-        nearest pair, a lower bound elsewhere (:meth:`_ArmGeometry.distances`; the default
+        nearest pair, a lower bound elsewhere (:meth:`ArmGeometry.distances`; the default
         ``inf``: every pair exact)."""
-        return self._geometry(robot).distances(robot, robot.configuration(commands), below)
+        return self.geometry(robot).distances(robot, robot.configuration(commands), below)
 
     def distances(
         self, robot: RobotKinematics, commands: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
         """Per-pair distances (P,) [m] and their gradients (P, A) w.r.t. the arm commands."""
         configuration = robot.configuration(commands)
-        d = self._geometry(robot).distances(robot, configuration, np.inf)
+        d = self.geometry(robot).distances(robot, configuration, np.inf)
         return d, self._gradients(robot, configuration, np.ones(d.shape, dtype=bool))
 
     def _gradients(
@@ -431,7 +432,7 @@ class BilateralClearance(ClearanceAdjuster):
         on the same sequence of queries whether or not gradients are needed."""
         import pinocchio as pin
 
-        geo = self._geometry(robot)
+        geo = self.geometry(robot)
         pin.computeJointJacobians(robot.model, robot.data, configuration)
         grad = np.zeros((len(geo.pairs), robot.arm_dof))
         # (6, A) arm columns of each parent joint's Jacobian and its origin [m], fetched
@@ -480,8 +481,8 @@ class BilateralClearance(ClearanceAdjuster):
 
         T = trajectory.frames
         q = trajectory.q.copy()
-        geo = self._geometry(robot)
-        configurations = _configurations(robot, q)  # (T, nq), vectorised over frames
+        geo = self.geometry(robot)
+        configurations = frame_configurations(robot, q)  # (T, nq), vectorised over frames
         closest = np.array([geo.closest(robot, c, self.margin_m) for c in configurations])
         ramp_frames = self.ramp_s * trajectory.fps
         reach = int(np.ceil(RAMP_REACH * ramp_frames))
@@ -580,7 +581,7 @@ class BilateralClearance(ClearanceAdjuster):
         g·x_t``; and every frame's closest distance (n,) [m], exact where it is nearer than
         margin + band (elsewhere that distance, a lower bound)."""
         A = robot.arm_dof
-        geo = self._geometry(robot)
+        geo = self.geometry(robot)
         band = self.margin_m + ACTIVE_BAND_M
         frames: list[int] = []
         rows: list[FloatArray] = []
@@ -677,7 +678,7 @@ def _solve_dual(
     return m_inv @ scatter
 
 
-def _configurations(robot: RobotKinematics, commands: FloatArray) -> FloatArray:
+def frame_configurations(robot: RobotKinematics, commands: FloatArray) -> FloatArray:
     """(T, nq) :meth:`RobotKinematics.configuration` of every frame's commands (T, C) at
     once (the same assignments in the same order, so the same values)."""
     import pinocchio as pin

@@ -66,7 +66,7 @@ def _save(fig: Any, path: Path, dpi: int) -> Path:
     return path
 
 
-def _runs(states: Sequence[str]) -> list[tuple[int, int, str]]:
+def state_runs(states: Sequence[str]) -> list[tuple[int, int, str]]:
     """(start, length, state) of each run of equal consecutive states."""
     runs: list[tuple[int, int, str]] = []
     for t, state in enumerate(states):
@@ -179,7 +179,7 @@ class PlotsSink(Sink):
                 ax.set_yticks([])
                 continue
             for r, row in enumerate(rows):
-                runs = _runs(row.states)
+                runs = state_runs(row.states)
                 ax.broken_barh(
                     [(start / fps, length / fps) for start, length, _ in runs],
                     (r - 0.4, 0.8),

@@ -131,6 +131,12 @@ class ChunkedIKSolver(IKSolver):
     def check_config(self) -> None:
         check_solver_config(self.config)
 
+    @property
+    def pool(self) -> ProcessPoolExecutor | None:
+        """The worker processes of the last parallel solve, kept for the next sequence of
+        the same robot and settings; ``None`` before one, after :meth:`close`, in a copy."""
+        return self._pool
+
     @abstractmethod
     def solve_range(
         self, targets: GeometricTargets, robot: RobotKinematics, start: int, stop: int

@@ -198,6 +198,13 @@ def registered_entries() -> tuple[RegisteredEntry, ...]:
     return tuple(sorted(seen.values(), key=lambda r: (r.entry.group, r.entry.name)))
 
 
+def forget_plugins() -> None:
+    """Forget what was loaded: the next use loads the installed entry points anew (for a
+    process in which ``sys.path`` or the installed distributions changed)."""
+    _plugins.cache_clear()
+    registered_entries.cache_clear()
+
+
 def options(group: str) -> list[str]:
     """Names registered in one config group."""
     return [r.entry.name for r in registered_entries() if r.entry.group == group]

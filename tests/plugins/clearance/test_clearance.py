@@ -12,7 +12,7 @@ from retarget_plugins.clearance.bilateral import (
     MAX_STEP_RAD,
     BilateralClearance,
     NoClearance,
-    _configurations,
+    frame_configurations,
 )
 
 FD_STEP_RAD = 1e-6
@@ -194,12 +194,12 @@ def test_the_fast_check_agrees_with_every_pairs_distance(haier, rng: np.random.G
     # not must get its exact closest distance, and the configurations must be those of
     # RobotKinematics.configuration.
     clearance = BilateralClearance()
-    geo = clearance._geometry(haier)
+    geo = clearance.geometry(haier)
     q = np.tile(haier.reference_commands, (24, 1))
     q[:, : haier.arm_dof] = rng.uniform(haier.arm_lower, haier.arm_upper, (24, haier.arm_dof))
     q[:8] = [_near_configuration(haier, rng) for _ in range(8)]
     q[8:12] = [_crossed_configuration(haier, rng) for _ in range(4)]
-    configurations = _configurations(haier, q)
+    configurations = frame_configurations(haier, q)
     exact = np.array([clearance.pair_distances(haier, cmd).min() for cmd in q])
     for t in range(q.shape[0]):
         np.testing.assert_array_equal(configurations[t], haier.configuration(q[t]))
@@ -337,11 +337,11 @@ def test_the_arms_collision_model_is_cached_and_a_damaged_cache_is_rebuilt(
 ) -> None:
     """Loading the meshes and building their hulls (0.37 s on the G1) is done once; the
     cached model measures the same distances; a damaged file is not read but rebuilt."""
-    from retarget_plugins.clearance.bilateral import _ArmGeometry
+    from retarget_plugins.clearance.bilateral import ArmGeometry
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
     q = haier.configuration(haier.reference_commands)
-    built = _ArmGeometry(haier)
+    built = ArmGeometry(haier)
     files = sorted((tmp_path / "retarget-framework" / "collision").glob("*.bin"))
     assert len(files) == 1 and files[0].with_suffix(".sha256").is_file()
     from retarget_plugins.clearance import bilateral as module
@@ -350,17 +350,17 @@ def test_the_arms_collision_model_is_cached_and_a_damaged_cache_is_rebuilt(
         raise AssertionError("a cached model is read without reducing the URDF")
 
     with monkeypatch.context() as patch:
-        patch.setattr(module, "_arm_collision_urdf", no_reduction)
-        cached = _ArmGeometry(haier)
+        patch.setattr(module, "arm_collision_urdf", no_reduction)
+        cached = ArmGeometry(haier)
     assert cached.pairs == built.pairs
     np.testing.assert_array_equal(
         cached.distances(haier, q, np.inf), built.distances(haier, q, np.inf)
     )
     files[0].write_bytes(files[0].read_bytes()[:-7] + b"damaged")
-    rebuilt = _ArmGeometry(haier)
+    rebuilt = ArmGeometry(haier)
     # (built's GJK is warm-started by its earlier query: equal to GJK's tolerance.)
     np.testing.assert_allclose(
         rebuilt.distances(haier, q, np.inf), built.distances(haier, q, np.inf), atol=GJK_TOL_M
     )
     assert not files[0].read_bytes().endswith(b"damaged")  # rewritten
-    assert _ArmGeometry(haier).pairs == built.pairs  # and read again
+    assert ArmGeometry(haier).pairs == built.pairs  # and read again

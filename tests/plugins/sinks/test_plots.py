@@ -10,7 +10,7 @@ from visual_cases import context, demo_result
 
 from retarget_framework.errors import ConfigError
 from retarget_plugins.sinks.files import REPORT_MD, ReportSink
-from retarget_plugins.sinks.plots import PLOT_FILES, PlotsSink, _runs
+from retarget_plugins.sinks.plots import PLOT_FILES, PlotsSink, state_runs
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -24,8 +24,8 @@ def _image(path):
 
 
 def test_runs_of_equal_states() -> None:
-    assert _runs(["a", "a", "b", "a", "a", "a"]) == [(0, 2, "a"), (2, 1, "b"), (3, 3, "a")]
-    assert _runs([]) == []
+    assert state_runs(["a", "a", "b", "a", "a", "a"]) == [(0, 2, "a"), (2, 1, "b"), (3, 3, "a")]
+    assert state_runs([]) == []
 
 
 def test_three_plots_written_and_embedded_in_the_report(haier, tmp_path) -> None:
@@ -64,7 +64,7 @@ def test_hand_state_timeline_shows_raw_and_decoded_bands(haier, tmp_path) -> Non
     result = demo_result(haier, states_raw=True)
     assert result.hands.states_raw is not None and result.hands.states is not None
     raw, decoded = result.hands.states_raw[0], result.hands.states[0]
-    assert len(_runs(raw)) > len(_runs(decoded)) == 2
+    assert len(state_runs(raw)) > len(state_runs(decoded)) == 2
     path = PlotsSink().plot_hand_states(result, tmp_path / "states.png")
     image = _image(path).astype(np.float64)
     colourful = np.ptp(image, axis=-1) > 40  # saturated band pixels
