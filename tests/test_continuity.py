@@ -158,25 +158,6 @@ def test_continuity_options_are_validated(mode, weight, count, message):
         check_continuity(mode, weight, count, 0.25)
 
 
-def test_solvers_keep_their_per_frame_choice_first_and_none_reproduces_it(haier):
-    """Entry 0 of every frame's candidates is the per-frame result (the paper's), for
-    the per-frame template and the batched solver alike; ``continuity=none`` returns it."""
-    from retarget_framework.robot_check import round_trip_targets
-    from retarget_plugins.solvers.batched import BatchedSolver
-    from retarget_plugins.solvers.pinocchio_solver import PinocchioSolver
-
-    _, targets = round_trip_targets(haier, 6, 3)
-    for solver_type in (PinocchioSolver, BatchedSolver):
-        none = solver_type(workers=1, continuity="none").solve(targets, haier)
-        assert none.candidates is not None
-        assert np.array_equal(none.candidates.q_arms[:, 0], none.q_arms)
-        viterbi = solver_type(workers=1).solve(targets, haier)
-        picked = viterbi.q_arms[:, None, :]
-        gap = np.abs(viterbi.candidates.q_arms - picked)
-        dist = np.where(np.isfinite(gap).all(axis=2), gap.max(axis=2, initial=0.0), np.inf)
-        assert np.all(dist.min(axis=1) < 1e-12), "every choice is one of the candidates"
-
-
 def test_a_candidate_much_worse_than_the_frame_best_is_never_chosen():
     q = np.zeros((3, 2, 1))
     q[:, 1] = 3.0

@@ -1,8 +1,10 @@
 """Faults during a run: a frame the IK cannot solve, a crashing sink, an interrupt, a kill.
 
-- A frame whose targets are not finite, or on which every initialization candidate
-  fails, holds the reference configuration, is flagged (``IKResult.fallback``, not
-  converged) and counted in ``ik.fallback_frames``/``ik.unconverged_frames``; the run goes on.
+- A frame on which every initialization candidate fails holds the reference
+  configuration, is flagged (``IKResult.fallback``, not converged) and counted in
+  ``ik.fallback_frames``/``ik.unconverged_frames``; the run goes on. (A frame whose
+  targets are not finite does the same in every solver:
+  ``tests/plugins/solvers/test_solver_contract.py``.)
 - A sink that crashes does not lose the trajectory, which the first sink wrote.
 - ``KeyboardInterrupt`` (in-process, and SIGINT to a real ``retarget`` process) and
   SIGKILL leave the sequences finished before intact, no ``summary.json``, the
@@ -33,7 +35,6 @@ from cli_commands import FAST, RETARGET, default_sigint
 from retarget_framework.engine import INCOMPLETE_MARKER, run
 from retarget_framework.errors import RetargetError
 from retarget_framework.stages import Sink
-from retarget_framework.types import IKResult
 
 FIRST_RESULT_TIMEOUT_S = 240.0  # a loaded CI machine: start-up plus one demo sequence
 POLL_S = 0.05
@@ -53,42 +54,6 @@ def _pipeline(*overrides: str) -> tuple[Any, dict[str, Any]]:
     with initialize_config_module(config_module="retarget_conf", version_base="1.3"):
         cfg = compose("config", overrides=[*FAST, *overrides])
     return build_pipeline(cfg)
-
-
-def _targets(pipe: Any, sequence: str = "person", start: int = 40, frames: int = 6) -> Any:
-    """Real targets of frames ``start:start + frames`` of a demo sequence (both arms move)."""
-    obs = pipe.observer.observe(sequence).frames_slice(start, start + frames)
-    motion = pipe.reconstructor.reconstruct(obs)
-    return pipe.targets.extract(motion, pipe.robot.kinematics)
-
-
-def _poison(targets: Any, frame: int) -> Any:
-    """Targets with frame ``frame``'s directions NaN (a degenerate frame)."""
-    upper = targets.upper_arm_dir_robot.copy()
-    upper[frame] = np.nan
-    return dataclasses.replace(targets, upper_arm_dir_robot=upper)
-
-
-@pytest.mark.parametrize("solver", ["batched", "pinocchio"])
-def test_non_finite_targets_fall_back_to_the_reference_and_are_flagged(solver: str) -> None:
-    pipe, _ = _pipeline()
-    if solver == "pinocchio":
-        from retarget_plugins.solvers.pinocchio_solver import PinocchioSolver
-
-        pipe = dataclasses.replace(pipe, solver=PinocchioSolver(candidates=2, library_size=256))
-    robot = pipe.robot.kinematics
-    targets = _targets(pipe)
-    assert targets.active.all()
-    clean = pipe.solver.solve(targets, robot)
-    result = pipe.solver.solve(_poison(targets, 2), robot)
-    assert isinstance(result, IKResult) and result.fallback is not None
-    assert result.fallback.tolist() == [False, False, True, False, False, False]
-    assert not result.converged[2] and np.isnan(result.residual[2])
-    np.testing.assert_array_equal(result.q_arms[2], robot.reference_commands[: robot.arm_dof])
-    # The other frames are solved exactly as without the bad frame (frames are independent).
-    keep = [0, 1, 3, 4, 5]
-    np.testing.assert_array_equal(result.q_arms[keep], clean.q_arms[keep])
-    assert clean.fallback is not None and not clean.fallback.any()
 
 
 def test_every_candidate_failing_does_not_abort_the_run(tmp_path: Path) -> None:

@@ -1,4 +1,5 @@
-"""The solvers' shared options: their check."""
+"""The solvers' shared options: their check (every solver applying it is in
+``tests/plugins/solvers/test_solver_contract.py``)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,6 @@ import pytest
 
 from retarget_framework.errors import ConfigError
 from retarget_framework.ik.config import SolverConfig, check_solver_config
-from retarget_plugins.solvers.pinocchio_solver import PinocchioSolver
 
 
 @pytest.mark.parametrize(
@@ -20,5 +20,3 @@ from retarget_plugins.solvers.pinocchio_solver import PinocchioSolver
 def test_schedule_options_are_validated(option, value, message):
     with pytest.raises(ConfigError, match=message):
         check_solver_config(SolverConfig(**{option: value}))
-    with pytest.raises(ConfigError, match=message):
-        PinocchioSolver(**{option: value})

@@ -12,9 +12,16 @@ import pytest
 from retarget_framework.errors import PluginError
 from retarget_framework.plugins import complete_options, hookimpl, options, plugin_manager
 from retarget_framework.robot import Robot, RobotDescription
-from retarget_framework.robot_check import CheckReport, KinematicsLibrary, check_robot, load_robot
+from retarget_framework.robot_check import (
+    CheckReport,
+    KinematicsLibrary,
+    check_robot,
+    load_robot,
+    round_trip_targets,
+)
 
 FAST = {"fk_samples": 4, "round_trip_frames": 4}
+ROUND_TRIP_SEED = 20261215
 
 
 class _Broken(Robot):
@@ -173,3 +180,17 @@ def test_a_plugins_library_is_compared_with_pinocchio(library) -> None:  # type:
         assert "libraries" not in problems
     names = [r.name for r in report.results]
     assert "libraries" in names  # the built-in libraries are still loaded and compared
+
+
+@pytest.mark.parametrize("robot", complete_options("robot"))
+def test_round_trip_targets_are_exact_at_the_samples(robot: str) -> None:
+    """The objective vanishes at the sampled configurations (so a solver's round trip
+    measures the solver, not inconsistent targets) — including the bilateral relation."""
+    from retarget_framework.objective import FrameObjective
+    from retarget_framework.objective_terms import ALL_TERMS, ObjectiveWeights, frame_targets
+
+    kin = load_robot(robot).kinematics
+    q_true, targets = round_trip_targets(kin, 8, ROUND_TRIP_SEED)
+    objective = FrameObjective(kin, ObjectiveWeights())
+    for t in range(8):
+        assert objective.cost(q_true[t], frame_targets(targets, t), ALL_TERMS) < 1e-20

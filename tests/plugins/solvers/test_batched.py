@@ -1,28 +1,24 @@
 """The ``batched`` solver and batched kinematics: agreement with Pinocchio and with the
-per-frame ``pinocchio`` solver, limits, determinism, and the worker pool."""
+per-frame ``pinocchio`` solver, and results independent of the chunking.
+
+The contract every solver keeps (round trip, limits, determinism, workers, options) is
+``test_solver_contract.py``."""
 
 from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
 import pytest
+from objective_cases import random_frame_targets, well_conditioned
 from scipy.spatial.transform import Rotation
-from solver_cases import (
-    ROUND_TRIP_SEED,
-    assert_round_trip,
-    assert_within_limits,
-    round_trip_targets,
-    unreachable_targets,
-)
-from test_pinocchio_solver import random_frame_targets, well_conditioned
+from solver_cases import ROUND_TRIP_SEED, round_trip_targets
 
 from retarget_framework.batch_kinematics import frame_index
 from retarget_framework.batch_objective import BatchObjective, RowTargets, jlog3, log3
 from retarget_framework.geometry import angle_between_deg, arm_geometry, rotation_angle_deg
-from retarget_framework.ik.parallel import ChunkedIKSolver
 from retarget_framework.objective import FrameObjective
 from retarget_framework.objective_terms import ALL_TERMS, ObjectiveWeights
-from retarget_framework.types import FRAME_ROLES, N_HANDS, RIGHT, GeometricTargets
+from retarget_framework.types import FRAME_ROLES, N_HANDS, GeometricTargets
 from retarget_plugins.solvers import retarget_framework_register
 from retarget_plugins.solvers.batched import BatchedSolver, BatchedSolverConfig
 from retarget_plugins.solvers.pinocchio_solver import PinocchioSolver
@@ -279,67 +275,18 @@ def test_agrees_with_pinocchio_on_demo_sequences(haier, demo_targets, sequence):
     _assert_agree(haier, demo_targets[sequence])
 
 
-def test_round_trip_recovers_directions_and_palm(haier):
-    case = round_trip_targets(haier, 100, ROUND_TRIP_SEED)
-    result = BatchedSolver().solve(case.targets, haier)
-    assert_round_trip(haier, case, result)
-    assert_within_limits(haier, result)
-
-
-def test_unreachable_targets_respect_limits(haier):
-    result = BatchedSolver(candidates=2).solve(unreachable_targets(haier, 20, 3), haier)
-    assert_within_limits(haier, result)
-    assert np.all(np.isfinite(result.residual))
-
-
-def test_unilateral_targets_hold_the_inactive_arm_at_the_reference(haier):
-    case = round_trip_targets(haier, 10, ROUND_TRIP_SEED + 1, active=(True, False))
-    result = BatchedSolver().solve(case.targets, haier)
-    q_ref = haier.reference_commands[: haier.arm_dof]
-    right = haier.arm_slice(RIGHT)
-    assert np.array_equal(result.q_arms[:, right], np.broadcast_to(q_ref[right], (10, 7)))
-
-
-def test_same_input_gives_identical_output_whatever_the_chunking(haier, monkeypatch):
+def test_the_chunking_does_not_change_the_result(haier, monkeypatch):
     import retarget_plugins.solvers.batched as batched
 
     targets = round_trip_targets(haier, 24, ROUND_TRIP_SEED + 2).targets
     first = BatchedSolver().solve(targets, haier)
-    again = BatchedSolver().solve(targets, haier)
     monkeypatch.setattr(batched, "CHUNK_FRAMES", 5)
     chunked = BatchedSolver().solve(targets, haier)
-    for other in (again, chunked):
-        assert np.array_equal(first.q_arms, other.q_arms)
-        assert np.array_equal(first.residual, other.residual)
+    assert np.array_equal(first.q_arms, chunked.q_arms)
+    assert np.array_equal(first.residual, chunked.residual)
 
 
-@pytest.mark.parametrize("solver_cls", [PinocchioSolver, BatchedSolver])
-def test_two_workers_give_the_same_result_as_one(haier, solver_cls):
-    targets = round_trip_targets(haier, 12, ROUND_TRIP_SEED + 4).targets
-    one = solver_cls(workers=1, candidates=3).solve(targets, haier)
-    two = solver_cls(workers=2, candidates=3).solve(targets, haier)
-    assert np.array_equal(one.q_arms, two.q_arms)
-    assert np.array_equal(one.residual, two.residual)
-    assert np.array_equal(one.converged, two.converged)
-    assert np.array_equal(one.stage_residuals, two.stage_residuals, equal_nan=True)
-
-
-def test_automatic_workers_use_one_process_for_short_sequences():
-    solver = PinocchioSolver()
-    assert solver.config.workers == 0
-    assert solver.workers_for(solver.min_frames_per_worker - 1) == 1
-    assert PinocchioSolver(workers=2).workers_for(1) == 1
-    assert isinstance(solver, ChunkedIKSolver)
-
-
-def test_config_is_registered_and_validated():
-    from retarget_framework.errors import ConfigError
-
+def test_config_is_registered():
     entries = {e.name: e for e in retarget_framework_register()}
     assert entries["batched"].node is BatchedSolverConfig
     assert BatchedSolverConfig()._target_ == "retarget_plugins.solvers.batched.BatchedSolver"
-    assert "BatchedSolver(" in repr(BatchedSolver(max_iterations=3))
-    with pytest.raises(ConfigError, match="workers"):
-        BatchedSolver(workers=-1)
-    with pytest.raises(ConfigError, match="unknown solver option"):
-        BatchedSolver(nonsense=1)
