@@ -426,6 +426,11 @@ class PlacoSolver(FrameIKSolver):
             return objective.stage_cost(q_arms, ft, stage.terms, stage.free, anchor)
 
         cost = stage_cost(q)
+        if not np.isfinite(cost):
+            # Non-finite targets (a degenerate frame): placo's QP would raise on the NaN
+            # tasks. Nothing to descend; the frame falls back to the reference, as with
+            # every solver (FrameIKSolver.solve_frame).
+            return q, False
         tolerance = stage_tolerance(self.config, stage.name)
         mu = self.config.damping
         converged = False

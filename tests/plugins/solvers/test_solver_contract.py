@@ -160,14 +160,7 @@ def demo_targets() -> tuple[GeometricTargets, RobotKinematics]:
         return rt.targets(rt.reconstruct(observations)), rt.robot
 
 
-# Placo's QP raises on the NaN directions instead (``QPError: NaN in the QP solution``):
-# a degenerate frame stops a placo run. Strict, so the day it holds this fails here.
-PLACO_NAN = pytest.mark.xfail(raises=RuntimeError, strict=True, reason="placo's QP raises on NaN")
-
-
-@pytest.mark.parametrize(
-    "solver", [pytest.param(s, marks=PLACO_NAN) if s == "placo" else s for s in SOLVERS]
-)
+@pytest.mark.parametrize("solver", SOLVERS)
 def test_non_finite_targets_fall_back_to_the_reference_and_are_flagged(demo_targets, solver):
     targets, robot = demo_targets
     assert targets.active.all()
