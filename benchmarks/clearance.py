@@ -137,11 +137,8 @@ def measure(robot_name: str, frames: int, repeats: int, seed: int) -> dict:
     from omegaconf import OmegaConf
 
     from retarget_framework.types import RobotTrajectory
-    from retarget_plugins.clearance.bilateral import (
-        ArmGeometry,
-        BilateralClearance,
-        frame_configurations,
-    )
+    from retarget_plugins.clearance.arm_geometry import ArmGeometry
+    from retarget_plugins.clearance.bilateral import BilateralClearance, frame_configurations
 
     kin = instantiate(OmegaConf.structured(robots()[robot_name])).kinematics
     stage = BilateralClearance()

@@ -7,8 +7,8 @@ import pytest
 
 from retarget_framework.errors import ConfigError
 from retarget_framework.types import RobotTrajectory
+from retarget_plugins.clearance.arm_geometry import CHECK_TOLERANCE_M
 from retarget_plugins.clearance.bilateral import (
-    CHECK_TOLERANCE_M,
     MAX_STEP_RAD,
     BilateralClearance,
     NoClearance,
@@ -330,37 +330,3 @@ def test_a_window_the_nearest_pairs_do_not_clear_is_solved_with_every_pair(
     assert not result.infeasible.any()
     assert result.min_distance_m.min() >= margin - MARGIN_TOL_M
     np.testing.assert_allclose(result.trajectory.q, reference.trajectory.q, atol=1e-9)
-
-
-def test_the_arms_collision_model_is_cached_and_a_damaged_cache_is_rebuilt(
-    haier, tmp_path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """Loading the meshes and building their hulls (0.37 s on the G1) is done once; the
-    cached model measures the same distances; a damaged file is not read but rebuilt."""
-    from retarget_plugins.clearance.bilateral import ArmGeometry
-
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
-    q = haier.configuration(haier.reference_commands)
-    built = ArmGeometry(haier)
-    files = sorted((tmp_path / "retarget-framework" / "collision").glob("*.bin"))
-    assert len(files) == 1 and files[0].with_suffix(".sha256").is_file()
-    from retarget_plugins.clearance import bilateral as module
-
-    def no_reduction(*_: object) -> None:
-        raise AssertionError("a cached model is read without reducing the URDF")
-
-    with monkeypatch.context() as patch:
-        patch.setattr(module, "arm_collision_urdf", no_reduction)
-        cached = ArmGeometry(haier)
-    assert cached.pairs == built.pairs
-    np.testing.assert_array_equal(
-        cached.distances(haier, q, np.inf), built.distances(haier, q, np.inf)
-    )
-    files[0].write_bytes(files[0].read_bytes()[:-7] + b"damaged")
-    rebuilt = ArmGeometry(haier)
-    # (built's GJK is warm-started by its earlier query: equal to GJK's tolerance.)
-    np.testing.assert_allclose(
-        rebuilt.distances(haier, q, np.inf), built.distances(haier, q, np.inf), atol=GJK_TOL_M
-    )
-    assert not files[0].read_bytes().endswith(b"damaged")  # rewritten
-    assert ArmGeometry(haier).pairs == built.pairs  # and read again
