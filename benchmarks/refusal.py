@@ -7,7 +7,7 @@ install lacks) and warm; the wall time to its exit and the exit code are recorde
     python benchmarks/refusal.py --out benchmarks/results/refusal.json
 
 Issue 20 bounds the empty video at 5 s on a cold start. A missing or empty input is
-refused before any plugin is imported (``cli.check_input_path``); a file that exists but
+refused before any plugin is imported (``arguments.check_input_path``); a file that exists but
 is not a video is refused by the video observer, after plugin registration.
 """
 

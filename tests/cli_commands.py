@@ -3,11 +3,18 @@ the installed one), and the quickest valid settings of a real run, for the CLI-l
 
 from __future__ import annotations
 
+import subprocess
 import sys
 
 RETARGET = [sys.executable, "-c", "from retarget_framework.cli import main; main()"]
 PLUGINS = [sys.executable, "-c", "from retarget_framework.cli import plugins_main; plugins_main()"]
 REPORT = [sys.executable, "-c", "from retarget_framework.report import main; main()"]
+
+
+def run_command(*args: str) -> subprocess.CompletedProcess[str]:
+    """Run a command, its output captured as text (15 minutes at most)."""
+    return subprocess.run([*args], capture_output=True, text=True, timeout=900)
+
 
 # Stages at their cheapest: few IK starts, no optimisation upstream, no slow sinks.
 QUICK_STAGES = [

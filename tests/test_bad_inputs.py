@@ -38,13 +38,13 @@ def _configs() -> None:
 
 
 def _arguments(*argv: str) -> Callable[[], object]:
-    from retarget_framework.cli import check_arguments
+    from retarget_framework.arguments import check_arguments
 
     return lambda: check_arguments(list(argv))
 
 
 def _overrides(*argv: str) -> Callable[[], object]:
-    from retarget_framework.cli import check_overrides
+    from retarget_framework.arguments import check_overrides
 
     return lambda: check_overrides([*BASE, *argv])
 

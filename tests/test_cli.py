@@ -4,36 +4,29 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from cli_commands import PLUGINS, REPORT, RETARGET
-
-from retarget_framework.errors import ConfigError, InputError
-
-
-def _run(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([*args], capture_output=True, text=True, timeout=900)
+from cli_commands import PLUGINS, REPORT, RETARGET, run_command
 
 
 def test_bare_retarget_lists_robots_and_solvers() -> None:
-    out = _run(*RETARGET)
+    out = run_command(*RETARGET)
     assert out.returncode != 0
     assert "+robot=<name>" in out.stderr and "'haier_s01'" in out.stderr
     assert "'pinocchio'" in out.stderr and "'placo'" in out.stderr
 
 
 def test_unknown_robot_lists_valid_ones() -> None:
-    out = _run(*RETARGET, "+robot=haier_s02", "+solver=placo")
+    out = run_command(*RETARGET, "+robot=haier_s02", "+solver=placo")
     assert out.returncode != 0
     assert "unknown robot 'haier_s02'" in out.stderr and "'haier_s01'" in out.stderr
 
 
 def test_unknown_solver_lists_valid_ones() -> None:
-    out = _run(*RETARGET, "+robot=haier_s01", "+solver=ikfast")
+    out = run_command(*RETARGET, "+robot=haier_s01", "+solver=ikfast")
     assert out.returncode != 0
     assert "unknown solver 'ikfast'" in out.stderr and "'pinocchio'" in out.stderr
 
@@ -50,7 +43,7 @@ def test_an_appended_typo_fails_before_anything_runs(tmp_path: Path, typo: str, 
     """Hydra appends an unknown ``+key`` silently: these ran to exit 0 without the intended
     choice. Also inside a sweep (the key is checked, not the values)."""
     for sweep in ([], ["-m"]):
-        out = _run(
+        out = run_command(
             *RETARGET, *sweep, "+robot=haier_s01", "+solver=batched", typo, f"output.dir={tmp_path}"
         )
         assert out.returncode == 2, out.stderr[-2000:]
@@ -62,7 +55,7 @@ def test_an_appended_typo_fails_before_anything_runs(tmp_path: Path, typo: str, 
 def test_an_input_error_is_printed_once_and_logged(tmp_path: Path) -> None:
     """The console shows one `error:` line (it showed a log line with the same text too);
     the run's cli.log keeps the error."""
-    out = _run(*RETARGET, "+robot=haier_s01", "+solver=batched", "observer=video",
+    out = run_command(*RETARGET, "+robot=haier_s01", "+solver=batched", "observer=video",
                "observer.path=/dev/zero", f"hydra.run.dir={tmp_path / 'run'}")  # fmt: skip
     assert out.returncode == 1
     console = out.stdout + out.stderr
@@ -70,35 +63,22 @@ def test_an_input_error_is_printed_once_and_logged(tmp_path: Path) -> None:
     assert "is a character device" in (tmp_path / "run" / "cli.log").read_text()
 
 
-def test_a_path_split_by_the_shell_is_named_with_the_quoting(tmp_path: Path) -> None:
-    """An unquoted path with a space becomes two words; Hydra said "mismatched input ...
-    expecting ID". Quoted as one word, the same path runs (Hydra takes inner spaces)."""
-    out = _run(*RETARGET, "+robot=haier_s01", "+solver=batched", "observer=pose_file",
-               f"observer.path={tmp_path}/my", "clip.pose")  # fmt: skip
-    assert out.returncode == 2 and "Traceback" not in out.stderr
-    assert "'clip.pose' is not an override (key=value)" in out.stderr
-    assert f'"observer.path={tmp_path}/my clip.pose"' in out.stderr
-    from retarget_framework.cli import check_bare_words
-
-    check_bare_words(["~sinks.plots", "--cfg", "job", "-m", "filter=none"])  # not bare words
-
-
 def test_help_is_the_products_page() -> None:
     """Hydra's generic page ("powered by Hydra", internal base_* entries) is replaced by the
     product's: groups with their installed options and defaults, how to set options,
     examples; Hydra's own stays at --hydra-help."""
-    out = _run(*RETARGET, "--help")
+    out = run_command(*RETARGET, "--help")
     assert out.returncode == 0, out.stderr
     page = out.stdout
     assert "groups and their installed options" in page and "base_" not in page
     assert "powered by Hydra" not in page and "--hydra-help" in page
     assert "[unified]" in page and "haier_s01" in page and "ablation_palm" in page
     assert "retarget +robot=haier_s01 +solver=placo" in page
-    assert _run(*RETARGET, "--hydra-help").returncode == 0
+    assert run_command(*RETARGET, "--hydra-help").returncode == 0
 
 
 def test_plugins_listing() -> None:
-    out = _run(*PLUGINS)
+    out = run_command(*PLUGINS)
     assert out.returncode == 0
     lines = out.stdout.splitlines()
     assert lines[0].split()[:3] == ["group", "name", "provider"]
@@ -107,7 +87,7 @@ def test_plugins_listing() -> None:
 
 def test_plugins_listing_of_an_unknown_group_is_a_usage_error() -> None:
     """Before: exit 0 and an empty table, as if no plugin of the group were installed."""
-    out = _run(*PLUGINS, "--group", "nosuch")
+    out = run_command(*PLUGINS, "--group", "nosuch")
     assert out.returncode == 2 and out.stdout == ""
     assert "unknown group 'nosuch'; valid groups: " in out.stderr
     assert "'robot'" in out.stderr and "'solver'" in out.stderr
@@ -116,7 +96,7 @@ def test_plugins_listing_of_an_unknown_group_is_a_usage_error() -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("solver", ["pinocchio", "placo"])
 def test_main_job_writes_the_output_contract(solver: str, tmp_path: Path) -> None:
-    out = _run(
+    out = run_command(
         *RETARGET,
         "+robot=haier_s01",
         f"+solver={solver}",
@@ -150,7 +130,7 @@ def test_main_job_writes_the_output_contract(solver: str, tmp_path: Path) -> Non
 
     # A second run into the same directory never overwrites the first.
     first = (seq / "trajectory.npz").read_bytes()
-    again = _run(
+    again = run_command(
         *RETARGET,
         "+robot=haier_s01",
         f"+solver={solver}",
@@ -174,14 +154,14 @@ def test_every_json_file_of_a_run_and_its_report_is_strict_json(tmp_path: Path) 
     ``JSON.parse`` and ``jq`` reject), their reasons in report.md; retarget-report reads
     them back as NaN."""
     out = tmp_path / "run"
-    run = _run(
+    run = run_command(
         *RETARGET,
         *("+robot=haier_s01", "+solver=batched", "solver.library_size=256", "solver.workers=1"),
         *("reconstruction=framewise", "repair=none", "~sinks.rerun", "~sinks.video"),
         *("observer.sequence=person", f"output.dir={out}", "progress=false"),
     )
     assert run.returncode == 0, run.stderr
-    report = _run(*REPORT, str(out), "--resamples", "200")
+    report = run_command(*REPORT, str(out), "--resamples", "200")
     assert report.returncode == 0, report.stderr
     files = sorted(out.rglob("*.json"))
     names = [p.relative_to(out).as_posix() for p in files]
@@ -208,7 +188,7 @@ def test_every_json_file_of_a_run_and_its_report_is_strict_json(tmp_path: Path) 
     ],
 )
 def test_bad_option_names_the_path_and_the_valid_options(override: str, expected: str) -> None:
-    out = _run(*RETARGET, "+robot=haier_s01", "+solver=pinocchio", override)
+    out = run_command(*RETARGET, "+robot=haier_s01", "+solver=pinocchio", override)
     assert out.returncode != 0
     assert expected in out.stderr
     group = override.split(".")[0]
@@ -253,44 +233,6 @@ def test_third_party_info_lines_are_quiet_unless_verbose() -> None:
         quiet_libraries(verbose=False)
 
 
-def test_valid_appends_pass_the_typo_check() -> None:
-    from retarget_framework.cli import check_appended
-    from retarget_framework.plugins import register_configs
-
-    register_configs()
-    check_appended(
-        [
-            "+robot=haier_s01",
-            "+solver=placo",
-            "+experiment=ablation_palm",
-            "+observer@observer.sources.body=sam3d_body",
-            "+solver.new_option=1",
-            "++anything=1",
-            "+hydra.job.env_set.X=1",
-        ]
-    )
-
-
-def test_a_missing_or_empty_input_is_refused_before_any_plugin_loads(tmp_path: Path) -> None:
-    """Exit 1 naming the path, no results directory, and no plugin imported (the early
-    check runs before registration: `benchmarks/refusal.py` measures the time)."""
-    empty = tmp_path / "empty.mp4"
-    empty.write_bytes(b"")
-    for path, reason in ((empty, "the file is empty (0 bytes)"), (tmp_path / "no.mp4", "no such")):
-        out_dir = tmp_path / f"run-{path.name}"
-        out = _run(*RETARGET, "+robot=haier_s01", "+solver=placo", "observer=video",
-                   f"observer.path={path}", f"output.dir={out_dir}")  # fmt: skip
-        assert out.returncode == 1 and "Traceback" not in out.stderr
-        assert f"observer.path='{path}'" in out.stderr and reason in out.stderr
-        assert not out_dir.exists()
-    from retarget_framework.cli import check_input_path
-
-    check_input_path([f"observer.path={tmp_path}"])  # a folder (pose_file reads folders)
-    check_input_path(["-m", f"observer.path={empty},{empty}"])  # sweeps: the observers check
-    with pytest.raises(InputError, match="empty"):
-        check_input_path([f"++observer.path={empty}"])
-
-
 @pytest.mark.parametrize(
     ("sweep", "message"),
     [
@@ -306,37 +248,8 @@ def test_a_sweep_with_a_bad_value_fails_before_any_job(
     """Every swept value is composed and its stage built first: the typo is named, exit 2,
     and Hydra never creates the sweep directory (no multirun.yaml, no job 0 results)."""
     sweep_dir = tmp_path / "sweep"
-    out = _run(*RETARGET, "-m", "+robot=haier_s01", "+solver=placo", sweep,
+    out = run_command(*RETARGET, "-m", "+robot=haier_s01", "+solver=placo", sweep,
                "observer.sequence=person", f"hydra.sweep.dir={sweep_dir}")  # fmt: skip
     assert out.returncode == 2 and "Traceback" not in out.stderr, out.stderr
     assert message in out.stderr
     assert not sweep_dir.exists()
-
-
-def test_a_valid_sweep_passes_the_check_without_running() -> None:
-    from retarget_framework.cli import check_sweep
-    from retarget_framework.plugins import register_configs
-
-    register_configs()
-    check_sweep(["-m", "+robot=haier_s01", "+solver=placo", "solver.continuity=none,viterbi",
-                 "hands=handshape,none", "filter.sigma_frames=range(1,3)",
-                 "+experiment=ablation_palm", "hydra.sweep.dir=/nonexistent"])  # fmt: skip
-    with pytest.raises(ConfigError, match="max_iteration"):  # a fixed option's typo
-        check_sweep(["-m", "+robot=haier_s01", "+solver=placo", "solver.max_iteration=3"])
-    # filter=none has no sigma: that job of the sweep would fail, so the check does.
-    with pytest.raises(ConfigError, match="sigma_frames"):
-        check_sweep(["-m", "+robot=haier_s01", "+solver=placo", "filter=gaussian,none",
-                     "filter.sigma_frames=1.0"])  # fmt: skip
-
-
-def test_a_sweep_over_conditioning_lists_and_metric_families_is_checked() -> None:
-    from retarget_framework.cli import check_sweep
-    from retarget_framework.plugins import register_configs
-
-    register_configs()
-    check_sweep(["-m", "+robot=haier_s01", "+solver=batched",
-                 "conditioning=[clearance,filter],[filter,[limits,clearance]]",
-                 "metrics.roundtrip.detector.jump=0.3,0.4"])  # fmt: skip
-    with pytest.raises(ConfigError, match=r"conditioning=\[filter,smooth\].*'smooth' is not"):
-        check_sweep(["-m", "+robot=haier_s01", "+solver=batched",
-                     "conditioning=[filter],[filter,smooth]"])  # fmt: skip
