@@ -1,19 +1,19 @@
-"""The frame objective of :mod:`retarget_framework.objective` over a row axis, compiled.
+"""The IK objective of eq. (14) over a row axis, compiled: the one implementation of it.
 
-:class:`BatchObjective` is :class:`~retarget_framework.objective.FrameObjective` with a
-leading row axis ``N`` (a row is a frame, or a frame × initialization candidate): the same
-residual blocks, weights, singular-point rules and Jacobians, evaluated by one compiled
-kernel per row (:func:`_frame_residuals`). Per row it runs the arm chains' forward
-kinematics and analytic Jacobians (:func:`~retarget_framework.batch_kinematics.chain_row`,
-no Pinocchio call), the residuals (the per-frame objective's own compiled arm rows, the
-palm's log map, the bilateral relation) and, for Levenberg-Marquardt, the normal
-equations. A term that does not apply to a row (inactive arm, absent target, straight
-arm) has weight 0 and writes no residual, as omitting the block does per frame.
+:class:`BatchObjective` evaluates the residual blocks of :mod:`retarget_framework.objective`
+(its table) with a leading row axis ``N`` (a row is a frame, or a frame × initialization
+candidate), by one compiled kernel per row (:func:`_frame_residuals`). Per row it runs the
+arm chains' forward kinematics and analytic Jacobians
+(:func:`~retarget_framework.batch_kinematics.chain_row`, no Pinocchio call), the residuals
+(the arm rows of :func:`~retarget_framework.objective_terms.arm_rows`, the palm's log map,
+the bilateral relation) and, for Levenberg-Marquardt, the normal equations. A term that
+does not apply to a row (inactive arm, absent target, straight arm) has weight 0 and
+writes no residual, as if the block were omitted.
 
-The ``batched`` solver runs its whole LM on it; the per-frame solvers use it for the many
-cost-only evaluations (step acceptance, candidate ranking) through
-:meth:`FrameObjective.cost <retarget_framework.objective.FrameObjective.cost>` and
-:meth:`FrameObjective.stage_cost <retarget_framework.objective.FrameObjective.stage_cost>`.
+The ``batched`` solver runs its whole LM on it; the per-frame solvers evaluate its
+one-row case through :class:`~retarget_framework.objective.FrameObjective` (residuals and
+Jacobians from :meth:`BatchObjective.frame_residuals`, costs from
+:meth:`BatchObjective.normal_equations`).
 """
 
 from __future__ import annotations
@@ -79,6 +79,10 @@ def finite_targets(targets: GeometricTargets, start: int, stop: int) -> np.ndarr
 
 
 # -- SO(3) helpers, compiled --------------------------------------------------------------
+# The product's one log3 and Jlog3 (Pinocchio's are the tests' oracle). Compiled because the
+# objective's kernel takes them inside every row, where Pinocchio's Python calls cannot be
+# made, and because they cost less: benchmarks/log3.py, 0.38–0.58 µs vs 1.16–1.57 µs per
+# rotation for pin.log3 + pin.Jlog3 from Python, two per ~11 µs row.
 @jit_inline
 def _log3_row(R: FloatArray, out: FloatArray) -> None:
     """Rotation vector (3,) of a rotation (3, 3), like ``pinocchio.log3``."""
@@ -341,10 +345,10 @@ def _frame_residuals(
 ) -> int:  # fmt: skip
     """Residuals of row ``i`` of ``rt`` at q (A,) into r (ROW_RESIDUALS_MAX,) and, if
     ``jacobians``, J (ROW_RESIDUALS_MAX, A); returns the rows written. The terms are those
-    of :meth:`FrameObjective.evaluate` (its compiled arm rows, the palm's log map, the
-    bilateral relation), weighted by ``rt``'s per-row weights times ``on``; a term of
-    weight 0 writes no row, as a block the per-frame objective omits. ``row_side`` gets
-    each row's arm (-1: both). ``kin`` and ``arm`` are the scratch of :func:`_scratch`."""
+    of the module docstring (the arm rows, the palm's log map, the bilateral relation),
+    weighted by ``rt``'s per-row weights times ``on``; a term of weight 0 writes no row.
+    ``row_side`` gets each row's arm (-1: both). ``kin`` and ``arm`` are the scratch of
+    :func:`_scratch`."""
     chain_scratch, position, rotation, jac = kin
     target, weight, work, palm_e, palm_J, Jl, rel, value, Jv = arm
     chain_row(chain, q, want, jacobians, chain_scratch, position, rotation, jac)
@@ -429,9 +433,11 @@ def _scratch(chain: Chain, A: int) -> tuple[tuple, tuple]:
 def _residuals(
     chain: Chain, q: FloatArray, rt: RowTargets, rows: np.ndarray, on: FloatArray,
     want: np.ndarray, jacobians: bool, shoulder_width: float, r: FloatArray, J: FloatArray,
+    count: np.ndarray,
 ) -> None:  # fmt: skip
     """:func:`_frame_residuals` for rows q (N, A) of targets ``rt[rows]`` into r (N, M) and
-    J (N, M, A), M = ROW_RESIDUALS_MAX, rows past a frame's residuals left zero."""
+    J (N, M, A), M = ROW_RESIDUALS_MAX, rows past a frame's residuals left zero; ``count``
+    (N,) gets each frame's number of residuals."""
     A = q.shape[1]
     kin, arm = _scratch(chain, A)
     rn, Jn = np.empty(ROW_RESIDUALS_MAX), np.empty((ROW_RESIDUALS_MAX, A))
@@ -441,6 +447,7 @@ def _residuals(
             chain, q[n], rt, rows[n], on, want, jacobians, shoulder_width, kin, arm,
             rn, Jn, row_side,
         )  # fmt: skip
+        count[n] = m
         r[n, :m] = rn[:m]
         if jacobians:
             J[n, :m] = Jn[:m]
@@ -512,15 +519,16 @@ def _normal_equations(
 
 
 class BatchObjective:
-    """:class:`~retarget_framework.objective.FrameObjective` over a row axis ``N``,
-    evaluated by compiled kernels (:func:`_frame_residuals`) one row at a time.
+    """Eq. (14) over a row axis ``N``, evaluated by compiled kernels
+    (:func:`_frame_residuals`) one row at a time.
 
-    :meth:`evaluate` returns the residuals without the regularization; :meth:`normal_equations`
-    adds it (diagonal, known in closed form), as the LM stage needs.
+    :meth:`evaluate` and :meth:`frame_residuals` (its one-row case) return the residuals
+    without the regularization; :meth:`normal_equations` adds it (diagonal, known in
+    closed form), as the LM stage needs.
     """
 
     def __init__(self, robot: RobotKinematics, weights: ObjectiveWeights) -> None:
-        self.q_anchor = robot.reference_commands[: robot.arm_dof].copy()  # as FrameObjective
+        self.q_anchor = robot.reference_commands[: robot.arm_dof].copy()  # the reference
         self.robot = robot
         self.weights = weights
         self.kinematics = BatchKinematics(robot)
@@ -561,15 +569,35 @@ class BatchObjective:
     ) -> tuple[FloatArray, FloatArray | None]:
         """Residuals r (N, M) and, if asked, Jacobians (N, M, A), M = ROW_RESIDUALS_MAX: a
         row's residuals first, then zeros (rᵀr, Jᵀr and JᵀJ are those of the frame)."""
+        r, J, _ = self._padded(q_arms, rt, terms, jacobians)
+        return r, J
+
+    def frame_residuals(
+        self, q_arms: FloatArray, rt: RowTargets, terms: tuple[str, ...], jacobians: bool = True
+    ) -> tuple[FloatArray, FloatArray | None]:
+        """The one-row case of :meth:`evaluate`: residuals r (m,) and, if asked, Jacobian
+        (m, A) of configuration q (A,) with one-row targets ``rt``, only the rows the frame
+        has (the per-frame view, :meth:`FrameObjective.evaluate
+        <retarget_framework.objective.FrameObjective.evaluate>`)."""
+        q = np.asarray(q_arms, dtype=np.float64).reshape(1, -1)
+        r, J, count = self._padded(q, rt, terms, jacobians)
+        m = int(count[0])
+        return r[0, :m], (None if J is None else J[0, :m])
+
+    def _padded(
+        self, q_arms: FloatArray, rt: RowTargets, terms: tuple[str, ...], jacobians: bool
+    ) -> tuple[FloatArray, FloatArray | None, np.ndarray]:
+        """Padded residuals (N, M), Jacobians (N, M, A) or None, and rows per frame (N,)."""
         q = np.ascontiguousarray(q_arms, dtype=np.float64)
         N, A = q.shape
         r = np.zeros((N, ROW_RESIDUALS_MAX))
         J = np.zeros((N, ROW_RESIDUALS_MAX, A) if jacobians else (0, 0, 0))
+        count = np.zeros(N, dtype=np.int64)
         _residuals(
             self.kinematics.chain, q, rt, np.arange(N), *self._switches(terms), jacobians,
-            self.shoulder_width, r, J,
+            self.shoulder_width, r, J, count,
         )  # fmt: skip
-        return r, (J if jacobians else None)
+        return r, (J if jacobians else None), count
 
     def normal_equations(
         self,

@@ -198,14 +198,6 @@ def image_bilateral_relation(
     )
 
 
-def rotation_log(R: FloatArray) -> FloatArray:
-    """so(3) logarithm (..., 3) of rotation matrices (..., 3, 3)."""
-    from scipy.spatial.transform import Rotation
-
-    flat = np.asarray(R).reshape(-1, 3, 3)
-    return Rotation.from_matrix(flat).as_rotvec().reshape(*np.shape(R)[:-2], 3)
-
-
 def rotation_angle_deg(Ra: FloatArray, Rb: FloatArray) -> FloatArray:
     """Geodesic angle between rotations (..., 3, 3) [deg]."""
     rel = np.swapaxes(Ra, -1, -2) @ Rb

@@ -1,9 +1,8 @@
-"""The terms of the IK objective (eq. 14) shared by the per-frame and the batched views:
-term names, weights, one frame's targets, and the compiled residual rows of an arm.
+"""The terms of the IK objective (eq. 14): term names, weights, one frame's targets, and
+the compiled residual rows of an arm.
 
-:class:`~retarget_framework.objective.FrameObjective` evaluates them for one frame (with
-Pinocchio's kinematics), :class:`~retarget_framework.batch_objective.BatchObjective` over
-a row axis (with the batched kinematics); both build on this module, neither on the other's.
+:class:`~retarget_framework.batch_objective.BatchObjective` evaluates them over a row
+axis; :class:`~retarget_framework.objective.FrameObjective` is its one-row view.
 """
 
 from __future__ import annotations
@@ -178,7 +177,7 @@ def arm_rows(
     JS: FloatArray, JE: FloatArray, JW: FloatArray, jac: bool,
     target: FloatArray, weight: FloatArray, work: tuple, r: FloatArray, J: FloatArray,
 ) -> int:  # fmt: skip
-    """The arm terms of one side (see :meth:`FrameObjective.evaluate`): positions (3,),
+    """The arm terms of one side (the table of :mod:`retarget_framework.objective`): positions (3,),
     linear Jacobians (3, A) of shoulder, elbow and wrist, ``target``
     (:data:`ARM_ROW_TARGETS`,) and ``weight`` (6,) per term (0 = off), into ``r`` and
     ``J`` from row 0; returns the rows written. ``work`` is :func:`arm_rows_work`'s

@@ -19,7 +19,8 @@ def retarget_framework_register() -> list[ConfigEntry]:
             "solver",
             "pinocchio",
             PinocchioSolverConfig,
-            "four-stage damped least squares on Pinocchio's analytic Jacobians",
+            "four-stage damped least squares, one frame at a time, on the objective's "
+            "analytic Jacobians",
         ),
         ConfigEntry(
             "solver",

@@ -4,10 +4,10 @@ over every frame × initialization candidate of a sequence at once.
 Frames are independent and all start from the same candidates, so the per-frame solve
 is a map over rows ``(frame, candidate)``. This solver runs that map as array operations:
 
-- :class:`~retarget_framework.batch_objective.BatchObjective` is
-  :class:`~retarget_framework.objective.FrameObjective` with a leading row axis: the same
-  residual blocks, weights and Jacobians, evaluated by one compiled kernel per row
-  (forward kinematics and analytic Jacobians, residuals, the LM's normal equations);
+- :class:`~retarget_framework.batch_objective.BatchObjective` is the objective every
+  solver evaluates, with a leading row axis (the per-frame solvers' ``FrameObjective`` is
+  its one-row case): one compiled kernel per row (forward kinematics and analytic
+  Jacobians, residuals, the LM's normal equations);
 - :func:`_lm_stage` is :meth:`PinocchioSolver.run_stage
   <retarget_plugins.solvers.pinocchio_solver.PinocchioSolver.run_stage>` row-wise: the same
   damping schedule, active set at the limits, projection and stopping rules, with rows

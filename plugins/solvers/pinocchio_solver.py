@@ -1,5 +1,7 @@
-"""``pinocchio``: the project's own box-constrained Levenberg-Marquardt on Pinocchio's
-analytic frame Jacobians, one frame at a time."""
+"""``pinocchio``: the project's own box-constrained Levenberg-Marquardt, one frame at a time,
+on the objective's analytic Jacobians (:meth:`FrameObjective.evaluate
+<retarget_framework.objective.FrameObjective.evaluate>`; the name is from when those were
+Pinocchio's frame Jacobians)."""
 
 from __future__ import annotations
 

@@ -9,9 +9,12 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 import pytest
-from objective_cases import random_frame_targets, well_conditioned
+from objective_cases import random_targets, well_conditioned
 from scipy.spatial.transform import Rotation
-from solver_cases import ROUND_TRIP_SEED, round_trip_targets
+from solver_cases import (
+    ROUND_TRIP_SEED,
+    round_trip_targets,
+)
 
 from retarget_framework.batch_kinematics import frame_index
 from retarget_framework.batch_objective import BatchObjective, RowTargets, jlog3, log3
@@ -78,9 +81,10 @@ def _assert_matches_pinocchio(robot, q) -> None:
                 )
 
 
-def test_batched_fk_and_jacobians_match_pinocchio(haier, rng):
-    q = rng.uniform(haier.arm_lower, haier.arm_upper, size=(30, haier.arm_dof))
-    _assert_matches_pinocchio(haier, q)
+def test_batched_fk_and_jacobians_match_pinocchio(installed_robot, rng):
+    robot = installed_robot
+    q = rng.uniform(robot.arm_lower, robot.arm_upper, size=(30, robot.arm_dof))
+    _assert_matches_pinocchio(robot, q)
 
 
 def test_batched_fk_handles_prismatic_and_unaligned_joints(haier, rng, tmp_path):
@@ -155,14 +159,15 @@ def test_log3_and_jlog3_match_pinocchio():
 
 
 def test_batched_objective_matches_frame_objective(haier, rng):
-    """Same cost, gradient and Gauss-Newton matrix as FrameObjective, term by term."""
+    """Rows of a whole sequence's targets (RowTargets.from_targets) give the cost,
+    gradient and Gauss-Newton matrix of each frame's own (FrameObjective), term by term."""
     weights = ObjectiveWeights()
     frame = FrameObjective(haier, weights)
     batch = BatchObjective(haier, weights)
     qs, fts = [], []
     while len(qs) < 20:
-        q, ft = rng.uniform(haier.arm_lower, haier.arm_upper), random_frame_targets(rng)
-        if well_conditioned(frame, q, ft):
+        q, ft = rng.uniform(haier.arm_lower, haier.arm_upper), random_targets(rng)
+        if well_conditioned(haier, q, ft):
             qs.append(q)
             fts.append(ft)
     rt = RowTargets.from_targets(_frame_targets_as_sequence(fts), weights)
@@ -181,7 +186,7 @@ def test_batched_objective_matches_frame_objective(haier, rng):
 def test_rows_of_chosen_frames_equal_the_same_rows_of_the_whole_sequence(rng):
     """RowTargets.from_targets(..., frames) (the continuity refine's rows) is exactly
     .take(frames) of the whole sequence's rows, repeats and order included."""
-    fts = [random_frame_targets(rng) for _ in range(9)]
+    fts = [random_targets(rng) for _ in range(9)]
     targets = _frame_targets_as_sequence(fts)
     weights = ObjectiveWeights()
     frames = np.array([7, 2, 2, 0])
@@ -192,14 +197,15 @@ def test_rows_of_chosen_frames_equal_the_same_rows_of_the_whole_sequence(rng):
 
 
 def test_frame_objective_stage_cost_is_the_compiled_evaluate(haier, rng):
-    """FrameObjective.stage_cost and cost (compiled row kernel) equal rᵀr of evaluate
-    (Pinocchio) for every term, free mask and anchor, one-armed targets, and targets with
-    NaN: NaN on an active arm's term gives NaN, on an inactive arm nothing."""
+    """FrameObjective.stage_cost and cost (summed in the kernel, regularization in closed
+    form) equal rᵀr of evaluate (the stacked rows) for every term, free mask and anchor,
+    one-armed targets, and targets with NaN: NaN on an active arm's term gives NaN, on an
+    inactive arm nothing."""
     frame = FrameObjective(haier, ObjectiveWeights())
     A = haier.arm_dof
     checked = 0
     for _ in range(12):
-        q, ft = rng.uniform(haier.arm_lower, haier.arm_upper), random_frame_targets(rng)
+        q, ft = rng.uniform(haier.arm_lower, haier.arm_upper), random_targets(rng)
         one_arm = ft._replace(active=np.array([False, True]))
         broken = ft._replace(upper_arm=np.where([[True], [False]], np.nan, ft.upper_arm))
         no_palm_weight = ft._replace(palm_weight=np.array([np.nan, 1.0]))
