@@ -6,8 +6,8 @@ Python calls: the compiled objective (:mod:`retarget_framework.batch_objective`,
 kernel per row) could use them only by leaving the kernel for every row and arm. This
 times, per rotation:
 
-- ``compiled``: :func:`~retarget_framework.batch_objective.log3` and
-  :func:`~retarget_framework.batch_objective.jlog3`, the kernels' own functions, over a
+- ``compiled``: :func:`~retarget_framework.so3.log3` and
+  :func:`~retarget_framework.so3.jlog3`, the kernels' own functions, over a
   batch of rotations (what a row of the kernel pays);
 - ``pinocchio``: ``pin.log3`` and ``pin.Jlog3`` called per rotation from Python (what a
   row would pay, before the cost of splitting the kernel around the call);
@@ -46,10 +46,11 @@ import pinocchio as pin
 from machine import machine_info
 from scipy.spatial.transform import Rotation
 
-from retarget_framework.batch_objective import BatchObjective, RowTargets, jlog3, log3
+from retarget_framework.batch_objective import BatchObjective, RowTargets
 from retarget_framework.objective import FrameObjective
 from retarget_framework.objective_terms import ALL_TERMS, FrameTargets, ObjectiveWeights
 from retarget_framework.robot_check import load_robot
+from retarget_framework.so3 import jlog3, log3
 from retarget_framework.types import N_HANDS
 
 ROTATIONS = 20_000  # per timed batch

@@ -10,14 +10,13 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from objective_cases import random_targets, well_conditioned
-from scipy.spatial.transform import Rotation
 from solver_cases import (
     ROUND_TRIP_SEED,
     round_trip_targets,
 )
 
 from retarget_framework.batch_kinematics import frame_index
-from retarget_framework.batch_objective import BatchObjective, RowTargets, jlog3, log3
+from retarget_framework.batch_objective import BatchObjective, RowTargets
 from retarget_framework.geometry import angle_between_deg, arm_geometry, rotation_angle_deg
 from retarget_framework.objective import FrameObjective
 from retarget_framework.objective_terms import ALL_TERMS, ObjectiveWeights
@@ -140,22 +139,6 @@ def test_features_batch_matches_per_configuration_features(haier, rng):
         one = haier.features(haier.configuration_from_arms(q[n]))
         for field in one._fields:
             np.testing.assert_allclose(getattr(batch, field)[n], getattr(one, field), atol=1e-12)
-
-
-def test_log3_and_jlog3_match_pinocchio():
-    rotations = list(Rotation.random(200, random_state=7).as_matrix())
-    axis = np.array([0.3, -0.5, 0.81])
-    axis /= np.linalg.norm(axis)
-    for angle in (0.0, 1e-8, 1e-3, np.pi - 1e-3, np.pi - 1e-8, np.pi):
-        rotations.append(Rotation.from_rotvec(angle * axis).as_matrix())
-    R = np.array(rotations)
-    w = log3(R)
-    want = np.array([pin.log3(r) for r in R])
-    # At exactly π the sign of the axis is arbitrary; both give the same rotation.
-    np.testing.assert_allclose(Rotation.from_rotvec(w).as_matrix(), R, atol=1e-9)
-    np.testing.assert_allclose(w[:-1], want[:-1], atol=1e-7)
-    away = np.linalg.norm(want, axis=1) < np.pi - 1e-2
-    np.testing.assert_allclose(jlog3(w[away]), np.array([pin.Jlog3(r) for r in R[away]]), atol=1e-9)
 
 
 def test_batched_objective_matches_frame_objective(haier, rng):
