@@ -73,10 +73,10 @@ from retarget_plugins.human.rig import fit  # noqa: E402
 from retarget_plugins.human.rig.model import RigHumanModel  # noqa: E402
 from retarget_plugins.observers.demo import DemoObserver  # noqa: E402
 from retarget_plugins.observers.pose_file import PoseFileObserver  # noqa: E402
-from retarget_plugins.reconstruction import unified  # noqa: E402
+from retarget_plugins.reconstruction.unified import reconstructor  # noqa: E402
 
 ARMS = ("ours", "scipy")
-SITES = {"unified": unified, "fit": fit}  # modules that call lbfgs.minimize
+SITES = {"unified": reconstructor, "fit": fit}  # modules that call lbfgs.minimize
 DEFAULT_POSE = Path("/work/shared/data/pose2d/football_holistic.pose")
 QUICK_SEQUENCES = ("person", "grasp_right_mid")
 SCIPY_MAXLS = 20  # scipy's default line-search cap per iteration [evaluations]
@@ -234,7 +234,7 @@ def run_pass(arm: str, sites: list[str], observations: list[Observations]) -> di
         for obs in observations:
             recorder.frames = obs.frames
             w, c = time.perf_counter(), time.process_time()
-            motion = unified.Unified(RigHumanModel()).reconstruct(obs)
+            motion = reconstructor.Unified(RigHumanModel()).reconstruct(obs)
             wall += time.perf_counter() - w
             cpu += time.process_time() - c
             metrics = {

@@ -30,7 +30,7 @@ import numpy as np
 from retarget_framework.metrics_reconstruction import reconstruction_metrics, truth_metrics
 from retarget_plugins.human.rig.model import RigHumanModel
 from retarget_plugins.observers.demo import DemoObserver
-from retarget_plugins.reconstruction.unified import Unified
+from retarget_plugins.reconstruction.unified.reconstructor import Unified
 from retarget_plugins.repair.roundtrip import RoundTrip
 
 SEQUENCE = "person"
@@ -41,7 +41,7 @@ def measure(frames: int, warmup: int, repeats: int) -> dict[str, float]:
     """Seconds of ``unified`` and of the ``roundtrip`` repair on ``person`` stretched to
     about ``frames`` frames (medians over ``repeats``).
 
-    Measured (2-core machine, 2026-12-14; the figures ``plugins/reconstruction/unified.py``
+    Measured (2-core machine, 2026-12-14; the figures ``plugins/reconstruction/unified/``
     refers to, each an A/B of the two versions when the choice was made):
 
     - the landmark terms and the rig's forward as torch operations, before their compiled

@@ -44,7 +44,7 @@ from retarget_plugins.human.rig.kinematics import RigKinematics
 from retarget_plugins.human.rig.model import RigHumanModel
 from retarget_plugins.human.rig.shape import SIDE_MIRROR
 from retarget_plugins.observers.demo import DemoObserver
-from retarget_plugins.reconstruction.unified import Unified
+from retarget_plugins.reconstruction.unified.reconstructor import Unified
 
 FRAMES = (1, 73)
 SEED = 0

@@ -20,9 +20,9 @@ from retarget_framework.errors import InputError
 from retarget_framework.stages.human_model import HumanModel
 from retarget_framework.stages.reconstructor import Reconstructor
 from retarget_framework.types import HumanMotion, Observations
-from retarget_plugins.reconstruction.configs import body_only_weights
+from retarget_plugins.reconstruction.configs import UnifiedScales, UnifiedWeights, body_only_weights
 from retarget_plugins.reconstruction.framewise import Framewise
-from retarget_plugins.reconstruction.unified import Unified, UnifiedScales, UnifiedWeights
+from retarget_plugins.reconstruction.unified.reconstructor import Unified
 
 
 class VideoLevel(Unified):

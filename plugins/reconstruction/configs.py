@@ -137,7 +137,7 @@ class UnifiedConfig:
             smoothed course, 0.2°/0.2° in the true motion).
     """
 
-    _target_: str = "retarget_plugins.reconstruction.unified.Unified"
+    _target_: str = "retarget_plugins.reconstruction.unified.reconstructor.Unified"
     human: Any = MISSING  # conf/<group>/<name>.yaml sets ${human}
     weights: UnifiedWeights = field(default_factory=UnifiedWeights)
     scales: UnifiedScales = field(default_factory=UnifiedScales)

@@ -9,7 +9,7 @@ compiled by numba (cached on disk after the first run) that returns the value an
 gradient with respect to the model's landmarks and the camera increments, and
 :class:`LandmarkTerms` makes it one differentiable torch operation, so the objective is
 still differentiated end to end through any :class:`HumanModel`. The expressions are
-:mod:`.unified`'s (module docstring); ``tests/plugins/reconstruction/test_unified_terms.py``
+:mod:`.unified`'s (package docstring); ``tests/plugins/reconstruction/test_unified_terms.py``
 checks value and gradient against them written as torch operations.
 """
 
@@ -53,8 +53,8 @@ class TermEvidence(NamedTuple):
 
 
 class TermSettings(NamedTuple):
-    """λ, σ and switches of the landmark terms (:class:`.unified.UnifiedWeights`,
-    :class:`.unified.UnifiedScales`); ``hand_points`` 21 in the hand stage, 1 (the wrist)
+    """λ, σ and switches of the landmark terms (:class:`.configs.UnifiedWeights`,
+    :class:`.configs.UnifiedScales`); ``hand_points`` 21 in the hand stage, 1 (the wrist)
     before it."""
 
     w_body: float

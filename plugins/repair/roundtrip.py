@@ -270,7 +270,7 @@ class RoundTrip(Repairer):
         frames = np.flatnonzero(flagged.any(axis=1))
         # Imported here, not at the top: it runs the (torch) human model, and this module
         # is imported whenever plugins register, before any input is read.
-        from retarget_plugins.reconstruction.unified import regenerate
+        from retarget_plugins.reconstruction.unified.results import regenerate
 
         landmarks = regenerate(
             self.human, {k: v[frames] for k, v in params.items()}, motion.model_state

@@ -16,7 +16,7 @@ from retarget_plugins.human.rig.hand_only import HAND_ONLY_UPPER_ARM_CAMERA, han
 from retarget_plugins.human.rig.model import RigHumanModel
 from retarget_plugins.observers.demo import DemoObserver
 from retarget_plugins.reconstruction.framewise import RELAXED_ARM_BODY
-from retarget_plugins.reconstruction.unified import Unified
+from retarget_plugins.reconstruction.unified.reconstructor import Unified
 from retarget_plugins.robots.haier_s01 import ROBOT_FILE
 from retarget_plugins.targets.geometry import RelativeGeometry
 

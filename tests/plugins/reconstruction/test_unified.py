@@ -17,18 +17,16 @@ from retarget_framework.metrics_reconstruction import reconstruction_metrics, tr
 from retarget_framework.types import HumanMotion, Observations
 from retarget_plugins.human.rig.model import RigHumanModel
 from retarget_plugins.observers.demo import DemoObserver
+from retarget_plugins.reconstruction.configs import CAM_INCREMENTS, HAND_CONFIDENCE
 from retarget_plugins.reconstruction.framewise import Framewise
-from retarget_plugins.reconstruction.unified import (
-    CAM_INCREMENTS,
-    HAND_CONFIDENCE,
-    Unified,
-    blend_weights,
+from retarget_plugins.reconstruction.unified.evidence import (
     normalise_local,
-    regenerate,
     second_difference,
     smooth_root,
-    windows,
 )
+from retarget_plugins.reconstruction.unified.reconstructor import Unified
+from retarget_plugins.reconstruction.unified.results import regenerate
+from retarget_plugins.reconstruction.unified.windows import blend_weights, windows
 
 SEQUENCE = "good"
 FPS = 15.0  # half the demo rate: the same motion in half the frames (fast tests)
@@ -248,7 +246,7 @@ def test_root_smoothing_option_is_validated():
 
 def _body_3d_evidence(seed: int, T: int = 5) -> tuple[np.ndarray, Any]:
     """A body (T, 7, 3) and evidence of it: its arm landmarks relative to its neck, moved."""
-    from retarget_plugins.reconstruction.unified import Evidence
+    from retarget_plugins.reconstruction.unified.evidence import Evidence
 
     rng = np.random.default_rng(seed)
     body = rng.normal(size=(T, 7, 3)) * 0.2 + [0.0, 0.0, 2.5]
@@ -262,7 +260,7 @@ def _body_3d_evidence(seed: int, T: int = 5) -> tuple[np.ndarray, Any]:
 
 @pytest.mark.parametrize("robust", ["cauchy", "huber", "l2"])
 def test_body_3d_term_gradient_matches_finite_differences(robust: str) -> None:
-    from retarget_plugins.reconstruction.unified import body_3d_term
+    from retarget_plugins.reconstruction.unified.evidence import body_3d_term
 
     body, ev = _body_3d_evidence(0)
     value, grad = body_3d_term(body, ev, 1.7, 0.02, robust)
@@ -279,7 +277,7 @@ def test_body_3d_term_gradient_matches_finite_differences(robust: str) -> None:
 
 
 def test_body_3d_term_ignores_translation_and_vanishes_on_its_evidence() -> None:
-    from retarget_plugins.reconstruction.unified import body_3d_term
+    from retarget_plugins.reconstruction.unified.evidence import body_3d_term
 
     body, ev = _body_3d_evidence(1)
     value, grad = body_3d_term(body, ev, 1.0, 0.02, "cauchy")
@@ -299,7 +297,7 @@ def test_lifted_or_unsure_3d_is_not_body_3d_evidence() -> None:
     a point or the neck is not finite, and in invalid frames."""
     from dataclasses import replace
 
-    from retarget_plugins.reconstruction.unified import evidence
+    from retarget_plugins.reconstruction.unified.evidence import evidence
 
     obs = _observe("realistic")
     ev = evidence(obs, torch.float64)

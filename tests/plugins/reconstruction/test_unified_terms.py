@@ -12,7 +12,7 @@ import torch
 from torch_camera import project
 
 from retarget_plugins.reconstruction.robust import ROBUST_CODES, rho_array
-from retarget_plugins.reconstruction.unified import (
+from retarget_plugins.reconstruction.unified.evidence import (
     ARM_ROWS,
     normalise_local,
     second_difference,

@@ -14,7 +14,8 @@ from retarget_framework.types import HumanMotion
 from retarget_plugins.human.rig.model import RigHumanModel
 from retarget_plugins.observers.demo import DemoObserver
 from retarget_plugins.reconstruction.framewise import Framewise
-from retarget_plugins.reconstruction.unified import Unified, regenerate
+from retarget_plugins.reconstruction.unified.reconstructor import Unified
+from retarget_plugins.reconstruction.unified.results import regenerate
 from retarget_plugins.repair.roundtrip import (
     DISTAL_ARM_DOFS,
     INTERPOLATED,
