@@ -72,7 +72,7 @@ from retarget_framework.types import Observations  # noqa: E402
 from retarget_plugins.human.rig import fit  # noqa: E402
 from retarget_plugins.human.rig.model import RigHumanModel  # noqa: E402
 from retarget_plugins.observers.demo import DemoObserver  # noqa: E402
-from retarget_plugins.observers.pose_file import PoseFileObserver  # noqa: E402
+from retarget_plugins.observers.pose_file.observer import PoseFileObserver  # noqa: E402
 from retarget_plugins.reconstruction.unified import reconstructor  # noqa: E402
 
 ARMS = ("ours", "scipy")

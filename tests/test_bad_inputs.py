@@ -172,7 +172,7 @@ def _video(path: Path | str, **options: object) -> Callable[[], object]:
 
 
 def _sam3d(path: Path, **options: object) -> Callable[[], object]:
-    from retarget_plugins.observers.sam3d_body import Sam3dBodyObserver
+    from retarget_plugins.observers.sam3d_body.observer import Sam3dBodyObserver
 
     return lambda: Sam3dBodyObserver(str(path), focal_px=2535.0, **options)  # type: ignore[arg-type]
 
@@ -328,7 +328,7 @@ def _hand3d() -> dict[str, np.ndarray]:
 
 def _pose(path: Path, **options: object) -> Callable[[], object]:
     pytest.importorskip("pose_format")
-    from retarget_plugins.observers.pose_file import PoseFileObserver
+    from retarget_plugins.observers.pose_file.observer import PoseFileObserver
 
     return lambda: PoseFileObserver(path=str(path), **options)  # type: ignore[arg-type]
 

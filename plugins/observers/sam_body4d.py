@@ -32,12 +32,12 @@ from retarget_framework.ranges import anything, at_least, greater, ranges
 from retarget_framework.safe_load import load_npz
 from retarget_framework.stages.observer import Observer
 from retarget_framework.types import BoolArray, Observations
-from retarget_plugins.observers.sam3d_body import (
+from retarget_plugins.observers.sam3d_body.camera import resolve_camera
+from retarget_plugins.observers.sam3d_body.keypoints import keypoint_observations
+from retarget_plugins.observers.sam3d_body.reader import (
     DEFAULT_FPS,
     PersonFrames,
-    keypoint_observations,
     read_person_frames,
-    resolve_camera,
     sequence_name,
 )
 

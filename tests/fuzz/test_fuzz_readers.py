@@ -219,7 +219,7 @@ SAM3D_KEYS = ["pred_keypoints_3d", "pred_keypoints_2d", "pred_cam_t", "bbox", "p
 @FUZZ
 @given(data=st.data())
 def test_sam3d_body_reader_survives_mutated_files(data: st.DataObject) -> None:
-    from retarget_plugins.observers.sam3d_body import Sam3dBodyObserver
+    from retarget_plugins.observers.sam3d_body.observer import Sam3dBodyObserver
 
     people = [_real_sam3d(i) for i in range(3)]
     bad = data.draw(st.integers(0, 2), label="mutated frame")
@@ -319,7 +319,7 @@ def _cut_pose(path: Path) -> bytes:
 @given(data=st.data())
 def test_pose_file_reader_survives_mutated_recordings(data: st.DataObject) -> None:
     pytest.importorskip("pose_format")
-    from retarget_plugins.observers.pose_file import PoseFileObserver
+    from retarget_plugins.observers.pose_file.observer import PoseFileObserver
 
     source = data.draw(st.sampled_from(POSE_FILES), label="recording")
     content = data.draw(byte_mutations(_cut_pose(source)), label="file")
@@ -334,7 +334,7 @@ def test_cut_pose_recordings_read_cleanly() -> None:
     """Control: the unmutated cut recordings are valid input, so the fuzz starts from
     files the reader accepts."""
     pytest.importorskip("pose_format")
-    from retarget_plugins.observers.pose_file import PoseFileObserver
+    from retarget_plugins.observers.pose_file.observer import PoseFileObserver
 
     for source in POSE_FILES:
         with tempfile.TemporaryDirectory() as tmp:
@@ -423,7 +423,7 @@ _BODY: list[Observations] = []
 def _dyn_hamr_body() -> Observations:
     """Real hands (2D, camera 3D) from the SAM 3D Body samples, read once."""
     if not _BODY:
-        from retarget_plugins.observers.sam3d_body import Sam3dBodyObserver
+        from retarget_plugins.observers.sam3d_body.observer import Sam3dBodyObserver
 
         _BODY.append(
             Sam3dBodyObserver(
@@ -442,7 +442,7 @@ def test_npz_loader_survives_mutated_hand3d(content: bytes) -> None:
     """The loader every npz reader goes through, on the real MediaPipe Hands 3D joints
     (cut to 8 frames), with and without ``allow_pickle``; then the same file through the
     sam3d_body reader, which must say it is the wrong kind of file."""
-    from retarget_plugins.observers.sam3d_body import Sam3dBodyObserver
+    from retarget_plugins.observers.sam3d_body.observer import Sam3dBodyObserver
 
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp) / "clip"

@@ -12,7 +12,7 @@ import pytest
 from retarget_framework.errors import ConfigError, InputError
 from retarget_framework.types import LEFT, RIGHT
 from retarget_plugins.observers.dyn_hamr import DynHamrObserver, find_results
-from retarget_plugins.observers.sam3d_body import Sam3dBodyObserver
+from retarget_plugins.observers.sam3d_body.observer import Sam3dBodyObserver
 
 SAMPLES = Path(__file__).resolve().parents[3] / ".." / "shared" / "data" / "sam3d_body"
 SAMPLE_FOCAL_PX = 2535.266  # [px] see test_sam3d_body

@@ -16,7 +16,7 @@ from retarget_framework.types import LEFT, RIGHT
 from retarget_plugins.observers.dyn_hamr import DynHamrObserver
 from retarget_plugins.observers.mhr70 import HAND_FROM_MHR70
 from retarget_plugins.observers.multi import MultiObserver
-from retarget_plugins.observers.sam3d_body import Sam3dBodyObserver
+from retarget_plugins.observers.sam3d_body.observer import Sam3dBodyObserver
 from retarget_plugins.observers.sam_body4d import SamBody4dObserver
 
 SAMPLES = Path(__file__).resolve().parents[3] / ".." / "shared" / "data" / "sam3d_body"

@@ -19,12 +19,9 @@ from synthetic_pose import IMAGE_SIZE, demo_truth, write_holistic, write_wholebo
 from retarget_framework.errors import InputError
 from retarget_framework.geometry import project
 from retarget_framework.types import BODY_KEYPOINTS, LEFT, RIGHT
-from retarget_plugins.observers.pose_file import (
-    PoseFileObserver,
-    perspective_hands,
-    read_pose_file,
-    turned_upright,
-)
+from retarget_plugins.observers.pose_file.observations import perspective_hands, turned_upright
+from retarget_plugins.observers.pose_file.observer import PoseFileObserver
+from retarget_plugins.observers.pose_file.reader import read_pose_file
 
 DATA = Path(__file__).resolve().parents[3] / ".." / "shared" / "data"
 POSES = DATA / "pose"

@@ -15,11 +15,8 @@ from retarget_plugins.observers.mhr70 import (
     HAND_FROM_MHR70,
     MHR70_NAMES,
 )
-from retarget_plugins.observers.sam3d_body import (
-    Sam3dBodyObserver,
-    fit_pinhole,
-    reprojection_error_px,
-)
+from retarget_plugins.observers.sam3d_body.camera import fit_pinhole, reprojection_error_px
+from retarget_plugins.observers.sam3d_body.observer import Sam3dBodyObserver
 
 SAMPLES = Path(__file__).resolve().parents[3] / ".." / "shared" / "data" / "sam3d_body"
 # Intrinsics of the four sample images (MoGe2 focal; principal point at the image centre).

@@ -11,7 +11,7 @@ import pytest
 
 from retarget_framework.errors import InputError
 from retarget_plugins.observers.mhr70 import BODY_FROM_MHR70, HAND_FROM_MHR70
-from retarget_plugins.observers.sam3d_body import Sam3dBodyObserver
+from retarget_plugins.observers.sam3d_body.observer import Sam3dBodyObserver
 from retarget_plugins.observers.sam_body4d import SamBody4dObserver, read_validity
 
 SAMPLES = Path(__file__).resolve().parents[3] / ".." / "shared" / "data" / "sam3d_body"
