@@ -12,6 +12,7 @@ from retarget_framework.plugins import ConfigEntry, hookimpl
 @hookimpl
 def retarget_framework_register() -> list[ConfigEntry]:
     from retarget_plugins.observers import demo, dyn_hamr, multi, sam_body4d
+    from retarget_plugins.observers.mocap import observer as mocap
     from retarget_plugins.observers.pose_file import observer as pose_file
     from retarget_plugins.observers.sam3d_body import observer as sam3d_body
     from retarget_plugins.observers.video import observer as video
@@ -24,4 +25,5 @@ def retarget_framework_register() -> list[ConfigEntry]:
         *multi.config_entries(),
         *video.config_entries(),
         *pose_file.config_entries(),
+        *mocap.config_entries(),
     ]
