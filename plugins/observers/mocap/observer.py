@@ -82,6 +82,15 @@ class MocapObserverConfig:
     seed: int = 0
 
 
+@dataclass
+class MocapVirtualConfig(MocapObserverConfig):
+    """Schema of ``observer=mocap_virtual``: ``observer=mocap`` filmed by the virtual
+    camera through the realistic perception model."""
+
+    camera: str = "virtual"
+    perception: str = "realistic"
+
+
 def config_entries() -> list[ConfigEntry]:
     """This package's entries for the observers' registration hook."""
     return [
@@ -92,7 +101,14 @@ def config_entries() -> list[ConfigEntry]:
             description="3D joint sequences (.npy/.npz in SMPL-X, SMPL-H, MANO or MediaPipe "
             "layouts; BVH) with their truth, retargeted directly (camera=none) or filmed by a "
             "virtual camera (camera=virtual)",
-        )
+        ),
+        ConfigEntry(
+            group="observer",
+            name="mocap_virtual",
+            node=MocapVirtualConfig,
+            description="a mocap file filmed by the virtual camera through the demo's realistic "
+            "perception: a ground-truth benchmark of the monocular pipeline",
+        ),
     ]
 
 

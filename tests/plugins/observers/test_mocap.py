@@ -39,8 +39,9 @@ def _arms(obs: Observations) -> np.ndarray:
 
 
 def test_registered() -> None:
-    (entry,) = config_entries()
-    assert isinstance(entry, ConfigEntry) and (entry.group, entry.name) == ("observer", "mocap")
+    entries = config_entries()
+    assert all(isinstance(e, ConfigEntry) and e.group == "observer" for e in entries)
+    assert [e.name for e in entries] == ["mocap", "mocap_virtual"]
 
 
 @pytest.mark.parametrize("layout", [*LAYOUTS])
