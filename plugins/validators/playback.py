@@ -67,7 +67,7 @@ class MujocoPlaybackConfig:
 
 
 @dataclass(frozen=True)
-class _PlaybackModel:
+class PlaybackModel:
     """A loaded MuJoCo model and the maps from a Pinocchio configuration into it."""
 
     model: object  # mujoco.MjModel
@@ -80,7 +80,7 @@ class _PlaybackModel:
 
 
 @functools.lru_cache(maxsize=8)
-def _load(urdf_path: str, pin_joints: tuple[tuple[str, int], ...], links: tuple) -> _PlaybackModel:
+def _load(urdf_path: str, pin_joints: tuple[tuple[str, int], ...], links: tuple) -> PlaybackModel:
     import mujoco
 
     try:
@@ -130,7 +130,7 @@ def _load(urdf_path: str, pin_joints: tuple[tuple[str, int], ...], links: tuple)
                 f"collision geometry in {urdf_path}"
             )
         arm_geoms.append(geoms)
-    return _PlaybackModel(
+    return PlaybackModel(
         model=model,
         qpos_index=np.array(qpos, dtype=np.int64),
         pin_q_index=np.array(pin_q, dtype=np.int64),
@@ -139,6 +139,24 @@ def _load(urdf_path: str, pin_joints: tuple[tuple[str, int], ...], links: tuple)
         upper=np.array(upper),
         arm_geoms=(arm_geoms[0], arm_geoms[1]),
     )
+
+
+def playback_model(robot: RobotKinematics) -> PlaybackModel:
+    """The robot's URDF loaded by MuJoCo, with the maps from a Pinocchio configuration
+    into it (loaded once per robot and process); the model the validator plays back in."""
+    description = robot.description
+    if not description.mujoco_compatible:
+        raise RobotDescriptionError(
+            f"robot {description.name!r} declares no MuJoCo model; deselect the "
+            "validator with ~validator"
+        )
+    pin_joints = tuple(
+        (name, int(robot.model.idx_qs[jid]))
+        for jid, name in enumerate(robot.model.names)
+        if jid > 0 and robot.model.nqs[jid] == 1
+    )
+    links = tuple(arm.collision_links for arm in description.arms)
+    return _load(str(Path(description.urdf_path).resolve()), pin_joints, links)
 
 
 @dataclass(frozen=True)
@@ -160,21 +178,6 @@ class MujocoPlayback(Validator):
         self.margin_m = float(margin_m)
         self.strict = bool(strict)
 
-    def _model(self, robot: RobotKinematics) -> _PlaybackModel:
-        description = robot.description
-        if not description.mujoco_compatible:
-            raise RobotDescriptionError(
-                f"robot {description.name!r} declares no MuJoCo model; deselect the "
-                "validator with ~validator"
-            )
-        pin_joints = tuple(
-            (name, int(robot.model.idx_qs[jid]))
-            for jid, name in enumerate(robot.model.names)
-            if jid > 0 and robot.model.nqs[jid] == 1
-        )
-        links = tuple(arm.collision_links for arm in description.arms)
-        return _load(str(Path(description.urdf_path).resolve()), pin_joints, links)
-
     def playback(self, trajectory: RobotTrajectory, robot: RobotKinematics) -> _Playback:
         """Per-frame results of playing ``trajectory`` back (see :class:`_Playback`)."""
         import mujoco
@@ -185,7 +188,7 @@ class MujocoPlayback(Validator):
                 f"{list(trajectory.names)[:4]}..., the robot {robot.description.name!r} expects "
                 f"{list(robot.command_names)[:4]}... (in that order)"
             )
-        pm = self._model(robot)
+        pm = playback_model(robot)
         model = pm.model
         data = mujoco.MjData(model)
         T = trajectory.frames
