@@ -28,7 +28,7 @@ import numpy as np
 from retarget_framework.errors import ConfigError, choices
 from retarget_framework.geometry import project
 from retarget_framework.plugins import ConfigEntry
-from retarget_framework.ranges import greater, ranges
+from retarget_framework.ranges import anything, greater, ranges
 from retarget_framework.stages.observer import Observer
 from retarget_framework.temporal import canonical_hands
 from retarget_framework.types import (
@@ -51,7 +51,10 @@ _K = {name: i for i, name in enumerate(BODY_KEYPOINTS)}
 _ARMS = [_K[f"{s}_{j}"] for j in ("shoulder", "elbow", "wrist") for s in ("left", "right")]
 
 
-@ranges(fps=greater(0.0, "[frames/s]; required for .npy/.npz files that do not store it"))
+@ranges(
+    fps=greater(0.0, "[frames/s]; required for .npy/.npz files that do not store it"),
+    seed=anything("any integer seed"),
+)
 @dataclass
 class MocapObserverConfig:
     """Schema of ``observer=mocap``.
