@@ -28,7 +28,7 @@ class Linear(HumanModel):
         return HumanLandmarks(body, hands)
 
     def initialise(self, observations):  # type: ignore[no-untyped-def]
-        raise NotImplementedError
+        raise AssertionError("these tests build no motion from observations")
 
 
 def test_forward_vjp_gives_float64_landmarks_and_the_chain_rule(rng) -> None:
