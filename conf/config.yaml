@@ -2,10 +2,13 @@
 # the command line with `+robot=<name> +solver=<name>` (`retarget-plugins` lists them).
 defaults:
   - run_schema
-  - observer: demo
   - human: rig
   - reconstruction: unified
   - repair: roundtrip
+  # The observer after the reconstruction and the repair: an observer preset may choose
+  # them (observer=mocap: the mocap is the reconstruction), and a preset's override
+  # applies only to an entry listed before it. The command line still wins.
+  - observer: demo
   - targets: relative_geometry
   - hands: handshape
   - clearance: bilateral

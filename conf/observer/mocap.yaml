@@ -11,10 +11,12 @@
 #     focal_px [px], image_size [w, h] px}: the virtual camera
 #   perception: exact | realistic (the demo's perception model; camera=virtual only)
 #   seed: the perception noise's seed
-# camera=none gives the exact 3D and its exact projections; add
-# `reconstruction=framewise repair=none` to retarget the mocap as it is (the default
-# reconstruction fits the human model to it). observer=mocap_virtual films it instead.
+# camera=none gives the exact 3D and its exact projections, and this preset retargets the
+# mocap as it is: it selects reconstruction=framewise and repair=none (the command line can
+# choose others). observer=mocap_virtual films it instead, with the run's reconstruction.
 defaults:
   - base_mocap
+  - override /reconstruction@_global_.reconstruction: framewise
+  - override /repair@_global_.repair: none
   - _self_
 camera: none

@@ -9,7 +9,7 @@ import pytest
 from mocap_data import demo_observations, layout_joints, named_points, write_bvh
 from scipy.spatial.transform import Rotation
 
-from retarget_framework.api import Retargeter
+from retarget_framework.api import Retargeter, compose
 from retarget_framework.errors import ConfigError, InputError
 from retarget_framework.plugins import ConfigEntry
 from retarget_framework.types import Observations
@@ -174,20 +174,33 @@ def test_options_checked(tmp_path: Path) -> None:
         MocapObserver(path=str(tmp_path / "none.npz")).observe("none")
 
 
-def _run(overrides: list[str], out: Path) -> dict[str, float]:
-    with Retargeter(["+robot=haier_s01", "+solver=batched", "observer=mocap", *overrides]) as rt:
+def _run(overrides: list[str], out: Path, observer: str = "mocap") -> dict[str, float]:
+    with Retargeter(
+        ["+robot=haier_s01", "+solver=batched", f"observer={observer}", *overrides]
+    ) as rt:
         summary = rt.run(out)
     (metrics,) = summary["sequences"].values()
     return metrics
 
 
+def test_the_preset_retargets_the_mocap_as_it_is_unless_told_otherwise() -> None:
+    """observer=mocap selects the pass-through reconstruction; the command line still wins,
+    and observer=mocap_virtual keeps the run's defaults (the monocular pipeline)."""
+    base = ["+robot=haier_s01", "+solver=batched", "observer.path=take.npz"]
+
+    def chosen(*overrides: str) -> tuple[str, str]:
+        cfg = compose([*base, *overrides])
+        return cfg.reconstruction._target_.rsplit(".", 1)[1], cfg.repair._target_.rsplit(".", 1)[1]
+
+    assert chosen("observer=mocap") == ("Framewise", "NoRepair")
+    assert chosen("observer=mocap", "reconstruction=unified") == ("Unified", "NoRepair")
+    assert chosen("observer=mocap_virtual") == ("Unified", "RoundTrip")
+
+
 def test_camera_none_retargets_the_mocap(demo: Observations, tmp_path: Path) -> None:
     path = tmp_path / "take.npz"
     np.savez(path, joints=layout_joints(demo, "smplh"), fps=demo.fps)
-    m = _run(
-        [f"observer.path={path}", "reconstruction=framewise", "repair=none", "~sinks.plots"],
-        tmp_path / "out",
-    )
+    m = _run([f"observer.path={path}", "~sinks.plots"], tmp_path / "out")
     assert m["truth.upper_arm_deg_mean"] <= 1.0 and m["truth.forearm_deg_mean"] <= 1.0
 
 
@@ -195,14 +208,9 @@ def test_camera_virtual_gives_truth_metrics(demo: Observations, tmp_path: Path) 
     path = tmp_path / "take.npz"
     np.savez(path, joints=layout_joints(demo, "smplx"), fps=demo.fps)
     m = _run(
-        [
-            f"observer.path={path}",
-            "observer.camera=virtual",
-            "observer.perception=realistic",
-            "observer.virtual.yaw_deg=20",
-            "~sinks.plots",
-        ],
+        [f"observer.path={path}", "observer.virtual.yaw_deg=20", "~sinks.plots"],
         tmp_path / "out",
+        observer="mocap_virtual",
     )
     assert np.isfinite(m["truth.upper_arm_deg_mean"]) and np.isfinite(m["truth.palm_deg_mean"])
     assert m["truth.upper_arm_deg_mean"] < 15.0
