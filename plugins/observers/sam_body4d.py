@@ -28,12 +28,12 @@ import numpy as np
 
 from retarget_framework.errors import ConfigError, InputError, choices
 from retarget_framework.plugins import ConfigEntry
-from retarget_framework.ranges import anything, at_least, greater, ranges
 from retarget_framework.safe_load import load_npz
 from retarget_framework.stages.observer import Observer
 from retarget_framework.types import BoolArray, Observations
 from retarget_plugins.observers.sam3d_body.camera import resolve_camera
 from retarget_plugins.observers.sam3d_body.keypoints import keypoint_observations
+from retarget_plugins.observers.sam3d_body.observer import Sam3dBodyConfig
 from retarget_plugins.observers.sam3d_body.reader import (
     DEFAULT_FPS,
     PersonFrames,
@@ -47,36 +47,18 @@ VALIDITY_KEY = "valid"
 VALIDITY_SUFFIXES = (".json", ".npz", ".npy")
 
 
-@ranges(
-    fps=greater(0.0, "[frames/s]"),
-    focal_px=greater(0.0, "[px]"),
-    person_id=anything("a track id as written by the tool"),
-    person_index=at_least(0, "an index into each frame's people"),
-)
 @dataclass
-class SamBody4dConfig:
-    """Schema of ``observer=sam_body4d``.
+class SamBody4dConfig(Sam3dBodyConfig):
+    """Schema of ``observer=sam_body4d``: ``observer=sam3d_body``'s options (and their
+    ranges), and a validity file.
 
     Attributes:
-        path: SAM-Body4D's output directory (or its ``mhr_params/``).
         validity: optional per-frame validity file (module docstring), e.g. an ``occ_dict``
-            dump.
-        sequence, fps, focal_px, image_size, principal_px, person_id, person_index,
-        allow_pickle: as for ``observer=sam3d_body``. ``person_id`` also picks the
-            object's flags in a per-object validity file.
+            dump. ``person_id`` also picks the object's flags in a per-object file.
     """
 
     _target_: str = "retarget_plugins.observers.sam_body4d.SamBody4dObserver"
-    path: str = "???"
     validity: str | None = None
-    sequence: str | None = None
-    fps: float = DEFAULT_FPS
-    focal_px: float | None = None
-    image_size: list[int] | None = None
-    principal_px: list[float] | None = None
-    person_id: int | None = None
-    person_index: int | None = None
-    allow_pickle: bool = False
 
 
 def config_entries() -> list[ConfigEntry]:
